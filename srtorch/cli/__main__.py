@@ -1,0 +1,5 @@
+import sys
+
+from srtorch.cli import main
+
+sys.exit(main())
