@@ -14,7 +14,9 @@ T = TypeVar("T")
 __all__ = ["progress", "write_json_atomic"]
 
 
-def progress(it: Iterable[T], *, quiet: bool = False, desc: str = "", total: int | None = None) -> Iterable[T]:
+def progress(
+    it: Iterable[T], *, quiet: bool = False, desc: str = "", total: int | None = None
+) -> Iterable[T]:
     """Wrap an iterable in a tqdm progress bar (on stderr) unless ``quiet``."""
     if quiet:
         return it

@@ -119,8 +119,7 @@ def check_finite(x: torch.Tensor, name: str = "input") -> torch.Tensor:
             n_nan = int(torch.isnan(x).sum())
             n_inf = int(bad.sum()) - n_nan
             raise ValueError(
-                f"{name} holds {n_nan} NaN and {n_inf} infinite values; "
-                "clean or mask them before calling"
+                f"{name} holds {n_nan} NaN and {n_inf} infinite values; clean or mask them before calling"
             )
     return x
 

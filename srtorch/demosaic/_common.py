@@ -1,0 +1,96 @@
+"""Shared building blocks of the demosaicking methods: validation, CFA masks, convolutions.
+
+Convention:
+    Mosaics are ``(B, 1, H, W)`` floats, full-colour images ``(B, 3, H, W)`` (R, G, B), values
+    in [0, 1] (any range works: the methods are not clipped). A CFA pattern is named by its
+    top-left 2x2 block (``"RGGB"``). Borders use ``reflect`` padding (the sample at -1 mirrors
+    the one at +1), which keeps the Bayer parity: a padded mosaic is a mosaic of the same
+    pattern, so linear methods stay exact on constant colours up to the border.
+"""
+
+from __future__ import annotations
+
+import torch
+import torch.nn.functional as F
+
+from srtorch.core.cfa import cfa_masks, check_cfa
+from srtorch.core.checks import ShapeError, check_finite, check_shape
+
+__all__ = ["MIN_SIZE", "check_mosaic", "conv2d_same", "conv_h", "conv_v", "masks_for", "mosaic", "row_masks"]
+
+#: smallest height and width the methods accept (5-tap filters with reflect padding).
+MIN_SIZE = 3
+
+
+def check_mosaic(x: torch.Tensor, name: str = "mosaic") -> dict[str, int]:
+    """Validate a ``(B, 1, H, W)`` floating-point mosaic; return its sizes."""
+    sizes = check_shape(x, "B 1 H W", name=name)
+    if not x.is_floating_point():
+        raise TypeError(f"{name} must be a floating-point tensor (values in [0, 1]), got {x.dtype}")
+    if sizes["H"] < MIN_SIZE or sizes["W"] < MIN_SIZE:
+        raise ShapeError(f"{name} must be at least {MIN_SIZE}x{MIN_SIZE} pixels, got {tuple(x.shape)}")
+    check_finite(x, name)
+    return sizes
+
+
+def masks_for(x: torch.Tensor, pattern: str) -> torch.Tensor:
+    """CFA masks ``(1, 3, H, W)`` for the spatial size, device and dtype of ``x``."""
+    h, w = x.shape[-2:]
+    return cfa_masks(check_cfa(pattern), (h, w), device=x.device, dtype=x.dtype)[None]
+
+
+def row_masks(x: torch.Tensor, pattern: str) -> tuple[torch.Tensor, torch.Tensor]:
+    """``(1, 1, H, W)`` masks of the rows that hold red samples and of those that hold blue ones."""
+    m = masks_for(x, pattern)
+    red_rows = m[:, 0:1].amax(dim=-1, keepdim=True).expand_as(m[:, 0:1])
+    blue_rows = m[:, 2:3].amax(dim=-1, keepdim=True).expand_as(m[:, 2:3])
+    return red_rows, blue_rows
+
+
+def mosaic(rgb: torch.Tensor, pattern: str = "RGGB") -> torch.Tensor:
+    """Sample a full-colour image with a Bayer CFA.
+
+    Convention:
+        Pattern named by its top-left 2x2 block; ``mosaic[y, x] = rgb[c(y, x), y, x]``.
+
+    Args:
+        rgb: ``(B, 3, H, W)`` image.
+        pattern: ``"RGGB"``, ``"BGGR"``, ``"GRBG"`` or ``"GBRG"``.
+
+    Returns:
+        ``(B, 1, H, W)`` mosaic, same device and dtype as ``rgb``.
+
+    Example:
+        >>> rgb = torch.stack([torch.full((2, 2), v) for v in (0.1, 0.5, 0.9)])[None]
+        >>> mosaic(rgb, "RGGB")[0, 0]
+        tensor([[0.1000, 0.5000],
+                [0.5000, 0.9000]])
+    """
+    check_shape(rgb, "B 3 H W", name="rgb")
+    return (rgb * masks_for(rgb, pattern)).sum(dim=1, keepdim=True)
+
+
+def _depthwise(x: torch.Tensor, k: torch.Tensor, pad: tuple[int, int, int, int], mode: str) -> torch.Tensor:
+    b, c, h, w = x.shape
+    k = k.to(device=x.device, dtype=x.dtype)
+    xp = F.pad(x.reshape(b * c, 1, h, w), pad, mode=mode) if any(pad) else x.reshape(b * c, 1, h, w)
+    return F.conv2d(xp, k[None, None]).reshape(b, c, h, w)
+
+
+def conv2d_same(x: torch.Tensor, k: torch.Tensor, mode: str = "reflect") -> torch.Tensor:
+    """Correlate every channel of ``x`` with the odd-sized 2-D kernel ``k`` (same size output).
+
+    ``mode`` is the ``torch.nn.functional.pad`` mode (``"reflect"`` or ``"constant"``).
+    """
+    kh, kw = k.shape
+    return _depthwise(x, k, (kw // 2, kw // 2, kh // 2, kh // 2), mode)
+
+
+def conv_h(x: torch.Tensor, k: torch.Tensor, mode: str = "reflect") -> torch.Tensor:
+    """Correlate every row of ``x`` with the odd-length 1-D kernel ``k``."""
+    return conv2d_same(x, k.reshape(1, -1), mode)
+
+
+def conv_v(x: torch.Tensor, k: torch.Tensor, mode: str = "reflect") -> torch.Tensor:
+    """Correlate every column of ``x`` with the odd-length 1-D kernel ``k``."""
+    return conv2d_same(x, k.reshape(-1, 1), mode)

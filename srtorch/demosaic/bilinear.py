@@ -1,0 +1,46 @@
+"""Bilinear demosaicking: each channel interpolated from its own samples.
+
+The classic baseline (e.g. the ``bilinear`` of colour-demosaicing and OpenCV's
+``COLOR_Bayer*2BGR``): green from its 4 neighbours, red and blue from 2 or 4.
+"""
+
+from __future__ import annotations
+
+import torch
+
+from srtorch.demosaic._common import check_mosaic, conv2d_same, masks_for
+
+__all__ = ["demosaic_bilinear"]
+
+_K_G = torch.tensor([[0.0, 1.0, 0.0], [1.0, 4.0, 1.0], [0.0, 1.0, 0.0]]) / 4
+_K_RB = torch.tensor([[1.0, 2.0, 1.0], [2.0, 4.0, 2.0], [1.0, 2.0, 1.0]]) / 4
+
+
+def demosaic_bilinear(mosaic: torch.Tensor, pattern: str = "RGGB") -> torch.Tensor:
+    """Demosaic a Bayer mosaic by bilinear interpolation of each channel.
+
+    Convention:
+        ``(B, 1, H, W)`` -> ``(B, 3, H, W)``, pattern named by its top-left 2x2 block;
+        reflect padding at the borders (the CFA parity is kept, so the result equals
+        colour-demosaicing's ``demosaicing_CFA_Bayer_bilinear`` everywhere, borders included).
+        Samples are kept; the output is not clipped.
+
+    Args:
+        mosaic: ``(B, 1, H, W)`` float mosaic, ``H, W >= 3`` (odd sizes allowed).
+        pattern: ``"RGGB"``, ``"BGGR"``, ``"GRBG"`` or ``"GBRG"``.
+
+    Returns:
+        ``(B, 3, H, W)`` image on the device and dtype of ``mosaic``.
+
+    Example:
+        >>> z = torch.full((1, 1, 4, 5), 0.5)
+        >>> demosaic_bilinear(z, "GRBG").shape
+        torch.Size([1, 3, 4, 5])
+    """
+    check_mosaic(mosaic)
+    m = masks_for(mosaic, pattern)
+    planes = mosaic * m  # (B, 3, H, W) sparse channels
+    r = conv2d_same(planes[:, 0:1], _K_RB)
+    g = conv2d_same(planes[:, 1:2], _K_G)
+    b = conv2d_same(planes[:, 2:3], _K_RB)
+    return torch.cat([r, g, b], dim=1)
