@@ -16,10 +16,21 @@ import torch.nn.functional as F
 from srtorch.core.cfa import cfa_masks, check_cfa
 from srtorch.core.checks import ShapeError, check_finite, check_shape
 
-__all__ = ["MIN_SIZE", "check_mosaic", "conv2d_same", "conv_h", "conv_v", "masks_for", "mosaic", "row_masks"]
+__all__ = [
+    "MIN_SIZE",
+    "check_mosaic",
+    "col_masks",
+    "colour_difference_rb",
+    "conv2d_same",
+    "conv_h",
+    "conv_v",
+    "masks_for",
+    "mosaic",
+    "row_masks",
+]
 
-#: smallest height and width the methods accept (5-tap filters with reflect padding).
-MIN_SIZE = 3
+#: smallest height and width the methods accept (9-tap a-trous filters with reflect padding).
+MIN_SIZE = 5
 
 
 def check_mosaic(x: torch.Tensor, name: str = "mosaic") -> dict[str, int]:
@@ -36,7 +47,8 @@ def check_mosaic(x: torch.Tensor, name: str = "mosaic") -> dict[str, int]:
 def masks_for(x: torch.Tensor, pattern: str) -> torch.Tensor:
     """CFA masks ``(1, 3, H, W)`` for the spatial size, device and dtype of ``x``."""
     h, w = x.shape[-2:]
-    return cfa_masks(check_cfa(pattern), (h, w), device=x.device, dtype=x.dtype)[None]
+    block = cfa_masks(check_cfa(pattern), (2, 2), device=x.device, dtype=x.dtype)
+    return block.repeat(1, (h + 1) // 2, (w + 1) // 2)[None, :, :h, :w]
 
 
 def row_masks(x: torch.Tensor, pattern: str) -> tuple[torch.Tensor, torch.Tensor]:
@@ -45,6 +57,35 @@ def row_masks(x: torch.Tensor, pattern: str) -> tuple[torch.Tensor, torch.Tensor
     red_rows = m[:, 0:1].amax(dim=-1, keepdim=True).expand_as(m[:, 0:1])
     blue_rows = m[:, 2:3].amax(dim=-1, keepdim=True).expand_as(m[:, 2:3])
     return red_rows, blue_rows
+
+
+def col_masks(x: torch.Tensor, pattern: str) -> tuple[torch.Tensor, torch.Tensor]:
+    """``(1, 1, H, W)`` masks of the columns that hold red samples and of those that hold blue ones."""
+    m = masks_for(x, pattern)
+    red_cols = m[:, 0:1].amax(dim=-2, keepdim=True).expand_as(m[:, 0:1])
+    blue_cols = m[:, 2:3].amax(dim=-2, keepdim=True).expand_as(m[:, 2:3])
+    return red_cols, blue_cols
+
+
+_K_RB = torch.tensor([[1.0, 2.0, 1.0], [2.0, 4.0, 2.0], [1.0, 2.0, 1.0]], dtype=torch.float64) / 4
+
+
+def colour_difference_rb(mosaic: torch.Tensor, green: torch.Tensor, pattern: str) -> torch.Tensor:
+    """Red and blue from a full green plane by bilinear interpolation of ``R - G`` and ``B - G``.
+
+    Args:
+        mosaic: ``(B, 1, H, W)`` mosaic.
+        green: ``(B, 1, H, W)`` interpolated green (equal to the samples at green sites).
+        pattern: CFA pattern.
+
+    Returns:
+        ``(B, 3, H, W)`` image; the red and blue samples are kept.
+    """
+    m = masks_for(mosaic, pattern)
+    d = (mosaic - green) * m[:, 0::2]  # (B, 2, H, W): sparse R - G and B - G
+    rb = green + conv2d_same(d, _K_RB)
+    rb = torch.where(m[:, 0::2] > 0, mosaic.expand_as(rb), rb)
+    return torch.cat([rb[:, 0:1], green, rb[:, 1:2]], dim=1)
 
 
 def mosaic(rgb: torch.Tensor, pattern: str = "RGGB") -> torch.Tensor:

@@ -12,8 +12,8 @@ from srtorch.demosaic._common import check_mosaic, conv2d_same, masks_for
 
 __all__ = ["demosaic_bilinear"]
 
-_K_G = torch.tensor([[0.0, 1.0, 0.0], [1.0, 4.0, 1.0], [0.0, 1.0, 0.0]]) / 4
-_K_RB = torch.tensor([[1.0, 2.0, 1.0], [2.0, 4.0, 2.0], [1.0, 2.0, 1.0]]) / 4
+_K_G = torch.tensor([[0.0, 1.0, 0.0], [1.0, 4.0, 1.0], [0.0, 1.0, 0.0]], dtype=torch.float64) / 4
+_K_RB = torch.tensor([[1.0, 2.0, 1.0], [2.0, 4.0, 2.0], [1.0, 2.0, 1.0]], dtype=torch.float64) / 4
 
 
 def demosaic_bilinear(mosaic: torch.Tensor, pattern: str = "RGGB") -> torch.Tensor:
@@ -26,18 +26,22 @@ def demosaic_bilinear(mosaic: torch.Tensor, pattern: str = "RGGB") -> torch.Tens
         Samples are kept; the output is not clipped.
 
     Args:
-        mosaic: ``(B, 1, H, W)`` float mosaic, ``H, W >= 3`` (odd sizes allowed).
+        mosaic: ``(B, 1, H, W)`` float mosaic, ``H, W >= 5`` (odd sizes allowed).
         pattern: ``"RGGB"``, ``"BGGR"``, ``"GRBG"`` or ``"GBRG"``.
 
     Returns:
         ``(B, 3, H, W)`` image on the device and dtype of ``mosaic``.
 
     Example:
-        >>> z = torch.full((1, 1, 4, 5), 0.5)
+        >>> z = torch.full((1, 1, 5, 6), 0.5)
         >>> demosaic_bilinear(z, "GRBG").shape
-        torch.Size([1, 3, 4, 5])
+        torch.Size([1, 3, 5, 6])
     """
     check_mosaic(mosaic)
+    return _bilinear(mosaic, pattern)
+
+
+def _bilinear(mosaic: torch.Tensor, pattern: str) -> torch.Tensor:
     m = masks_for(mosaic, pattern)
     planes = mosaic * m  # (B, 3, H, W) sparse channels
     r = conv2d_same(planes[:, 0:1], _K_RB)

@@ -23,7 +23,8 @@ _G_AT_RB = (
             [-1.0, 2.0, 4.0, 2.0, -1.0],
             [0.0, 0.0, 2.0, 0.0, 0.0],
             [0.0, 0.0, -1.0, 0.0, 0.0],
-        ]
+        ],
+        dtype=torch.float64,
     )
     / 8
 )
@@ -36,7 +37,8 @@ _RB_AT_G_ROW = (
             [-1.0, 4.0, 5.0, 4.0, -1.0],
             [0.0, -1.0, 0.0, -1.0, 0.0],
             [0.0, 0.0, 0.5, 0.0, 0.0],
-        ]
+        ],
+        dtype=torch.float64,
     )
     / 8
 )
@@ -50,7 +52,8 @@ _RB_AT_BR = (
             [-1.5, 0.0, 6.0, 0.0, -1.5],
             [0.0, 2.0, 0.0, 2.0, 0.0],
             [0.0, 0.0, -1.5, 0.0, 0.0],
-        ]
+        ],
+        dtype=torch.float64,
     )
     / 8
 )
@@ -68,7 +71,7 @@ def demosaic_Malvar2004(mosaic: torch.Tensor, pattern: str = "RGGB") -> torch.Te
         whose ``"mirror"`` convolution is the same). Samples are kept; not clipped.
 
     Args:
-        mosaic: ``(B, 1, H, W)`` float mosaic, ``H, W >= 3``.
+        mosaic: ``(B, 1, H, W)`` float mosaic, ``H, W >= 5``.
         pattern: ``"RGGB"``, ``"BGGR"``, ``"GRBG"`` or ``"GBRG"``.
 
     Returns:

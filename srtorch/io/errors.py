@@ -2,11 +2,21 @@
 
 from __future__ import annotations
 
+import contextlib
 import os
+import sys
+import tempfile
 
 from srtorch.core.checks import SrtorchError
 
-__all__ = ["ImageReadError", "ImageWriteError", "MissingFileError", "one_line"]
+__all__ = [
+    "ImageReadError",
+    "ImageWriteError",
+    "MissingFileError",
+    "captured_stderr",
+    "check_readable",
+    "one_line",
+]
 
 
 class ImageReadError(SrtorchError, ValueError):
@@ -43,3 +53,35 @@ def check_readable(path: str | os.PathLike) -> str:
     if os.path.getsize(p) == 0:
         raise ImageReadError(f"{p}: empty file (0 bytes)")
     return p
+
+
+@contextlib.contextmanager
+def captured_stderr():
+    """Collect what C libraries (LibRaw, libpng...) print on the process's stderr (fd 2) while
+    the block runs, instead of letting it reach the terminal; ``box["text"]`` holds it after.
+
+    Example:
+        >>> with captured_stderr() as box:
+        ...     pass
+        >>> box["text"]
+        ''
+    """
+    box = {"text": ""}
+    fd = 2  # C libraries write to fd 2 whatever sys.stderr is
+    try:
+        saved = os.dup(fd)
+    except OSError:
+        yield box
+        return
+    with tempfile.TemporaryFile() as tmp:
+        with contextlib.suppress(Exception):
+            sys.stderr.flush()
+        os.dup2(tmp.fileno(), fd)
+        try:
+            yield box
+        finally:
+            os.dup2(saved, fd)
+            os.close(saved)
+            tmp.seek(0)
+            text = tmp.read().decode("utf-8", "replace").strip()
+            box["text"] = one_line(text, 120) if text else ""

@@ -7,6 +7,18 @@ line, decodes flat and new-style run-length encoded scanlines, and converts RGBE
 to floats with the rgbe.c / OpenImageIO rule ``value = mantissa * 2**(exponent - 136)``
 (0 when the exponent byte is 0).
 
+Line-ending damage: a copy of ``memorial.hdr`` that went through a text-mode transfer has
+every CR (``0x0d``) and LF (``0x0a``) byte of its binary data replaced by the pair CR LF.
+When a file fails to decode and its data shows that signature (every CR followed by LF
+and every LF preceded by CR), :func:`read_rgbe` undoes it. The run-length structure (each
+plane of each scanline sums to the width; scanlines start with the ``2 2 hi lo`` marker)
+decides which pairs were a single CR, a single LF or a real CR LF pair (depth-first search
+with memoised dead ends). A data byte that was a lone CR or LF (13 or 10, which the damage
+made indistinguishable) takes the value nearest the mean of its left/right neighbours in
+the same plane, and where a literal held real CR LF pairs the smoothest placement is taken.
+``meta["repaired"]`` then says so. The result is exact except for those ambiguous bytes
+(small mantissas: on ``memorial.hdr`` mostly dark blue values).
+
 References:
     G. Ward, "Real pixels", Graphics Gems II, 1991, 80-83 (the RGBE encoding);
     Radiance file formats, ``color.c`` / ``rgbe.c``.
@@ -14,6 +26,7 @@ References:
 
 from __future__ import annotations
 
+import itertools
 import os
 
 import numpy as np
@@ -70,7 +83,13 @@ def _parse_header(data: bytes, path: str) -> tuple[dict, int, int, str, int]:
     if eol < 0:
         raise ImageReadError(f"{path}: truncated Radiance file (no resolution line)")
     res = data[pos:eol].decode("latin-1").split()
-    if len(res) != 4 or res[0][1:] != "Y" or res[2][1:] != "X" or res[0][0] not in "+-" or res[2][0] not in "+-":
+    if (
+        len(res) != 4
+        or res[0][1:] != "Y"
+        or res[2][1:] != "X"
+        or res[0][0] not in "+-"
+        or res[2][0] not in "+-"
+    ):
         raise ImageReadError(f"{path}: unsupported Radiance resolution line {' '.join(res)!r}")
     try:
         h, w = int(res[1]), int(res[3])
@@ -114,9 +133,32 @@ def read_rgbe(
         raise ImageReadError(f"{p}: image of {w}x{h} pixels exceeds max_pixels={max_pixels}")
     if header_only:
         return None, meta
-    out = np.empty((h, 4, w), dtype=np.uint8)  # per scanline: 4 planes (new-style RLE order)
+    try:
+        out = _decode_standard(data, pos, h, w, p)
+    except ImageReadError as err:
+        body = data[pos:]
+        n_cr, n_lf, n_crlf = body.count(b"\r"), body.count(b"\n"), body.count(b"\r\n")
+        if not (n_crlf > 0 and n_cr == n_lf == n_crlf):
+            raise
+        out = _decode_crlf_damaged(data, pos, h, w)
+        if out is None:
+            raise ImageReadError(
+                f"{p}: corrupt RLE data; CR LF line-ending damage repair failed too"
+            ) from err
+        meta["repaired"] = f"undid text-mode CR LF damage ({n_crlf} CR LF pairs in the pixel data)"
+    img = decode_rgbe(out.transpose(0, 2, 1))
+    if orient[0] == "+":
+        img = img[::-1]
+    if orient[1] == "-":
+        img = img[:, ::-1]
+    return np.ascontiguousarray(img), meta
+
+
+def _decode_standard(data: bytes, pos: int, h: int, w: int, p: str) -> np.ndarray:
+    """Flat and new-style RLE scanlines -> ``(H, 4, W)`` uint8 planes."""
+    out = np.empty((h, 4, w), dtype=np.uint8)
     n = len(data)
-    flat_rows: list[tuple[int, int]] = []  # (row, byte offset) of flat scanlines, decoded after
+    flat_rows: list[tuple[int, int]] = []  # (row, byte offset) of flat scanlines, gathered at the end
     for y in range(h):
         if pos + 4 > n:
             raise ImageReadError(f"{p}: truncated Radiance data at scanline {y} of {h}")
@@ -158,12 +200,210 @@ def read_rgbe(
         buf = np.frombuffer(data, np.uint8)
         idx = offs[:, None] + np.arange(4 * w)[None, :]
         out[rows] = buf[idx].reshape(len(rows), w, 4).transpose(0, 2, 1)
-    img = decode_rgbe(out.transpose(0, 2, 1))
-    if orient[0] == "+":
-        img = img[::-1]
-    if orient[1] == "-":
-        img = img[:, ::-1]
-    return np.ascontiguousarray(img), meta
+    return out
+
+
+_CR, _LF = 13, 10
+
+
+def _expand(sym: list, s: int, m: int, d: int, split: bool) -> list:
+    """Original bytes of symbols ``s..s+m-1`` when ``d`` of the ambiguous ones were CR LF pairs
+    (and, if ``split``, the last one is a CR LF pair of which only the CR is used here).
+
+    Which ``d`` were pairs is not decided by the run-length structure; the choice with the
+    smoothest byte sequence (least sum of absolute differences) is taken, among at most 256.
+    """
+    out = sym[s : s + m]
+    if d == 0 and not split:
+        return out
+    tail = [_CR] if split else []
+    body = out[:-1] if split else out
+    amb = [i for i, v in enumerate(body) if v == -1]
+
+    def build(pairs: tuple) -> list:
+        res: list = []
+        ps = set(pairs)
+        for i, v in enumerate(body):
+            if i in ps:
+                res += [_CR, _LF]
+            else:
+                res.append(v)
+        return res + tail
+
+    if d == 0:
+        return build(())
+    best, best_cost = None, None
+    for k, pairs in enumerate(itertools.combinations(amb, d)):
+        if k >= 256:
+            break
+        cand = build(pairs)
+        arr = np.array(cand, np.float32)
+        arr[arr < 0] = 11.5
+        cost = float(np.abs(np.diff(arr)).sum())
+        if best_cost is None or cost < best_cost:
+            best, best_cost = cand, cost
+    return best
+
+
+def _line_search(sym: list, acum: list, s0: int, w: int, last: bool) -> tuple[int, list] | None:
+    """Decode one RLE scanline of CR LF-damaged data, in symbol space, by depth-first search.
+
+    ``sym`` holds one symbol per byte of the damaged data, with each CR LF pair as one symbol -1:
+    originally a lone CR (13), a lone LF (10) or the pair CR LF. ``acum`` is the prefix count of
+    -1 symbols. Each plane must fill exactly ``w`` pixels and the next scanline must start with
+    its marker; failed states ``(symbol, pending LF, plane, x)`` are memoised. Single-byte readings
+    are tried first. Returns the next symbol index and fragments ``(plane, x, values)`` where a
+    lone CR/LF data byte is -1.
+    """
+    n = len(sym)
+
+    def read(s: int, pe: int | None, count: bool) -> list:
+        if pe is not None:
+            return [(pe, s, None)]
+        if s >= n:
+            return []
+        v = sym[s]
+        if v != -1:
+            return [(v, s + 1, None)]
+        if count:
+            return [(_CR, s + 1, None), (_LF, s + 1, None), (_CR, s + 1, _LF)]
+        return [(-1, s + 1, None), (_CR, s + 1, _LF)]
+
+    def literal(s: int, pe: int | None, cnt: int) -> list:
+        head: list = []
+        if pe is not None:
+            head, cnt = [pe], cnt - 1
+        out = []
+        base = acum[s]
+        for m in range(min(cnt, n - s), -1, -1):  # whole symbols, d of them CR LF pairs
+            d = cnt - m
+            if d > acum[s + m] - base:
+                break
+            out.append(((s + m, None), (s, m, d, False, head)))
+        for m in range(min(cnt, n - s), 0, -1):  # ... and a last CR LF pair split after its CR
+            d = cnt - m
+            if d > acum[s + m - 1] - base:
+                break
+            if sym[s + m - 1] == -1:
+                out.append(((s + m, _LF), (s, m, d, True, head)))
+        return out
+
+    def options(state: tuple) -> list:
+        s, pe, c, x = state
+        out = []
+        for cnt, s1, pe1 in read(s, pe, True):
+            if cnt > 128:
+                r = cnt - 128
+                if x + r <= w:
+                    for v, s2, pe2 in read(s1, pe1, False):
+                        out.append(((s2, pe2, c, x + r), (c, x, [v] * r)))
+            elif 0 < cnt and x + cnt <= w:
+                for (s2, pe2), lit in literal(s1, pe1, cnt):
+                    out.append(((s2, pe2, c, x + cnt), (c, x, lit)))
+        return out
+
+    def normal(state: tuple) -> tuple:
+        s, pe, c, x = state
+        while x == w and c < 4:
+            c, x = c + 1, 0
+        return (s, pe, c, x)
+
+    failed: set = set()  # choice points all of whose continuations failed
+    stack: list = []  # choice points: (len(path), state, iterator over the other options)
+    path: list = []
+    state = (s0, None, 0, 0)
+    while True:
+        s, pe, c, x = normal(state)
+        nxt = None
+        if c == 4:
+            if pe is None and (last or (s + 1 < n and sym[s] == 2 and sym[s + 1] == 2)):
+                break
+        elif pe is None and s < n and sym[s] != -1:  # fast path: an unambiguous token
+            v = sym[s]
+            if v > 128:
+                r = v - 128
+                if x + r <= w and s + 1 < n:
+                    if sym[s + 1] != -1:
+                        nxt = ((s + 2, None, c, x + r), (c, x, [sym[s + 1]] * r))
+            elif v and x + v <= w and s + 1 + v <= n:
+                if acum[s + 1 + v] == acum[s + 1]:
+                    nxt = ((s + 1 + v, None, c, x + v), (c, x, sym[s + 1 : s + 1 + v]))
+            else:
+                v = 0  # a count that cannot fit: dead end
+            if nxt is None and v:
+                nxt = 0  # ambiguous data inside the token: enumerate below
+        else:
+            nxt = 0
+        if nxt == 0:
+            key = (s, pe, c, x)
+            opts = [] if key in failed else options(key)
+            nxt = opts[0] if opts else None
+            if len(opts) > 1:
+                stack.append((len(path), key, iter(opts[1:])))
+            elif not opts:
+                failed.add(key)
+        if nxt is not None:
+            path.append(nxt[1])
+            state = nxt[0]
+            continue
+        while stack:  # backtrack to the latest choice point with an option left
+            plen, key, it = stack[-1]
+            alt = next(it, None)
+            if alt is None:
+                failed.add(key)
+                stack.pop()
+                continue
+            del path[plen:]
+            path.append(alt[1])
+            state = alt[0]
+            break
+        else:
+            return None
+    frags = []
+    for c, x, v in path:
+        if isinstance(v, tuple):
+            ss, m, d, split, head = v
+            v = head + _expand(sym, ss, m, d, split)
+        frags.append((c, x, v))
+    return s, frags
+
+
+def _decode_crlf_damaged(data: bytes, pos: int, h: int, w: int) -> np.ndarray | None:
+    if not 8 <= w < 32768:
+        return None
+    planes = np.zeros((h, 4, w), np.int16)
+    marker = [2, 2, w >> 8, w & 255]
+    b = np.frombuffer(data, np.uint8, offset=pos)
+    pair = np.flatnonzero((b[:-1] == _CR) & (b[1:] == _LF))
+    keep = np.ones(len(b), bool)
+    keep[pair + 1] = False
+    vals = b.astype(np.int16)
+    vals[pair] = -1
+    symv = vals[keep]
+    sym = symv.tolist()  # one symbol per byte, each CR LF pair one symbol (-1)
+    acum = np.concatenate([[0], np.cumsum(symv == -1)]).tolist()
+    s = 0
+    for y in range(h):
+        if sym[s : s + 4] != marker:
+            return None
+        r = _line_search(sym, acum, s + 4, w, y == h - 1)
+        if r is None:
+            return None
+        s, frags = r
+        row = planes[y]
+        for c, x, v in frags:
+            row[c, x : x + len(v)] = v
+    amb = planes < 0
+    if amb.any():  # a lone CR or LF data byte: 13 or 10, whichever is nearer the neighbours' mean
+        f = planes.astype(np.float32)
+        f[amb] = np.nan
+        left = np.pad(f[..., :-1], ((0, 0), (0, 0), (1, 0)), constant_values=np.nan)
+        right = np.pad(f[..., 1:], ((0, 0), (0, 0), (0, 1)), constant_values=np.nan)
+        both = np.stack([left, right])
+        cnt = (~np.isnan(both)).sum(0)
+        mean = np.where(cnt > 0, np.nansum(both, 0) / np.maximum(cnt, 1), 11.5)
+        planes[amb] = np.where(mean[amb] >= 11.5, _CR, _LF)
+    return planes.astype(np.uint8)
 
 
 def write_rgbe(path: str | os.PathLike, img_hwc: np.ndarray) -> None:

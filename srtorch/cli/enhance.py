@@ -1,0 +1,237 @@
+"""``srtorch enhance FRAME... --scale F -o OUT``: multi-frame super-resolution of a burst.
+
+The frames are read in the order given, registered to the reference with
+:func:`srtorch.registration.register_burst` (or take their ``H_ref_src`` from
+``--homographies H.json``: a list of 3x3 lists, in low-resolution pixels, one per
+frame in the order given, mapping that frame's pixels to the reference's), and
+super-resolved with :func:`srtorch.solvers.super_resolve`. Frames whose
+registration failed are left out and reported. The result is written atomically;
+an input file is never overwritten.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+import time
+from pathlib import Path
+
+HELP = "super-resolve a burst of frames into one larger, sharper image"
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    """Fill the ``enhance`` parser."""
+    from srtorch.solvers import DEFAULT_METHOD, SOLVERS
+
+    parser.add_argument("frames", nargs="+", metavar="FRAME", help="input frames (order kept), or one folder")
+    parser.add_argument("--scale", "-s", type=int, required=True, help="integer magnification F >= 1")
+    parser.add_argument("-o", "--output", required=True, help="output image (.png, .tif, .exr ...)")
+    parser.add_argument(
+        "--method",
+        default=DEFAULT_METHOD,
+        help=f"solver, one of: {', '.join(sorted(SOLVERS))} (default {DEFAULT_METHOD})",
+    )
+    parser.add_argument("--reference", type=int, default=0, help="index of the reference frame (default 0)")
+    parser.add_argument(
+        "--homographies", metavar="H.json", help="per-frame 3x3 H_ref_src in LR pixels (JSON list)"
+    )
+    parser.add_argument(
+        "--psf-sigma", type=float, default=1.0, help="Gaussian PSF sigma in LR pixels (default 1)"
+    )
+    parser.add_argument("--iterations", type=int, default=None, help="iterations (default: the method's)")
+    parser.add_argument(
+        "--tile", type=int, default=None, help="LR tile size (default: auto above 4 MP; 0 = off)"
+    )
+    parser.add_argument("--bits", type=int, choices=(8, 16), default=None, help="bits of integer outputs")
+    parser.add_argument(
+        "--json", metavar="REPORT", help="write a JSON report (method, iterations, costs, timing)"
+    )
+    parser.add_argument("--force", action="store_true", help="overwrite OUT if it exists (inputs are never)")
+
+
+def _load_homographies(path: str, n: int):
+    import torch
+
+    from srtorch.core.checks import SrtorchError
+
+    try:
+        data = json.loads(Path(path).read_text())
+    except FileNotFoundError:
+        raise
+    except (OSError, ValueError) as e:
+        raise SrtorchError(f"--homographies {path}: not a readable JSON file ({e})") from None
+    if isinstance(data, dict) and "H_ref_src" in data:
+        data = data["H_ref_src"]
+    try:
+        H = torch.tensor(data, dtype=torch.float64)
+    except (TypeError, ValueError):
+        raise SrtorchError(f"--homographies {path}: expected a list of 3x3 lists of numbers") from None
+    if H.dim() != 3 or tuple(H.shape[1:]) != (3, 3):
+        raise SrtorchError(f"--homographies {path}: expected a list of 3x3 lists, got shape {tuple(H.shape)}")
+    if H.shape[0] != n:
+        raise SrtorchError(f"--homographies {path} has {H.shape[0]} homographies for {n} frames")
+    if not bool(torch.isfinite(H).all()):
+        raise SrtorchError(f"--homographies {path}: holds NaN or infinite values")
+    return H
+
+
+def _register(frames, reference: int):
+    from srtorch.core.checks import SrtorchError
+
+    try:
+        from srtorch.registration import register_burst
+    except ImportError as e:
+        raise SrtorchError(
+            f"automatic registration is not available ({e}); pass --homographies H.json "
+            "(a list of 3x3 frame->reference homographies in LR pixels)"
+        ) from None
+    reg = register_burst(frames, reference=reference)
+    status = [str(s) for s in reg.status]
+    return reg.H_ref_src, reg.valid, status
+
+
+def run(args: argparse.Namespace) -> int:
+    """Run ``srtorch enhance``; returns the exit code."""
+    import torch
+
+    from srtorch.cli import EXIT_FAILED, EXIT_OK
+    from srtorch.cli._common import write_json_atomic
+    from srtorch.core.checks import SrtorchError
+    from srtorch.io import load_burst, write_image
+    from srtorch.solvers import SOLVERS, super_resolve
+
+    SOLVERS[args.method]  # unknown method: error listing the choices, before any reading
+    if args.scale < 1:
+        raise SrtorchError(f"--scale must be an integer >= 1, got {args.scale}")
+    out = Path(args.output)
+    inputs = [Path(f) for f in args.frames]
+    for p in inputs:
+        if p.exists() and out.exists() and p.resolve() == out.resolve():
+            raise SrtorchError(f"output {out} is one of the input frames; choose another name")
+    if out.exists() and not args.force:
+        raise SrtorchError(f"output {out} exists; pass --force to overwrite it")
+    t0 = time.perf_counter()
+    burst = load_burst(args.frames if len(args.frames) > 1 else args.frames[0], sort=False)
+    frames = burst.frames
+    n = frames.shape[0]
+    paths = [str(p) for p in burst.paths]
+    if frames.shape[1] not in (1, 3):
+        raise SrtorchError(f"frames must be grey or RGB (1 or 3 channels), got {frames.shape[1]}")
+    if not 0 <= args.reference < n:
+        raise SrtorchError(f"--reference {args.reference} is not a frame index (0..{n - 1})")
+    t_load = time.perf_counter() - t0
+
+    t1 = time.perf_counter()
+    if args.homographies:
+        H = _load_homographies(args.homographies, n)
+        valid = torch.ones(n, dtype=torch.bool)
+        status = ["reference" if i == args.reference else "given" for i in range(n)]
+    elif n == 1:
+        H = torch.eye(3, dtype=torch.float64)[None]
+        valid = torch.ones(1, dtype=torch.bool)
+        status = ["reference"]
+    else:
+        if not args.quiet:
+            print(f"registering {n} frames to frame {args.reference} ...", file=sys.stderr)
+        H, valid, status = _register(frames, args.reference)
+    t_reg = time.perf_counter() - t1
+    valid = valid.bool() & torch.isfinite(H).flatten(1).all(1)
+    if not bool(valid[args.reference]):
+        return _fail(args, f"the reference frame {args.reference} is not usable")
+    n_ok = int(valid.sum())
+    if not args.quiet and n_ok < n:
+        bad = [f"{paths[i]} ({status[i]})" for i in range(n) if not valid[i]]
+        print(f"leaving out {n - n_ok} frame(s): {'; '.join(bad)}", file=sys.stderr)
+    if n_ok == 1 and not args.quiet:
+        print("only one usable frame: the result is deblurred interpolation, not SR", file=sys.stderr)
+    Hv = H[valid].to(frames.dtype)
+    fv = frames[valid][None]
+    ref_new = int(valid[: args.reference].sum())
+
+    bar = None
+    if not args.quiet:
+        from tqdm.auto import tqdm
+
+        bar = tqdm(desc=f"enhance ({args.method})", leave=False, dynamic_ncols=True, file=sys.stderr)
+
+    def on_iter(k, x, info):
+        if bar is not None:
+            bar.update(1)
+            bar.set_postfix(cost=f"{info['cost']:.4g}")
+
+    def on_tile(done, total):
+        if bar is not None:
+            bar.total = total
+            bar.n = done
+            bar.refresh()
+
+    t2 = time.perf_counter()
+    opts = {}
+    if args.iterations is not None:
+        opts["max_iter"] = args.iterations
+    res = super_resolve(
+        fv,
+        Hv,
+        args.scale,
+        psf=args.psf_sigma if args.psf_sigma > 0 else None,
+        method=args.method,
+        reference=ref_new,
+        tile=args.tile,
+        callback=on_iter,
+        tile_callback=on_tile,
+        **opts,
+    )
+    t_sr = time.perf_counter() - t2
+    if bar is not None:
+        bar.close()
+    x = res.x[0]
+    if not bool(torch.isfinite(x).all()):
+        return _fail(args, f"method {args.method} produced non-finite values")
+    t3 = time.perf_counter()
+    write_image(
+        out,
+        x.clamp(0, 1) if out.suffix.lower() not in (".exr", ".hdr") else x,
+        bits=args.bits,
+        protect=[str(p) for p in inputs] + paths,
+    )
+    t_write = time.perf_counter() - t3
+    if args.json:
+        report = {
+            "output": str(out),
+            "scale": args.scale,
+            "method": args.method,
+            "psf_sigma_lr": args.psf_sigma,
+            "reference": args.reference,
+            "size_lr_hw": list(frames.shape[-2:]),
+            "size_hr_hw": list(x.shape[-2:]),
+            "frames": [
+                {
+                    "path": paths[i],
+                    "status": status[i],
+                    "used": bool(valid[i]),
+                    "H_ref_src": [
+                        [float(v) if math.isfinite(float(v)) else None for v in row] for row in H[i].tolist()
+                    ],
+                }
+                for i in range(n)
+            ],
+            "solver": res.to_dict(),
+            "timing_s": {"load": t_load, "register": t_reg, "solve": t_sr, "write": t_write},
+        }
+        write_json_atomic(args.json, report)
+    if not args.quiet:
+        print(
+            f"wrote {out} ({x.shape[-1]}x{x.shape[-2]}, {n_ok}/{n} frames, {res.iterations} iterations, "
+            f"{t_sr:.1f} s)",
+            file=sys.stderr,
+        )
+    return EXIT_OK if n_ok >= 1 else EXIT_FAILED
+
+
+def _fail(args: argparse.Namespace, msg: str) -> int:
+    from srtorch.cli import EXIT_FAILED
+
+    print(f"srtorch enhance: {msg}", file=sys.stderr)
+    return EXIT_FAILED

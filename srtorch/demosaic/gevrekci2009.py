@@ -1,0 +1,169 @@
+"""POCS demosaicking with the colour-consistency constraint set of Gevrekci (2009).
+
+Reference:
+    M. Gevrekci, "Super resolution and dynamic range enhancement of image sequences",
+    PhD dissertation, Louisiana State University, 2009, chapter IV-C (equations 4.5-4.7 and
+    the projection ``P_c``; key ``Gevrekci2009``). Also M. Gevrekci, B. K. Gunturk,
+    Y. Altunbasak, "Restoration of Bayer-sampled image sequences", The Computer Journal
+    52(1), 2009, doi:10.1093/comjnl/bxm091.
+
+Colour-consistency set ``C_c`` (4.6): within the spatio-intensity neighbourhood of a pixel
+(4.5) the colour differences ``y_S - y_G`` (S = R, B) agree: ``|d_S - avg(d_S)| <= T_c``,
+where ``avg`` is a bilateral average (4.7) with spatial weight ``exp(-r^2 / (2 sigma_S^2))``
+and intensity weight ``exp(-(G(m) - G(n))^2 / (2 sigma_I^2))`` over a square window. The
+intensity weight uses the *green* plane, which defines the neighbourhood in (4.5) (a joint
+bilateral filter). Projection: ``y_S <- y_G + clip(d_S, avg - T_c, avg + T_c)``.
+
+Parameters of the dissertation (0..255 scale): ``sigma_S = sigma_I = 1.41``, ``T_c = 2``,
+5x5 window, ``T_d = 5``, ``T_o = 0``, 3 iterations. srtorch takes ``sigma_I`` and the
+thresholds on the 0..1 scale (divided by 255); ``sigma_S`` is in pixels.
+"""
+
+from __future__ import annotations
+
+import math
+
+import torch
+import torch.nn.functional as F
+
+from srtorch.demosaic._common import check_mosaic, masks_for
+from srtorch.demosaic.gunturk2002 import green_update_Gunturk2002, initial_estimate, pocs_iterations
+
+__all__ = ["bilateral_colour_difference", "consistency_projection", "demosaic_Gevrekci2009"]
+
+
+def bilateral_colour_difference(
+    d: torch.Tensor,
+    guide: torch.Tensor,
+    *,
+    sigma_s: float = 1.41,
+    sigma_i: float = 1.41 / 255,
+    window: int = 5,
+) -> torch.Tensor:
+    """Joint-bilateral average (4.7) of the colour differences ``d`` guided by ``guide`` (green).
+
+    Args:
+        d: ``(B, C, H, W)`` colour differences.
+        guide: ``(B, 1, H, W)`` or ``(B, C, H, W)`` intensity image defining the neighbourhood.
+        sigma_s: spatial standard deviation in pixels.
+        sigma_i: intensity standard deviation on the 0..1 scale.
+        window: odd window size.
+
+    Returns:
+        ``(B, C, H, W)`` averaged differences.
+
+    Example:
+        >>> d = torch.full((1, 2, 6, 6), 0.1)
+        >>> g = torch.rand(1, 1, 6, 6, generator=torch.Generator().manual_seed(0))
+        >>> torch.allclose(bilateral_colour_difference(d, g), d)
+        True
+    """
+    if window % 2 != 1 or window < 1:
+        raise ValueError(f"window must be a positive odd size, got {window}")
+    p = window // 2
+    h, w = d.shape[-2:]
+    dp = F.pad(d, (p, p, p, p), mode="reflect")
+    gp = F.pad(guide, (p, p, p, p), mode="reflect")
+    num = torch.zeros_like(d)
+    den = torch.zeros_like(d[:, :1] if guide.shape[1] == 1 else d)
+    inv_s = 1.0 / (2.0 * sigma_s**2)
+    inv_i = 1.0 / (2.0 * sigma_i**2)
+    for dy in range(window):
+        for dx in range(window):  # loop over the window taps, vectorised over pixels
+            w_s = math.exp(-((dy - p) ** 2 + (dx - p) ** 2) * inv_s)
+            wgt = w_s * torch.exp(-((gp[..., dy : dy + h, dx : dx + w] - guide) ** 2) * inv_i)
+            num = num + wgt * dp[..., dy : dy + h, dx : dx + w]
+            den = den + wgt
+    return num / den
+
+
+def consistency_projection(
+    rgb: torch.Tensor,
+    *,
+    t_c: float = 2 / 255,
+    sigma_s: float = 1.41,
+    sigma_i: float = 1.41 / 255,
+    window: int = 5,
+) -> torch.Tensor:
+    """Project the red and blue planes of ``rgb`` onto the colour-consistency set ``C_c``.
+
+    Args:
+        rgb: ``(B, 3, H, W)`` estimate (green is the guide and is not changed).
+        t_c: threshold ``T_c`` on the 0..1 scale (dissertation 2 / 255).
+        sigma_s: spatial sigma in pixels (1.41).
+        sigma_i: intensity sigma on the 0..1 scale (1.41 / 255).
+        window: window size (5).
+
+    Returns:
+        ``(B, 3, H, W)``.
+
+    Example:
+        >>> x = torch.rand(1, 3, 6, 6, generator=torch.Generator().manual_seed(1))
+        >>> y = consistency_projection(x)
+        >>> bool(torch.equal(y[:, 1], x[:, 1])), bool(torch.equal(consistency_projection(y, t_c=1.0), y))
+        (True, True)
+    """
+    g = rgb[:, 1:2]
+    d = rgb[:, 0::2] - g
+    avg = bilateral_colour_difference(d, g, sigma_s=sigma_s, sigma_i=sigma_i, window=window)
+    d = torch.minimum(torch.maximum(d, avg - t_c), avg + t_c)
+    rb = g + d
+    return torch.cat([rb[:, 0:1], g, rb[:, 1:2]], dim=1)
+
+
+def demosaic_Gevrekci2009(
+    mosaic: torch.Tensor,
+    pattern: str = "RGGB",
+    *,
+    n_iter: int = 3,
+    t_d: float = 5 / 255,
+    t_o: float = 0.0,
+    t_c: float = 2 / 255,
+    sigma_s: float = 1.41,
+    sigma_i: float = 1.41 / 255,
+    window: int = 5,
+    init: str = "menon2007",
+    green_update: bool = False,
+) -> torch.Tensor:
+    """Single-frame POCS demosaicking with detail, colour-consistency and observation sets.
+
+    Each iteration applies ``P_o P_c P_d`` to the red and blue planes (green interpolated
+    first, see :func:`srtorch.demosaic.gunturk2002.initial_estimate`).
+
+    Convention:
+        ``(B, 1, H, W)`` -> ``(B, 3, H, W)``; pattern named by its top-left 2x2 block; reflect
+        padding; thresholds and ``sigma_i`` on the 0..1 scale (``T / 255``); with ``t_o = 0``
+        the samples are kept exactly. Not clipped.
+
+    Args:
+        mosaic: ``(B, 1, H, W)`` mosaic, ``H, W >= 5``.
+        pattern: CFA pattern.
+        n_iter: iterations (3).
+        t_d: detail threshold (5 / 255).
+        t_o: observation threshold (0).
+        t_c: consistency threshold (2 / 255).
+        sigma_s: bilateral spatial sigma in pixels (1.41).
+        sigma_i: bilateral intensity sigma, 0..1 scale (1.41 / 255).
+        window: bilateral window (5).
+        init: initial estimate (``"menon2007"``, ``"hamilton_adams"`` or ``"bilinear"``).
+        green_update: apply the green update of Gunturk et al. first.
+
+    Returns:
+        ``(B, 3, H, W)`` image.
+
+    Example:
+        >>> z = torch.full((2, 1, 7, 9), 0.6)
+        >>> bool(torch.allclose(demosaic_Gevrekci2009(z, "GRBG"), torch.full((2, 3, 7, 9), 0.6)))
+        True
+    """
+    check_mosaic(mosaic)
+    x = initial_estimate(mosaic, pattern, init)
+    if green_update:
+        g = green_update_Gunturk2002(mosaic, x[:, 1:2], pattern, t_d)
+        x = torch.cat([x[:, 0:1], g, x[:, 2:3]], dim=1)
+    m = masks_for(mosaic, pattern) > 0
+
+    def p_c(rgb: torch.Tensor) -> torch.Tensor:
+        return consistency_projection(rgb, t_c=t_c, sigma_s=sigma_s, sigma_i=sigma_i, window=window)
+
+    return pocs_iterations(x, mosaic.expand(-1, 3, -1, -1), m, n_iter=n_iter, t_d=t_d, t_o=t_o, extra=p_c)

@@ -1,0 +1,141 @@
+"""The burst observation operator ``H_k = (M) D C W_k`` (SPEC §1, eqs. 1.1, 3.4, 4.1-4.2).
+
+Convention:
+    HR reference image ``x`` ``(B, C, H, W)`` -> low-resolution frames
+    ``(B, N, C, h, w)`` (``(B, N, 1, h, w)`` with a CFA), ``h = ceil(H / F)``:
+    warp ``W_k`` (``frame_k(p) = x(H_hr[k] p)``, bilinear, zero outside), PSF blur
+    ``C`` (true convolution, stated border mode), offset-0 decimation ``D(F)``
+    (LR pixel ``i`` at HR pixel ``F i``) and optional CFA sampling ``M``.
+    Homographies map frame pixels to reference pixels; by default they are given
+    in **low-resolution** pixels and scaled to the HR grid by
+    ``H_hr = S H_lr S^-1``, ``S = diag(F, F, 1)``.
+"""
+
+from __future__ import annotations
+
+from typing import Literal
+
+import torch
+
+from srtorch.core.checks import check_choice, check_shape
+from srtorch.operators.base import Compose, LinearOperator
+from srtorch.operators.blur import Blur
+from srtorch.operators.downsample import Downsample
+from srtorch.operators.functional.blur import BorderMode, blur_decimate, blur_decimate_adjoint
+from srtorch.operators.functional.sampling import check_factor, lr_size
+from srtorch.operators.functional.warp import scale_homography
+from srtorch.operators.mosaic import CFASample
+from srtorch.operators.warp import Warp
+
+__all__ = ["BurstOperator", "burst_operator"]
+
+
+class BurstOperator(Compose):
+    """``Compose([M,] D, C, W)`` with a fused strided blur-decimation in ``A`` / ``A_adjoint``.
+
+    The result equals applying the factors one by one (and is exactly adjoint);
+    the fusion evaluates the blur only at the kept pixels. Build it with
+    :func:`burst_operator`. Attributes: ``scale``, ``hr_size``, ``lr_size``,
+    ``n_frames``, ``cfa``, ``warp``, ``blur`` (``None`` without a PSF), ``down``, ``mosaic``.
+    """
+
+    def __init__(
+        self,
+        warp: Warp,
+        blur: Blur | None,
+        down: Downsample,
+        mosaic: CFASample | None = None,
+    ) -> None:
+        ops: list[LinearOperator] = [down] + ([blur] if blur is not None else []) + [warp]
+        if mosaic is not None:
+            ops = [mosaic, *ops]
+        super().__init__(*ops)
+        self.warp = warp
+        self.blur = blur
+        self.down = down
+        self.mosaic = mosaic
+        self.scale = down.factor
+        self.hr_size = warp.hr_size
+        self.lr_size = lr_size(warp.hr_size, down.factor)
+        self.cfa = None if mosaic is None else mosaic.pattern
+
+    @property
+    def n_frames(self) -> int:
+        return self.warp.n_frames
+
+    def A(self, x: torch.Tensor) -> torch.Tensor:  # noqa: N802
+        y = self.warp.A(x)
+        if self.blur is None:
+            y = self.down.A(y)
+        else:
+            y = blur_decimate(y, self.blur.psf, self.scale, self.blur.border)
+        if self.mosaic is not None:
+            y = self.mosaic.A(y)
+        return y
+
+    def A_adjoint(self, y: torch.Tensor) -> torch.Tensor:  # noqa: N802
+        c = 1 if self.mosaic is not None else None
+        spec = {"N": self.n_frames, "h": self.lr_size[0], "w": self.lr_size[1]}
+        if c is not None:
+            spec["C"] = c
+        check_shape(y, "B N C h w", name="frames", **spec)
+        if self.mosaic is not None:
+            y = self.mosaic.A_adjoint(y)
+        if self.blur is None:
+            y = self.down.A_adjoint(y)
+        else:
+            y = blur_decimate_adjoint(y, self.blur.psf, self.scale, self.hr_size, self.blur.border)
+        return self.warp.A_adjoint(y)
+
+    def in_shape(self, y: torch.Tensor) -> tuple[int, ...]:
+        C = 3 if self.mosaic is not None else y.shape[2]
+        return (y.shape[0], C, *self.hr_size)
+
+
+def burst_operator(
+    H_ref_src: torch.Tensor,
+    scale: int,
+    psf: torch.Tensor | float | None,
+    hr_size: tuple[int, int],
+    cfa: str | None = None,
+    *,
+    border: BorderMode = "zero",
+    coords: Literal["lr", "hr"] = "lr",
+) -> BurstOperator:
+    """The observation operator of a burst: ``y_k = (M) D(F) C(psf) W(H_k) x``.
+
+    Convention:
+        See the module docstring. ``coords="lr"`` (default): ``H_ref_src`` is in
+        low-resolution pixels (what registration returns) and is scaled by
+        ``S = diag(F, F, 1)``; ``coords="hr"``: already on the HR grid.
+
+    Args:
+        H_ref_src: ``(B, N, 3, 3)`` or ``(N, 3, 3)`` frame -> reference homographies.
+        scale: integer factor ``F >= 1``.
+        psf: ``(kh, kw)`` / ``(C, kh, kw)`` kernel on the HR grid, a Gaussian
+            ``sigma`` in HR pixels (float), or ``None`` for no blur.
+        hr_size: ``(H, W)`` of the HR image.
+        cfa: Bayer pattern (``"RGGB"``...) to end with CFA sampling, or ``None``.
+        border: border mode of the blur.
+        coords: ``"lr"`` or ``"hr"``, the grid ``H_ref_src`` is expressed on.
+
+    Returns:
+        A :class:`BurstOperator` mapping ``(B, C, H, W)`` to ``(B, N, C, h, w)``
+        (``(B, N, 1, h, w)`` with a CFA; then ``C`` must be 3).
+
+    Example:
+        >>> H = torch.eye(3).repeat(4, 1, 1); H[1:, 0, 2] = torch.tensor([0.25, 0.5, 0.75])
+        >>> op = burst_operator(H, 2, 1.0, (9, 12))
+        >>> op.A(torch.rand(1, 3, 9, 12)).shape
+        torch.Size([1, 4, 3, 5, 6])
+        >>> op.A_adjoint(torch.rand(1, 4, 3, 5, 6)).shape
+        torch.Size([1, 3, 9, 12])
+    """
+    F = check_factor(scale)
+    check_choice(coords, ("lr", "hr"), "homography coordinates")
+    H = scale_homography(H_ref_src, F) if coords == "lr" else H_ref_src
+    warp = Warp(H, hr_size)
+    blur = None if psf is None else Blur(psf, border)
+    down = Downsample(F, hr_size)
+    mosaic = None if cfa is None else CFASample(cfa)
+    return BurstOperator(warp, blur, down, mosaic)

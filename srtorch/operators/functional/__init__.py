@@ -1,0 +1,54 @@
+"""Functional core of the linear operators: pure functions for ``A`` and ``A_adjoint``.
+
+Each forward map comes with its exact adjoint (``<A x, y> = <x, A_adjoint y>`` to
+float64 precision, borders and interpolation weights included). The module
+shells in :mod:`srtorch.operators` hold the configuration and call these.
+"""
+
+from srtorch.operators.functional.blur import (
+    BORDER_MODES,
+    BorderMode,
+    blur,
+    blur_adjoint,
+    blur_decimate,
+    blur_decimate_adjoint,
+    gaussian_psf,
+)
+from srtorch.operators.functional.interpolate import upsample_to_hr
+from srtorch.operators.functional.sampling import (
+    cfa_sample,
+    cfa_sample_adjoint,
+    check_factor,
+    decimate,
+    decimate_adjoint,
+    lr_size,
+)
+from srtorch.operators.functional.warp import (
+    homography_grid,
+    normalize_homographies,
+    scale_homography,
+    warp_homography,
+    warp_homography_adjoint,
+)
+
+__all__ = [
+    "BORDER_MODES",
+    "BorderMode",
+    "blur",
+    "blur_adjoint",
+    "blur_decimate",
+    "blur_decimate_adjoint",
+    "cfa_sample",
+    "cfa_sample_adjoint",
+    "check_factor",
+    "decimate",
+    "decimate_adjoint",
+    "gaussian_psf",
+    "homography_grid",
+    "lr_size",
+    "normalize_homographies",
+    "scale_homography",
+    "upsample_to_hr",
+    "warp_homography",
+    "warp_homography_adjoint",
+]

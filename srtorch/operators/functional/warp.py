@@ -1,0 +1,235 @@
+"""Homography warp by bilinear interpolation, and its exact adjoint (functional core).
+
+Convention:
+    ``H_ref_src`` maps pixel coordinates ``(x, y)`` of a source frame to those of
+    the reference frame (homogeneous 3x3, ``h33 = 1``), pixel centres at integer
+    coordinates (``align_corners=True``). Warping the reference image ``x`` gives
+    the source frame ``frame(p) = x(H_ref_src p)``, i.e. kornia's
+    ``warp_perspective(x, inverse(H_ref_src), dsize, align_corners=True)``.
+    Interpolation is bilinear; samples outside the reference image count as zero
+    (each of the four taps separately, exactly as ``grid_sample(padding_mode="zeros")``).
+
+The adjoint is the transpose of the same bilinear interpolation: every source
+pixel's value is scattered back to the four reference pixels it was read from,
+with the same weights (``grid_sample``'s input gradient). It is exact,
+borders included, and differentiable in both the data and the homography.
+"""
+
+from __future__ import annotations
+
+import torch
+import torch.nn.functional as F
+
+from srtorch.core.checks import ShapeError, check_shape, check_tensor
+from srtorch.core.dtypes import linalg_dtype
+
+__all__ = [
+    "homography_grid",
+    "normalize_homographies",
+    "scale_homography",
+    "warp_adjoint_with_grid",
+    "warp_homography",
+    "warp_homography_adjoint",
+    "warp_with_grid",
+]
+
+
+def scale_homography(H_lr: torch.Tensor, factor: float) -> torch.Tensor:
+    """Express a homography given in low-resolution pixels on the high-resolution grid.
+
+    ``H_hr = S H_lr S^-1`` with ``S = diag(F, F, 1)``.
+
+    Convention:
+        Our decimation ``D(F)`` keeps high-resolution pixel ``F * i`` for
+        low-resolution pixel ``i`` (offset 0), so LR pixel coordinates scale to HR
+        coordinates by ``S``; the result keeps ``h33 = 1``.
+
+    Args:
+        H_lr: ``(..., 3, 3)`` homographies in low-resolution pixel coordinates.
+        factor: the scale ``F`` (HR pixels per LR pixel).
+
+    Returns:
+        ``(..., 3, 3)`` homographies in high-resolution pixel coordinates.
+
+    Example:
+        >>> H = torch.tensor([[1.0, 0.0, 0.5], [0.0, 1.0, -0.25], [0.0, 0.0, 1.0]])
+        >>> scale_homography(H, 2)[:2, 2]
+        tensor([ 1.0000, -0.5000])
+    """
+    check_tensor(H_lr, "H_lr")
+    if H_lr.shape[-2:] != (3, 3):
+        raise ShapeError(f"H_lr must have shape (..., 3, 3), got {tuple(H_lr.shape)}")
+    s = torch.tensor([factor, factor, 1.0], dtype=H_lr.dtype, device=H_lr.device)
+    return H_lr * s[:, None] / s[None, :]
+
+
+def normalize_homographies(H_ref_src: torch.Tensor, batch: int | None = None) -> torch.Tensor:
+    """Return homographies as ``(B, N, 3, 3)``; ``(N, 3, 3)`` is shared by every batch item.
+
+    Example:
+        >>> normalize_homographies(torch.eye(3).expand(4, 3, 3), batch=2).shape
+        torch.Size([2, 4, 3, 3])
+    """
+    check_tensor(H_ref_src, "H_ref_src")
+    if H_ref_src.ndim == 3:
+        H_ref_src = H_ref_src[None]
+    check_shape(H_ref_src, "B N 3 3", name="H_ref_src")
+    if batch is not None and H_ref_src.shape[0] != batch:
+        if H_ref_src.shape[0] != 1:
+            raise ShapeError(f"H_ref_src has {H_ref_src.shape[0]} batch items but the image has {batch}")
+        H_ref_src = H_ref_src.expand(batch, *H_ref_src.shape[1:])
+    return H_ref_src
+
+
+def homography_grid(
+    H_ref_src: torch.Tensor,
+    in_size: tuple[int, int],
+    out_size: tuple[int, int],
+    dtype: torch.dtype | None = None,
+) -> torch.Tensor:
+    """Sampling grid of ``grid_sample`` for a batch of homographies, frames stacked along rows.
+
+    Args:
+        H_ref_src: ``(B, N, 3, 3)`` homographies mapping output (source-frame)
+            pixels to input (reference) pixels.
+        in_size: ``(H, W)`` of the reference image sampled from (each at least 2).
+        out_size: ``(h, w)`` of each warped frame.
+        dtype: dtype of the grid (default: that of ``H_ref_src``). Coordinates are
+            computed in at least float32.
+
+    Returns:
+        ``(B, N * h, w, 2)`` normalised coordinates (``align_corners=True``).
+        Output points whose homogeneous coordinate vanishes are placed outside.
+
+    Example:
+        >>> g = homography_grid(torch.eye(3)[None, None], (3, 5), (3, 5))
+        >>> g[0, 0, 0].tolist(), g[0, 2, 4].tolist()
+        ([-1.0, -1.0], [1.0, 1.0])
+    """
+    Hh, Wh = in_size
+    h, w = out_size
+    if Hh < 2 or Wh < 2:
+        raise ShapeError(f"the warped image must be at least 2x2 pixels, got {Hh}x{Wh}")
+    B, N = H_ref_src.shape[:2]
+    cdt = linalg_dtype(H_ref_src)
+    dev = H_ref_src.device
+    # fold the normalisation x -> 2 x / (W - 1) - 1 into the homography (one matmul, one division)
+    Nrm = torch.tensor(
+        [[2.0 / (Wh - 1), 0.0, -1.0], [0.0, 2.0 / (Hh - 1), -1.0], [0.0, 0.0, 1.0]], dtype=cdt, device=dev
+    )
+    Hn = Nrm @ H_ref_src.to(cdt)  # (B, N, 3, 3)
+    ys = torch.arange(h, device=dev, dtype=cdt)
+    xs = torch.arange(w, device=dev, dtype=cdt)
+    pts = torch.stack(
+        [xs.expand(h, w), ys[:, None].expand(h, w), torch.ones(h, w, dtype=cdt, device=dev)], dim=-1
+    ).reshape(-1, 3)  # (P, 3) as (x, y, 1)
+    q = torch.matmul(pts, Hn.transpose(-1, -2))  # (B, N, P, 3)
+    z = q[..., 2:]
+    bad = z.abs() <= torch.finfo(cdt).eps
+    if bool(bad.any()):  # points at infinity go outside (zero)
+        z = torch.where(bad, torch.ones_like(z), z)
+        grid = torch.where(bad, torch.full_like(q[..., :2], -4.0), q[..., :2] / z)
+    else:
+        grid = q[..., :2] / z
+    grid = grid.reshape(B, N * h, w, 2)
+    return grid.to(dtype or H_ref_src.dtype)
+
+
+def warp_homography(
+    x: torch.Tensor,
+    H_ref_src: torch.Tensor,
+    out_size: tuple[int, int] | None = None,
+) -> torch.Tensor:
+    """Warp the reference image into every frame: ``frame_k(p) = x(H_ref_src[k] p)``.
+
+    Convention:
+        See the module docstring: ``H_ref_src`` maps frame pixels to reference
+        pixels, bilinear, zero outside, ``align_corners=True``; equal to kornia's
+        ``warp_perspective(x, inverse(H_ref_src[k]), out_size, align_corners=True)``.
+
+    Args:
+        x: ``(B, C, H, W)`` reference image.
+        H_ref_src: ``(B, N, 3, 3)`` or ``(N, 3, 3)`` homographies in the pixel
+            coordinates of the grid ``x`` lives on.
+        out_size: ``(h, w)`` of the frames; default ``(H, W)``.
+
+    Returns:
+        ``(B, N, C, h, w)`` frames.
+
+    Example:
+        >>> x = torch.arange(12.0).reshape(1, 1, 3, 4)
+        >>> T = torch.tensor([[[1.0, 0, 1], [0, 1, 0], [0, 0, 1]]])  # frame(x, y) = ref(x + 1, y)
+        >>> warp_homography(x, T)[0, 0, 0]
+        tensor([[ 1.,  2.,  3.,  0.],
+                [ 5.,  6.,  7.,  0.],
+                [ 9., 10., 11.,  0.]])
+    """
+    check_shape(x, "B C H W", name="x")
+    B, C, Hh, Wh = x.shape
+    Hs = normalize_homographies(H_ref_src, B)
+    N = Hs.shape[1]
+    h, w = out_size if out_size is not None else (Hh, Wh)
+    grid = homography_grid(Hs, (Hh, Wh), (h, w), dtype=x.dtype)
+    return warp_with_grid(x, grid, N)
+
+
+def warp_with_grid(x: torch.Tensor, grid: torch.Tensor, n_frames: int) -> torch.Tensor:
+    """:func:`warp_homography` with a precomputed :func:`homography_grid` ``(B, N h, w, 2)``."""
+    B, C = x.shape[:2]
+    h, w = grid.shape[1] // n_frames, grid.shape[2]
+    out = F.grid_sample(x, grid.to(x.dtype), mode="bilinear", padding_mode="zeros", align_corners=True)
+    return out.reshape(B, C, n_frames, h, w).transpose(1, 2)
+
+
+def warp_homography_adjoint(
+    y: torch.Tensor,
+    H_ref_src: torch.Tensor,
+    in_size: tuple[int, int],
+) -> torch.Tensor:
+    """Exact adjoint of :func:`warp_homography`: scatter every frame back and sum over frames.
+
+    Args:
+        y: ``(B, N, C, h, w)`` frames.
+        H_ref_src: ``(B, N, 3, 3)`` or ``(N, 3, 3)`` homographies (as in the forward map).
+        in_size: ``(H, W)`` of the reference image.
+
+    Returns:
+        ``(B, C, H, W)``.
+
+    Example:
+        >>> x = torch.rand(1, 2, 4, 5, dtype=torch.float64)
+        >>> y = torch.rand(1, 3, 2, 4, 5, dtype=torch.float64)
+        >>> H = torch.eye(3, dtype=torch.float64).repeat(3, 1, 1)
+        >>> H[:, 0, 2] = torch.tensor([0.3, -0.7, 1.2])
+        >>> lhs = (warp_homography(x, H) * y).sum()
+        >>> rhs = (x * warp_homography_adjoint(y, H, (4, 5))).sum()
+        >>> bool(torch.isclose(lhs, rhs, rtol=1e-12))
+        True
+    """
+    check_shape(y, "B N C h w", name="y")
+    B, N, C, h, w = y.shape
+    Hh, Wh = in_size
+    Hs = normalize_homographies(H_ref_src, B)
+    if Hs.shape[1] != N:
+        raise ShapeError(f"y has {N} frames but H_ref_src has {Hs.shape[1]}")
+    grid = homography_grid(Hs, (Hh, Wh), (h, w), dtype=y.dtype)
+    return warp_adjoint_with_grid(y, grid, in_size)
+
+
+def warp_adjoint_with_grid(y: torch.Tensor, grid: torch.Tensor, in_size: tuple[int, int]) -> torch.Tensor:
+    """:func:`warp_homography_adjoint` with a precomputed :func:`homography_grid`."""
+    B, N, C, h, w = y.shape
+    Hh, Wh = in_size
+    grid = grid.to(y.dtype)
+    if grid.shape[0] != B:
+        grid = grid.expand(B, *grid.shape[1:])
+    g_out = y.transpose(1, 2).reshape(B, C, N * h, w)
+    # a real (not expanded) zero tensor: the double-backward formula misbehaves on stride-0 inputs
+    shape_ref = y.new_zeros(B, C, Hh, Wh)
+    # grid_sample's input gradient is the transpose of its bilinear interpolation
+    # (the same taps and weights), so this is the exact adjoint; autograd has
+    # formulas for it with respect to both the frames and the grid.
+    gx, _ = torch.ops.aten.grid_sampler_2d_backward(
+        g_out.contiguous(), shape_ref, grid, 0, 0, True, [True, False]
+    )
+    return gx

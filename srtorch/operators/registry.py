@@ -1,0 +1,141 @@
+"""``REGISTRY``: factories of every operator for the contract suite (and user tests).
+
+A factory is called as ``factory(hr_size, channels=3, batch=2, dtype=..., device=..., generator=...)``
+and returns ``(op, x_shape)``: an operator with random but fixed parameters and the
+shape of its input. ``tests/operators/test_contracts.py`` runs every entry through
+:func:`srtorch.testing.check_adjoint` and :func:`srtorch.testing.check_linearity`.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+import torch
+
+from srtorch.core.registry import Registry
+from srtorch.operators.base import Compose, LinearOperator
+from srtorch.operators.blur import Blur
+from srtorch.operators.compose import burst_operator
+from srtorch.operators.downsample import Downsample
+from srtorch.operators.functional.blur import BORDER_MODES, gaussian_psf
+from srtorch.operators.mosaic import CFASample
+from srtorch.operators.warp import Warp
+from srtorch.operators.weight import PixelWeight
+
+__all__ = ["REGISTRY", "OperatorFactory", "random_test_homographies"]
+
+OperatorFactory = Callable[..., tuple[LinearOperator, tuple[int, ...]]]
+REGISTRY: Registry[OperatorFactory] = Registry("operator")
+
+
+def random_test_homographies(
+    n: int,
+    size: tuple[int, int],
+    *,
+    batch: int = 1,
+    shift: float = 1.5,
+    dtype: torch.dtype = torch.float64,
+    device: torch.device | str | None = None,
+    generator: torch.Generator | None = None,
+    identity_first: bool = True,
+) -> torch.Tensor:
+    """``(batch, n, 3, 3)`` random homographies with shifts up to ``shift`` px, a small
+    rotation/scale and perspective, first frame the identity unless ``identity_first=False``
+    (frames partly leave the image). Gradient checks need ``identity_first=False``: bilinear
+    interpolation has kinks at integer coordinates.
+
+    Example:
+        >>> H = random_test_homographies(3, (8, 6), generator=torch.Generator().manual_seed(0))
+        >>> H.shape, bool((H[0, 0] == torch.eye(3, dtype=H.dtype)).all())
+        (torch.Size([1, 3, 3, 3]), True)
+    """
+    h, w = size
+    r = torch.rand(batch, n, 8, generator=generator, dtype=dtype) * 2 - 1
+    H = torch.eye(3, dtype=dtype).repeat(batch, n, 1, 1)
+    H[..., 0, 2] = shift * r[..., 0]
+    H[..., 1, 2] = shift * r[..., 1]
+    H[..., :2, :2] += 0.05 * r[..., 2:6].reshape(batch, n, 2, 2)
+    H[..., 2, 0] = 0.02 * r[..., 6] / w
+    H[..., 2, 1] = 0.02 * r[..., 7] / h
+    if identity_first:
+        H[:, 0] = torch.eye(3, dtype=dtype)
+    return H.to(device)
+
+
+def _rand_kernel(shape, dtype, device, generator) -> torch.Tensor:
+    k = torch.rand(*shape, generator=generator, dtype=dtype)
+    return (k / k.sum(dim=(-1, -2), keepdim=True)).to(device)
+
+
+@REGISTRY.register("warp")
+def _warp(hr_size, channels=3, batch=2, dtype=torch.float64, device=None, generator=None):
+    H = random_test_homographies(3, hr_size, batch=batch, dtype=dtype, device=device, generator=generator)
+    return Warp(H, hr_size), (batch, channels, *hr_size)
+
+
+@REGISTRY.register("warp_shared_resize")
+def _warp_shared(hr_size, channels=3, batch=2, dtype=torch.float64, device=None, generator=None):
+    H = random_test_homographies(2, hr_size, batch=1, dtype=dtype, device=device, generator=generator)[0]
+    out = (hr_size[0] + 1, max(hr_size[1] - 1, 1))
+    return Warp(H, hr_size, out_size=out), (batch, channels, *hr_size)
+
+
+def _blur_factory(border: str, ksize: tuple[int, int]):
+    def make(hr_size, channels=3, batch=2, dtype=torch.float64, device=None, generator=None):
+        k = _rand_kernel((channels, *ksize), dtype, device, generator)
+        return Blur(k, border), (batch, channels, *hr_size)
+
+    return make
+
+
+for _mode in BORDER_MODES:
+    REGISTRY.add(f"blur_{_mode}", _blur_factory(_mode, (5, 5)))
+    REGISTRY.add(f"blur_{_mode}_even", _blur_factory(_mode, (4, 3)))
+
+
+def _down_factory(F: int):
+    def make(hr_size, channels=3, batch=2, dtype=torch.float64, device=None, generator=None):
+        return Downsample(F, hr_size), (batch, channels, *hr_size)
+
+    return make
+
+
+for _F in (1, 2, 3):
+    REGISTRY.add(f"downsample_{_F}", _down_factory(_F))
+
+
+@REGISTRY.register("cfa")
+def _cfa(hr_size, channels=3, batch=2, dtype=torch.float64, device=None, generator=None):
+    return CFASample("GRBG"), (batch, 2, 3, *hr_size)
+
+
+@REGISTRY.register("pixel_weight")
+def _weight(hr_size, channels=3, batch=2, dtype=torch.float64, device=None, generator=None):
+    w = torch.rand(batch, channels, *hr_size, generator=generator, dtype=dtype).to(device)
+    return PixelWeight(w), (batch, channels, *hr_size)
+
+
+@REGISTRY.register("compose_unfused")
+def _compose(hr_size, channels=3, batch=2, dtype=torch.float64, device=None, generator=None):
+    H = random_test_homographies(3, hr_size, batch=batch, dtype=dtype, device=device, generator=generator)
+    k = gaussian_psf(0.8, 5, dtype=dtype, device=device)
+    op = Compose(Downsample(2, hr_size), Blur(k, "reflect"), Warp(H, hr_size))
+    return op, (batch, channels, *hr_size)
+
+
+def _burst_factory(F: int, cfa: str | None, border: str, sigma: float | None):
+    def make(hr_size, channels=3, batch=2, dtype=torch.float64, device=None, generator=None):
+        lr = (-(-hr_size[0] // F), -(-hr_size[1] // F))
+        H = random_test_homographies(4, lr, batch=batch, dtype=dtype, device=device, generator=generator)
+        psf = None if sigma is None else gaussian_psf(sigma, 5, dtype=dtype, device=device)
+        op = burst_operator(H, F, psf, hr_size, cfa, border=border)
+        return op, (batch, 3 if cfa else channels, *hr_size)
+
+    return make
+
+
+REGISTRY.add("burst_f2", _burst_factory(2, None, "zero", 1.0))
+REGISTRY.add("burst_f1", _burst_factory(1, None, "zero", 0.7))
+REGISTRY.add("burst_f3_replicate", _burst_factory(3, None, "replicate", 1.2))
+REGISTRY.add("burst_f2_noblur", _burst_factory(2, None, "zero", None))
+REGISTRY.add("burst_f2_cfa", _burst_factory(2, "RGGB", "reflect", 1.0))

@@ -1,0 +1,410 @@
+"""Geometric registration of frames and bursts (Gevrekci 2009, ch. I-D eq. 1.25-1.29, ch. III-D).
+
+Pipeline per frame pair: features (CIFT-Harris by default) -> putative matches by NCC inside
+a search window -> sub-pixel refinement -> RANSAC homography (batched 4-point DLT) -> refit on
+the inliers -> intensity-based refinement (Gauss-Newton with a polynomial intensity mapping
+and clipped pixels ignored). For an exposure-diverse burst the reference is taken from the
+middle of the tonal range, frames are registered to their neighbour in exposure order and
+the homographies chained, and each chained estimate is then refined directly against the
+reference. A frame that fails an acceptance rule is reported and left out, never merged.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import torch
+
+from srtorch.core.checks import BurstError, check_choice, check_finite, check_shape, check_tensor
+from srtorch.features.detect import detect_keypoints, to_gray
+from srtorch.registration.ncc import NCCMatches, apply_homography, ncc_match
+from srtorch.registration.ransac import ransac_homography
+from srtorch.registration.refine import refine_homography
+
+__all__ = ["BurstRegistration", "PairRegistration", "check_homography", "register_burst", "register_pair"]
+
+MATCHERS = ("ncc", "sift")
+
+
+@dataclass
+class PairRegistration:
+    """Result of :func:`register_pair`.
+
+    Attributes:
+        H_ref_src: ``(3, 3)`` float64 homography (NaN when it failed).
+        ok: the estimate passed the acceptance rules.
+        status: ``"ok"`` or ``"failed: <reason>"``.
+        n_matches: putative matches.
+        n_inliers: RANSAC inliers.
+        refined: the intensity-based refinement was applied and kept.
+    """
+
+    H_ref_src: torch.Tensor
+    ok: bool
+    status: str
+    n_matches: int
+    n_inliers: int
+    refined: bool = False
+
+
+@dataclass
+class BurstRegistration:
+    """Result of :func:`register_burst`.
+
+    Attributes:
+        H_ref_src: ``(N, 3, 3)`` (or ``(B, N, 3, 3)``) float64 homographies mapping each frame's pixel
+            coordinates to the reference frame's; identity for the reference, NaN for failed frames.
+        valid: ``(N,)`` (or ``(B, N)``) bool, frames that registered (the reference included).
+        status: per frame ``"reference"``, ``"ok"`` or ``"failed: <reason>"`` (nested list for B > 1).
+        n_inliers: ``(N,)`` (or ``(B, N)``) RANSAC inlier counts (-1 for the reference).
+        reference: reference index (list for B > 1).
+        anchor: per frame, the frame it was matched to before chaining (-1 for the reference).
+    """
+
+    H_ref_src: torch.Tensor
+    valid: torch.Tensor
+    status: list
+    n_inliers: torch.Tensor
+    reference: int | list[int]
+    anchor: list = field(default_factory=list)
+
+
+def check_homography(
+    H: torch.Tensor,
+    size_hw: tuple[int, int],
+    *,
+    scale_range: tuple[float, float] = (0.5, 2.0),
+    max_shift: float = 0.25,
+    max_perspective: float = 0.2,
+) -> str | None:
+    """Sanity rules for an estimated ``H_ref_src``; returns ``None`` if sane, else the reason.
+
+    Rules: finite; the local scale ``sqrt|det|`` of the affine part (normalised by ``h33``)
+    within ``scale_range``; the image centre moves by at most ``max_shift * max(h, w)``;
+    the perspective change of the image area at most ``max_perspective`` (relative change of
+    the ``w`` coordinate over the image).
+
+    Example:
+        >>> check_homography(torch.eye(3), (100, 100)) is None
+        True
+        >>> check_homography(torch.diag(torch.tensor([5.0, 5.0, 1.0])), (100, 100))
+        'scale 5.00 outside [0.5, 2.0]'
+    """
+    if not bool(torch.isfinite(H).all()):
+        return "no homography"
+    H = H.to(torch.float64) / H[2, 2].to(torch.float64)
+    h, w = size_hw
+    scale = math.sqrt(abs(float(torch.linalg.det(H[:2, :2]))))
+    if not scale_range[0] <= scale <= scale_range[1]:
+        return f"scale {scale:.2f} outside [{scale_range[0]}, {scale_range[1]}]"
+    c = torch.tensor([[(w - 1) / 2, (h - 1) / 2]], dtype=torch.float64, device=H.device)
+    shift = float((apply_homography(H, c) - c).norm())
+    if shift > max_shift * max(h, w):
+        return f"shift {shift:.1f} px above {max_shift} x image size"
+    persp = float(H[2, 0].abs() * w + H[2, 1].abs() * h)
+    if persp > max_perspective:
+        return f"perspective {persp:.2f} above {max_perspective}"
+    return None
+
+
+def _sift_matches(ref: torch.Tensor, src: torch.Tensor, ratio: float = 0.8) -> NCCMatches:
+    """Putative matches from OpenCV SIFT descriptors (Lowe's ratio test), for large viewpoint changes."""
+    import cv2
+    import numpy as np
+
+    def u8(x):
+        return (x[0, 0].detach().clamp(0, 1) * 255).round().to(torch.uint8).cpu().numpy()
+
+    sift = cv2.SIFT_create()
+    kr, dr = sift.detectAndCompute(u8(ref), None)
+    ks, ds = sift.detectAndCompute(u8(src), None)
+    dev, dt = ref.device, ref.dtype
+    if dr is None or ds is None or len(kr) < 2 or len(ks) < 2:
+        z = torch.zeros(0, 2, device=dev, dtype=dt)
+        return NCCMatches(z, z, torch.zeros(0, device=dev, dtype=dt))
+    knn = cv2.BFMatcher(cv2.NORM_L2).knnMatch(ds, dr, k=2)
+    good = [m[0] for m in knn if len(m) == 2 and m[0].distance < ratio * m[1].distance]
+    ps = np.array([ks[m.queryIdx].pt for m in good], dtype=np.float64).reshape(-1, 2)
+    pr = np.array([kr[m.trainIdx].pt for m in good], dtype=np.float64).reshape(-1, 2)
+    sc = np.array([1.0 - m.distance / 512.0 for m in good]).reshape(-1)
+    t = lambda a: torch.as_tensor(a, device=dev, dtype=dt)  # noqa: E731
+    return NCCMatches(t(ps), t(pr), t(sc))
+
+
+def register_pair(
+    ref: torch.Tensor,
+    src: torch.Tensor,
+    *,
+    H_init: torch.Tensor | None = None,
+    matcher: str = "ncc",
+    detector: str = "cift_area",
+    top_n: int = 1000,
+    window: int = 7,
+    search: float = 32.0,
+    ncc_threshold: float = 0.8,
+    ransac_threshold: float = 1.5,
+    ransac_iterations: int = 2000,
+    min_inliers: int = 12,
+    min_inlier_ratio: float = 0.1,
+    refine: bool = True,
+    refine_levels: int = 1,
+    refine_iterations: int = 30,
+    refine_degree: int = 3,
+    clip: tuple[float, float] = (0.02, 0.98),
+    acceptance: dict | None = None,
+    keypoints_ref: torch.Tensor | None = None,
+    generator: torch.Generator | None = None,
+) -> PairRegistration:
+    """Estimate ``H_ref_src`` between two frames (features, NCC, RANSAC, refit, intensity refinement).
+
+    Convention:
+        ``ref``, ``src``: ``(C, H, W)`` or ``(1, C, H, W)`` with C = 1 or 3, values on [0, 1]
+        (colour is converted to luma). ``H_ref_src`` maps src pixels to ref pixels.
+
+    Args:
+        ref: reference frame.
+        src: frame to register.
+        H_init: optional prediction of ``H_ref_src`` (centres the NCC search windows).
+        matcher: ``"ncc"`` (feature points + NCC windows, the dissertation's) or ``"sift"``
+            (OpenCV SIFT descriptors for putative matches, for rotation / scale / viewpoint changes).
+        detector: feature detector for ``"ncc"`` (see ``srtorch.features.DETECTORS``).
+        top_n: strongest feature points per frame.
+        window: NCC window half-size.
+        search: NCC search half-window in pixels.
+        ncc_threshold: minimum NCC of a putative match.
+        ransac_threshold: inlier distance in pixels.
+        ransac_iterations: maximum RANSAC hypotheses.
+        min_inliers: acceptance: minimum number of inliers.
+        min_inlier_ratio: acceptance: minimum inliers / putative matches.
+        refine: run the intensity-based refinement.
+        refine_levels: pyramid levels of the refinement.
+        refine_iterations: Gauss-Newton iterations per level.
+        refine_degree: degree of the intensity mapping polynomial.
+        clip: intensities treated as clipped (ignored by the refinement).
+        acceptance: keyword arguments of :func:`check_homography`.
+        keypoints_ref: precomputed ``(K, 2)`` points of ``ref`` (saves a detection in bursts).
+        generator: seeds RANSAC.
+
+    Returns:
+        :class:`PairRegistration`.
+
+    Example:
+        >>> from kornia.filters import gaussian_blur2d
+        >>> g = torch.Generator().manual_seed(0)
+        >>> ref = gaussian_blur2d(torch.rand(1, 1, 96, 96, generator=g), (5, 5), (1.0, 1.0))
+        >>> src = torch.roll(ref, shifts=(1, 2), dims=(2, 3))
+        >>> out = register_pair(ref, src, generator=g)
+        >>> out.ok, [round(v, 2) for v in out.H_ref_src[:2, 2].tolist()]
+        (True, [-2.0, -1.0])
+    """
+    check_choice(matcher, MATCHERS, "matcher")
+    rg, sg = (_as_gray_1(x, n) for x, n in ((ref, "ref"), (src, "src")))
+    nan = torch.full((3, 3), float("nan"), dtype=torch.float64, device=sg.device)
+    if matcher == "ncc":
+        if keypoints_ref is None:
+            keypoints_ref = detect_keypoints(rg, detector, threshold_rel=1e-3, top_n=top_n)[0].points
+        kp_s = detect_keypoints(sg, detector, threshold_rel=1e-3, top_n=top_n)[0].points
+        m = ncc_match(
+            rg, sg, keypoints_ref, kp_s, H_ref_src=H_init, radius=window, search=search, threshold=ncc_threshold
+        )
+    else:
+        m = _sift_matches(rg, sg)
+    n_m = len(m)
+    if n_m < max(4, min_inliers):
+        return PairRegistration(nan, False, f"failed: too few matches ({n_m})", n_m, 0)
+    H, inl = ransac_homography(
+        m.src, m.ref, threshold=ransac_threshold, max_iterations=ransac_iterations, generator=generator
+    )
+    n_in = int(inl.sum())
+    if n_in < min_inliers or n_in < min_inlier_ratio * n_m:
+        return PairRegistration(nan, False, f"failed: too few inliers ({n_in} of {n_m} matches)", n_m, n_in)
+    why = check_homography(H, tuple(sg.shape[-2:]), **(acceptance or {}))
+    if why is not None:
+        return PairRegistration(nan, False, f"failed: {why}", n_m, n_in)
+    refined = False
+    if refine:
+        res = refine_homography(
+            rg, sg, H, levels=refine_levels, iterations=refine_iterations, degree=refine_degree, clip=clip
+        )
+        if res.accepted:
+            H, refined = res.H_ref_src, True
+    return PairRegistration(H, True, "ok", n_m, n_in, refined)
+
+
+def _as_gray_1(x: torch.Tensor, name: str) -> torch.Tensor:
+    check_tensor(x, name)
+    if x.dim() == 3:
+        x = x[None]
+    if x.dim() != 4 or x.shape[0] != 1:
+        check_shape(x, "1 C H W", name=name)
+    check_finite(x, name)
+    return to_gray(x)
+
+
+def _tonal_order(gray: torch.Tensor) -> torch.Tensor:
+    """Frame indices sorted by median brightness (ties by index)."""
+    med = gray.flatten(1).median(dim=1).values
+    mean = gray.flatten(1).mean(dim=1)
+    key = med + 1e-3 * mean
+    return torch.argsort(key, stable=True)
+
+
+def register_burst(
+    frames: torch.Tensor,
+    reference: int | None = None,
+    *,
+    chain: bool | None = None,
+    refine_to_reference: bool = True,
+    generator: torch.Generator | None = None,
+    **pair_options,
+) -> BurstRegistration:
+    """Register every frame of a burst to one reference frame.
+
+    Reference: ``reference`` if given, else the frame in the middle of the tonal range (the
+    median of the frames ranked by median brightness). Frames are visited outward from the
+    reference in that ranking; each is matched to its nearest already-registered neighbour
+    towards the reference (``chain=True``) or to the reference directly, the homographies are
+    chained (``H_ref_src = H_ref_anchor @ H_anchor_src``), and the chained estimate is refined
+    by the intensity-based step directly against the reference (``refine_to_reference``).
+    ``chain=None`` chains when the frames' median brightness differs by more than a factor 1.5
+    across the burst. A frame that fails (too few matches/inliers, insane scale or shift) gets
+    ``valid = False``, a NaN homography and a ``"failed: ..."`` status; later frames then use
+    the nearest *valid* neighbour.
+
+    Convention:
+        ``frames`` is ``(N, C, H, W)`` or ``(B, N, C, H, W)``, C = 1 or 3, on [0, 1].
+        ``H_ref_src[i]`` maps frame i's pixel coordinates to the reference's; frame generation
+        ``src(p) = ref(H_ref_src p)``.
+
+    Args:
+        frames: the burst.
+        reference: index of the reference frame, or ``None`` to choose it.
+        chain: register neighbours to neighbours and chain (``None`` = decide from the exposures).
+        refine_to_reference: refine each chained estimate directly against the reference.
+        generator: seeds RANSAC.
+        **pair_options: passed to :func:`register_pair` (``matcher``, ``search``, ...).
+
+    Returns:
+        :class:`BurstRegistration`.
+
+    Raises:
+        ShapeError: wrong shape. BurstError: fewer than 2 frames or a bad reference index.
+
+    Example:
+        >>> from kornia.filters import gaussian_blur2d
+        >>> g = torch.Generator().manual_seed(0)
+        >>> ref = gaussian_blur2d(torch.rand(1, 1, 80, 80, generator=g), (5, 5), (1.0, 1.0))
+        >>> burst = torch.cat([torch.roll(ref, (0, s), (2, 3)) for s in (0, 1, 2)])
+        >>> out = register_burst(burst, reference=0, generator=g)
+        >>> out.status, [round(float(v), 2) for v in out.H_ref_src[:, 0, 2]]
+        (['reference', 'ok', 'ok'], [0.0, -1.0, -2.0])
+    """
+    check_tensor(frames, "frames")
+    if frames.dim() == 5:
+        check_shape(frames, "B N C H W", name="frames")
+        outs = [
+            register_burst(
+                f, reference, chain=chain, refine_to_reference=refine_to_reference, generator=generator, **pair_options
+            )
+            for f in frames
+        ]
+        return BurstRegistration(
+            torch.stack([o.H_ref_src for o in outs]),
+            torch.stack([o.valid for o in outs]),
+            [o.status for o in outs],
+            torch.stack([o.n_inliers for o in outs]),
+            [o.reference for o in outs],
+            [o.anchor for o in outs],
+        )
+    s = check_shape(frames, "N C H W", name="frames")
+    n = s["N"]
+    if s["C"] not in (1, 3):
+        raise BurstError(f"frames must have 1 or 3 channels, got {s['C']}")
+    if n < 2:
+        raise BurstError(f"a burst needs at least 2 frames to register, got {n}")
+    check_finite(frames, "frames")
+    gray = to_gray(frames)
+    order = _tonal_order(gray).tolist()
+    if reference is None:
+        reference = order[(n - 1) // 2]
+    if not -n <= reference < n:
+        raise BurstError(f"reference index {reference} out of range for {n} frames")
+    reference = reference % n
+    if chain is None:
+        med = gray.flatten(1).median(dim=1).values.clamp_min(1e-3)
+        chain = bool(med.max() / med.min() > 1.5)
+    dev = frames.device
+    H_all = torch.full((n, 3, 3), float("nan"), dtype=torch.float64, device=dev)
+    H_all[reference] = torch.eye(3, dtype=torch.float64, device=dev)
+    valid = torch.zeros(n, dtype=torch.bool, device=dev)
+    valid[reference] = True
+    status = ["" for _ in range(n)]
+    status[reference] = "reference"
+    n_inl = torch.full((n,), -1, dtype=torch.long, device=dev)
+    anchor = [-1] * n
+    detector = pair_options.get("detector", "cift_area")
+    top_n = pair_options.get("top_n", 1000)
+    kp_cache: dict[int, torch.Tensor] = {}
+
+    def keypoints(i: int) -> torch.Tensor | None:
+        if pair_options.get("matcher", "ncc") != "ncc":
+            return None
+        if i not in kp_cache:
+            kp_cache[i] = detect_keypoints(gray[i : i + 1], detector, threshold_rel=1e-3, top_n=top_n)[0].points
+        return kp_cache[i]
+
+    pos = order.index(reference)
+    sequence = []
+    for step in range(1, n):
+        for p in (pos - step, pos + step):
+            if 0 <= p < n:
+                sequence.append((p, 1 if p > pos else -1))
+    refine_opts = {k: pair_options[k] for k in ("clip",) if k in pair_options}
+    opts = dict(pair_options)
+    do_refine = opts.pop("refine", True)
+    for p, direction in sequence:
+        i = order[p]
+        a = reference
+        if chain:  # nearest valid neighbour towards the reference in tonal order
+            q = p - direction
+            while q != pos and not bool(valid[order[q]]):
+                q -= direction
+            a = order[q]
+        anchor[i] = a
+        H_init = None
+        res = register_pair(
+            gray[a : a + 1],
+            gray[i : i + 1],
+            H_init=H_init,
+            keypoints_ref=keypoints(a),
+            generator=generator,
+            refine=do_refine and not (refine_to_reference and a != reference),
+            **opts,
+        )
+        n_inl[i] = res.n_inliers
+        if not res.ok:
+            status[i] = res.status
+            continue
+        H = H_all[a] @ res.H_ref_src
+        H = H / H[2, 2]
+        if do_refine and refine_to_reference and a != reference:
+            rr = refine_homography(
+                gray[reference : reference + 1],
+                gray[i : i + 1],
+                H,
+                levels=opts.get("refine_levels", 1),
+                iterations=opts.get("refine_iterations", 30),
+                degree=opts.get("refine_degree", 3),
+                **refine_opts,
+            )
+            if rr.accepted:
+                H = rr.H_ref_src
+        why = check_homography(H, tuple(gray.shape[-2:]), **(opts.get("acceptance") or {}))
+        if why is not None:
+            status[i] = f"failed: {why} (chained)"
+            continue
+        H_all[i] = H
+        valid[i] = True
+        status[i] = "ok"
+    return BurstRegistration(H_all, valid, status, n_inl, reference, anchor)

@@ -1,0 +1,65 @@
+"""Multi-frame super-resolution solvers and the :func:`super_resolve` front door (SPEC §5).
+
+Every solver is a function ``f(op, y, x0, *, weights, max_iter, tol, differentiable,
+callback, **options) -> SRResult`` over a burst forward operator ``op``
+(:func:`srtorch.operators.burst_operator`), with a thin ``nn.Module`` shell:
+
+========================  =========================================  =============================
+name in :data:`SOLVERS`   function                                   paper
+========================  =========================================  =============================
+``ibp``                   :func:`sr_backprojection_Irani1991`        Irani & Peleg 1991
+``sd``                    :func:`sr_steepest_descent_Gevrekci2009`   dissertation eqs. 3.8-3.11
+``cg``                    :func:`sr_cg`                              least squares (eq. 1.2), CG
+``map_tikhonov``          :func:`sr_map` (``prior="tikhonov"``)      eq. 1.5, Laplacian
+``map_gmrf``              :func:`sr_map` (``prior="gmrf"``)          Gaussian MRF (Table 2)
+``map_huber``             :func:`sr_map` (``prior="huber"``)         Schultz & Stevenson 1996
+``btv``                   :func:`sr_btv_Farsiu2004`                  Farsiu et al. 2004 (1.6-1.7)
+``pocs``                  :func:`sr_pocs`                            Stark & Oskoui 1989 / Patti 1997
+========================  =========================================  =============================
+
+Convention:
+    Burst ``(B, N, C, h, w)``; ``H_ref_src`` ``(B, N, 3, 3)`` / ``(N, 3, 3)`` in LR
+    pixels (frame -> reference); LR pixel ``i`` at HR pixel ``F i``; output
+    ``(B, C, F h, F w)``.
+
+Example:
+    >>> import torch
+    >>> burst = torch.full((1, 4, 3, 16, 16), 0.5)
+    >>> H = torch.eye(3).repeat(4, 1, 1); H[1:, 0, 2] = torch.tensor([0.5, 0.0, 0.5])
+    >>> H[1:, 1, 2] = torch.tensor([0.0, 0.5, 0.5])
+    >>> res = super_resolve(burst, H, 2, method="cg", max_iter=5)
+    >>> res.x.shape, res.iterations <= 5
+    (torch.Size([1, 3, 32, 32]), True)
+"""
+
+from srtorch.solvers._loop import SRResult
+from srtorch.solvers.cg import ConjugateGradientSR, sr_cg
+from srtorch.solvers.farsiu2004 import BilateralTVSR, sr_btv_Farsiu2004
+from srtorch.solvers.frontdoor import DEFAULT_METHOD, SOLVERS, coverage_mask, make_operator, super_resolve
+from srtorch.solvers.irani1991 import IteratedBackProjectionSR, sr_backprojection_Irani1991
+from srtorch.solvers.map_priors import MAPSR, sr_map
+from srtorch.solvers.pocs import POCSSR, sr_pocs
+from srtorch.solvers.steepest_descent import SteepestDescentSR, sr_steepest_descent_Gevrekci2009
+from srtorch.solvers.tiling import super_resolve_tiled
+
+__all__ = [
+    "DEFAULT_METHOD",
+    "MAPSR",
+    "POCSSR",
+    "SOLVERS",
+    "BilateralTVSR",
+    "ConjugateGradientSR",
+    "IteratedBackProjectionSR",
+    "SRResult",
+    "SteepestDescentSR",
+    "coverage_mask",
+    "make_operator",
+    "sr_backprojection_Irani1991",
+    "sr_btv_Farsiu2004",
+    "sr_cg",
+    "sr_map",
+    "sr_pocs",
+    "sr_steepest_descent_Gevrekci2009",
+    "super_resolve",
+    "super_resolve_tiled",
+]

@@ -1,0 +1,291 @@
+"""The one front door of the super-resolution stage: :func:`super_resolve` over :data:`SOLVERS`.
+
+Convention:
+    Burst ``(B, N, C, h, w)`` in ``[0, 1]``; ``H_ref_src`` ``(B, N, 3, 3)`` or
+    ``(N, 3, 3)`` maps frame pixels to reference pixels, in **low-resolution**
+    pixels; LR pixel ``i`` sits at HR pixel ``F i`` (``H_hr = S H S⁻¹``,
+    ``S = diag(F, F, 1)``); the output is ``(B, C, F h, F w)`` on the grid of the
+    reference frame.
+"""
+
+from __future__ import annotations
+
+import functools
+import math
+import time
+from typing import Any
+
+import torch
+
+from srtorch.core.checks import ShapeError, check_finite, check_shape, check_tensor
+from srtorch.core.registry import Registry
+from srtorch.solvers._loop import Callback, SRResult
+from srtorch.solvers.cg import sr_cg
+from srtorch.solvers.farsiu2004 import sr_btv_Farsiu2004
+from srtorch.solvers.irani1991 import sr_backprojection_Irani1991
+from srtorch.solvers.map_priors import sr_map
+from srtorch.solvers.pocs import sr_pocs
+from srtorch.solvers.steepest_descent import sr_steepest_descent_Gevrekci2009
+
+__all__ = ["DEFAULT_METHOD", "SOLVERS", "coverage_mask", "make_operator", "super_resolve"]
+
+#: method name -> solver ``f(op, y, x0, *, weights, max_iter, tol, differentiable, callback, **options)``
+SOLVERS: Registry = Registry("SR method")
+SOLVERS.add("ibp", sr_backprojection_Irani1991)
+SOLVERS.add("sd", sr_steepest_descent_Gevrekci2009)
+SOLVERS.add("cg", sr_cg)
+SOLVERS.add("map_tikhonov", functools.partial(sr_map, prior="tikhonov"))
+SOLVERS.add("map_gmrf", functools.partial(sr_map, prior="gmrf"))
+SOLVERS.add("map_huber", functools.partial(sr_map, prior="huber"))
+SOLVERS.add("btv", sr_btv_Farsiu2004)
+SOLVERS.add("pocs", sr_pocs)
+
+#: the method :func:`super_resolve` uses by default (best on the held-out tuning image)
+DEFAULT_METHOD = "map_huber"
+
+
+def _psf_kernel(psf: torch.Tensor | float | None, scale: int, dtype, device) -> torch.Tensor | None:
+    from srtorch.operators import gaussian_psf
+
+    if psf is None:
+        return None
+    if isinstance(psf, torch.Tensor):
+        if psf.dim() not in (2, 3):
+            raise ShapeError(f"psf must be a (kh, kw) or (C, kh, kw) kernel, got {tuple(psf.shape)}")
+        check_finite(psf, "psf")
+        return psf.to(dtype=dtype, device=device)
+    sigma = float(psf)
+    if not sigma > 0:
+        raise ValueError(f"psf sigma must be > 0 (in LR pixels), got {psf}")
+    return gaussian_psf(sigma * scale, dtype=dtype, device=device)
+
+
+def make_operator(
+    H_ref_src: torch.Tensor,
+    scale: int,
+    psf: torch.Tensor | float | None,
+    hr_size: tuple[int, int],
+    *,
+    dtype: torch.dtype,
+    device: torch.device,
+):
+    """The burst operator ``D C W_i`` for LR homographies; a float ``psf`` is a Gaussian σ in LR pixels."""
+    from srtorch.operators import burst_operator
+
+    k = _psf_kernel(psf, scale, dtype, device)
+    return burst_operator(H_ref_src.to(dtype=dtype, device=device), scale, k, hr_size)
+
+
+def coverage_mask(
+    H_ref_src: torch.Tensor,
+    lr_size: tuple[int, int],
+    hr_size: tuple[int, int],
+    scale: int,
+    margin: float,
+) -> torch.Tensor:
+    """Which frame pixels the model ``D C W_i x`` explains: ``(B, N, 1, h, w)`` of 0/1.
+
+    A frame pixel ``p`` is kept when its point on the reference HR grid,
+    ``S H_ref_src S⁻¹ (F p)``, lies at least ``margin`` HR pixels inside the HR
+    image, so that the whole PSF footprint sees the scene (outside it the warp
+    reads zeros). Pixels that see beyond the reference field of view (or beyond a
+    tile) get weight 0 instead of pulling the estimate towards black.
+
+    Example:
+        >>> m = coverage_mask(torch.eye(3)[None], (4, 5), (8, 10), 2, margin=1.0)
+        >>> m.shape, m[0, 0, 0].sum().item()  # LR rows 1..3, columns 1..4 are interior
+        (torch.Size([1, 1, 1, 4, 5]), 12.0)
+    """
+    Hb = H_ref_src if H_ref_src.dim() == 4 else H_ref_src[None]
+    cdt = torch.float64 if Hb.dtype == torch.float64 else torch.float32
+    Hb = Hb.to(cdt)
+    h, w = lr_size
+    Hh, Wh = hr_size
+    ys = torch.arange(h, dtype=cdt, device=Hb.device)
+    xs = torch.arange(w, dtype=cdt, device=Hb.device)
+    gy, gx = torch.meshgrid(ys, xs, indexing="ij")
+    pts = torch.stack([gx, gy, torch.ones_like(gx)], -1).reshape(-1, 3)
+    q = torch.einsum("bnij,pj->bnpi", Hb, pts)
+    z = q[..., 2]
+    ok = z.abs() > 1e-12
+    zs = torch.where(ok, z, torch.ones_like(z))
+    u = q[..., 0] / zs * scale
+    v = q[..., 1] / zs * scale
+    inside = ok & (u >= margin) & (u <= Wh - 1 - margin) & (v >= margin) & (v <= Hh - 1 - margin)
+    return inside.reshape(*Hb.shape[:2], 1, h, w).to(
+        H_ref_src.dtype if H_ref_src.is_floating_point() else cdt
+    )
+
+
+def _psf_margin(k: torch.Tensor | None) -> float:
+    if k is None:
+        return 1.0
+    return float(max(k.shape[-2] // 2, k.shape[-1] // 2)) + 1.0
+
+
+def super_resolve(
+    burst: torch.Tensor,
+    H_ref_src: torch.Tensor,
+    scale: int,
+    *,
+    psf: torch.Tensor | float | None = 1.0,
+    method: str = DEFAULT_METHOD,
+    weights: torch.Tensor | None = None,
+    frame_mask: torch.Tensor | None = None,
+    reference: int = 0,
+    init: str = "bicubic",
+    x0: torch.Tensor | None = None,
+    tile: int | None = None,
+    halo: int = 16,
+    max_iter: int | None = None,
+    tol: float | None = None,
+    differentiable: bool = False,
+    callback: Callback | None = None,
+    tile_callback: Any = None,
+    **options: Any,
+) -> SRResult:
+    """Super-resolve a registered burst by ``F`` with one of the :data:`SOLVERS`.
+
+    Builds the observation model ``y_i = D(F) C(psf) W(H_i) x`` (SPEC §1) with
+    :func:`srtorch.operators.burst_operator`, starts from the reference frame
+    interpolated to the HR grid (:func:`srtorch.operators.upsample_to_hr`),
+    zero-weights the frame pixels the model cannot explain (:func:`coverage_mask`),
+    and runs the method. Large frames are cut into overlapping tiles with seamless
+    blending (:mod:`srtorch.solvers.tiling`): memory then grows with the tile,
+    not the frame.
+
+    Convention:
+        See the module docstring. A single frame (``N = 1``) is accepted: SR then
+        reduces to deblurring plus interpolation (one frame carries no
+        sub-pixel diversity, so aliasing cannot be undone).
+
+    Args:
+        burst: frames ``(B, N, C, h, w)`` (floating, finite).
+        H_ref_src: ``(B, N, 3, 3)`` or ``(N, 3, 3)`` frame -> reference homographies
+            in LR pixels (the reference frame's is the identity).
+        scale: integer factor ``F >= 1``.
+        psf: Gaussian σ in **LR** pixels (float), a ``(kh, kw)`` / ``(C, kh, kw)``
+            kernel on the HR grid, or ``None`` (no blur).
+        method: one of ``SOLVERS`` (``ibp``, ``sd``, ``cg``, ``map_tikhonov``,
+            ``map_gmrf``, ``map_huber``, ``btv``, ``pocs``).
+        weights: per-pixel certainty ``(B, N, C|1, h, w)`` (broadcast), or ``None``.
+        frame_mask: ``(N,)`` or ``(B, N)`` booleans; ``False`` drops a frame (e.g.
+            registration status ``"failed"``). The reference must be kept.
+        reference: index of the reference frame (the initial estimate).
+        init: interpolation of the initial estimate (``bicubic``, ``bilinear``, ``nearest``).
+        x0: explicit initial estimate ``(B, C, F h, F w)`` (overrides ``init``).
+        tile: LR tile size for tiled processing; ``None`` tiles automatically when
+            the HR output exceeds 4 MP (tile 256), ``0`` never tiles.
+        halo: LR pixels of overlap added around each tile (half of it is blended).
+        max_iter, tol: iteration control (``None`` = the method's default).
+        differentiable: autograd path (keeps the graph; not with tiling).
+        callback: per-iteration ``callback(k, x, info)``, returning ``True`` stops.
+        tile_callback: ``tile_callback(done, total)`` after each tile.
+        **options: method options (e.g. ``lam``, ``T``); unknown ones raise ``TypeError``.
+
+    Returns:
+        :class:`~srtorch.solvers._loop.SRResult` with ``x`` ``(B, C, F h, F w)``
+        and ``info`` (``reference``, ``frames_used``, ``tiles``, ``scale``).
+
+    Raises:
+        ShapeError: wrong shapes. ValueError: NaNs, unknown method (listing the
+        choices), bad reference, scale < 1. TypeError: unknown options.
+
+    Example:
+        >>> g = torch.Generator().manual_seed(0)
+        >>> burst = torch.rand(1, 3, 1, 12, 12, generator=g)
+        >>> H = torch.eye(3).repeat(3, 1, 1)
+        >>> super_resolve(burst, H, 2, method="sd", max_iter=2).x.shape
+        torch.Size([1, 1, 24, 24])
+    """
+    from srtorch.operators import check_factor, upsample_to_hr
+
+    t0 = time.perf_counter()
+    solver = SOLVERS[method]
+    F = check_factor(scale)
+    s = check_shape(burst, "B N C h w", name="burst")
+    B, N, C, h, w = s["B"], s["N"], s["C"], s["h"], s["w"]
+    if not burst.is_floating_point():
+        raise TypeError(f"burst must be a floating tensor in [0, 1], got {burst.dtype}")
+    check_finite(burst, "burst")
+    check_tensor(H_ref_src, "H_ref_src")
+    Hs = H_ref_src if H_ref_src.dim() == 4 else (H_ref_src[None] if H_ref_src.dim() == 3 else H_ref_src)
+    check_shape(Hs, "B N 3 3", name="H_ref_src", N=N)
+    if Hs.shape[0] not in (1, B):
+        raise ShapeError(f"H_ref_src has {Hs.shape[0]} batch items, the burst {B}")
+    check_finite(Hs, "H_ref_src")
+    Hs = Hs.expand(B, N, 3, 3)
+    if not 0 <= int(reference) < N:
+        raise ValueError(f"reference must be a frame index in [0, {N - 1}], got {reference}")
+    reference = int(reference)
+    if weights is not None:
+        check_tensor(weights, "weights")
+        if weights.dim() != 5:
+            raise ShapeError(f"weights must have shape (B, N, C|1, h, w), got {tuple(weights.shape)}")
+        try:
+            torch.broadcast_shapes(weights.shape, burst.shape)
+        except RuntimeError:
+            raise ShapeError(
+                f"weights {tuple(weights.shape)} do not broadcast against the burst {tuple(burst.shape)}"
+            ) from None
+    if frame_mask is not None:
+        fm = torch.as_tensor(frame_mask, device=burst.device).bool()
+        if fm.dim() == 1:
+            fm = fm[None].expand(B, N)
+        if tuple(fm.shape) != (B, N):
+            raise ShapeError(f"frame_mask must have shape (N,) or (B, N) = ({B}, {N}), got {tuple(fm.shape)}")
+        if not bool(fm[:, reference].all()):
+            raise ValueError(f"frame_mask drops the reference frame {reference}")
+        fw = fm.to(burst.dtype).view(B, N, 1, 1, 1)
+        weights = fw if weights is None else weights * fw
+        frames_used = fm.sum(1).tolist()
+    else:
+        frames_used = [N] * B
+    hr_size = (F * h, F * w)
+    if x0 is not None:
+        check_shape(x0, "B C H W", name="x0", B=B, C=C, H=hr_size[0], W=hr_size[1])
+    if tile is None:
+        tile = 256 if hr_size[0] * hr_size[1] > 4_000_000 else 0
+    common = dict(psf=psf, method=method, reference=reference, init=init, max_iter=max_iter, tol=tol)
+    if tile and (h > tile + 2 * halo or w > tile + 2 * halo):
+        if differentiable:
+            raise ValueError("differentiable=True is not supported with tiling; pass tile=0")
+        from srtorch.solvers.tiling import super_resolve_tiled
+
+        res = super_resolve_tiled(
+            burst,
+            Hs,
+            F,
+            weights=weights,
+            x0=x0,
+            tile=tile,
+            halo=halo,
+            tile_callback=tile_callback,
+            **common,
+            **options,
+        )
+        res.info.update(frames_used=frames_used, scale=F, reference=reference)
+        res.time_s = time.perf_counter() - t0
+        return res
+
+    y = burst
+    k = _psf_kernel(psf, F, burst.dtype, burst.device)
+    op = make_operator(Hs, F, k, hr_size, dtype=burst.dtype, device=burst.device)
+    cov = coverage_mask(Hs, (h, w), hr_size, F, _psf_margin(k)).to(dtype=burst.dtype, device=burst.device)
+    wts = cov if weights is None else weights.to(dtype=burst.dtype, device=burst.device) * cov
+    if x0 is None:
+        x0 = upsample_to_hr(burst[:, reference], F, init)
+    kw: dict[str, Any] = dict(weights=wts, differentiable=differentiable, callback=callback)
+    if max_iter is not None:
+        kw["max_iter"] = max_iter
+    if tol is not None:
+        kw["tol"] = tol
+    res = solver(op, y, x0, **kw, **options)
+    res.method = method
+    res.info.update(frames_used=frames_used, tiles=1, scale=F, reference=reference)
+    res.time_s = time.perf_counter() - t0
+    if not differentiable and not math.isfinite(float(res.x.detach().abs().max())):
+        raise ValueError(
+            f"method {method!r} diverged (non-finite result); lower its step or use another method"
+        )
+    return res

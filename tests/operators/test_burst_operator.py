@@ -1,0 +1,97 @@
+"""The burst operator: fused path equals the plain composition; LR/HR homographies; gradients."""
+
+from __future__ import annotations
+
+import pytest
+import torch
+
+from srtorch.operators import Blur, Compose, Downsample, Warp, burst_operator, gaussian_psf, scale_homography
+from srtorch.operators.mosaic import CFASample
+from srtorch.operators.registry import random_test_homographies
+from srtorch.testing import check_adjoint
+
+
+@pytest.mark.parametrize("cfa", [None, "GBRG"])
+@pytest.mark.parametrize("F_,size", [(2, (9, 12)), (3, (8, 7)), (1, (5, 6))])
+@pytest.mark.parametrize("border", ["zero", "reflect"])
+def test_fused_equals_composition(rng, cfa, F_, size, border):
+    lr = (-(-size[0] // F_), -(-size[1] // F_))
+    H = random_test_homographies(3, lr, batch=2, generator=rng)
+    k = gaussian_psf(1.0, 5, dtype=torch.float64)
+    op = burst_operator(H, F_, k, size, cfa, border=border)
+    ops = [Downsample(F_, size), Blur(k, border), Warp(scale_homography(H, F_), size)]
+    ref = Compose(*([CFASample(cfa)] if cfa else []), *ops)
+    x = torch.rand(2, 3, *size, dtype=torch.float64, generator=rng)
+    y = op.A(x)
+    assert y.shape == (2, 3, 1 if cfa else 3, *lr)
+    torch.testing.assert_close(y, ref.A(x))
+    r = torch.rand(y.shape, dtype=torch.float64, generator=rng)
+    torch.testing.assert_close(op.A_adjoint(r), ref.A_adjoint(r))
+    assert op.lr_size == lr and op.hr_size == size and op.scale == F_ and op.n_frames == 3
+
+
+def test_lr_and_hr_coords_agree(rng):
+    H = random_test_homographies(3, (5, 6), generator=rng)
+    a = burst_operator(H, 2, 1.0, (10, 12))
+    b = burst_operator(scale_homography(H, 2), 2, 1.0, (10, 12), coords="hr")
+    x = torch.rand(1, 3, 10, 12, generator=rng)
+    torch.testing.assert_close(a.A(x), b.A(x))
+
+
+def test_integer_lr_shift_is_lr_shift(rng):
+    # no blur: a shift of one LR pixel moves the LR frame by exactly one pixel
+    H = torch.eye(3, dtype=torch.float64).repeat(2, 1, 1)
+    H[1, 0, 2] = 1.0
+    x = torch.rand(1, 1, 8, 10, dtype=torch.float64, generator=rng)
+    y = burst_operator(H, 2, None, (8, 10)).A(x)
+    torch.testing.assert_close(y[0, 1, 0, :, :4], y[0, 0, 0, :, 1:])
+
+
+def test_gradients_wrt_psf_and_H(rng):
+    H = random_test_homographies(2, (3, 3), generator=rng, identity_first=False)[0].requires_grad_()
+    s = torch.tensor(0.9, dtype=torch.float64, requires_grad=True)
+    x = torch.rand(1, 1, 6, 6, dtype=torch.float64, generator=rng)
+    y = torch.rand(1, 2, 1, 3, 3, dtype=torch.float64, generator=rng)
+
+    def fwd(Hm, sig):
+        return burst_operator(Hm, 2, gaussian_psf(sig, 3), (6, 6)).A(x)
+
+    def adj(Hm, sig):
+        return burst_operator(Hm, 2, gaussian_psf(sig, 3), (6, 6)).A_adjoint(y)
+
+    assert torch.autograd.gradcheck(fwd, (H, s))
+    assert torch.autograd.gradcheck(adj, (H, s))
+
+
+def test_norm_sq_bounded(rng):
+    # blur (sum 1) and decimation have norm <= 1, bilinear warps about 1: ‖A‖² <= N (about)
+    H = random_test_homographies(4, (6, 6), generator=rng)
+    op = burst_operator(H, 2, 1.0, (12, 12))
+    lam = op.norm_sq(torch.zeros(1, 1, 12, 12, dtype=torch.float64), iters=30, generator=rng)
+    assert 0.05 < float(lam) <= 4 * 1.3
+
+
+def test_module_in_pipeline(rng):
+    H = random_test_homographies(2, (4, 4), generator=rng, dtype=torch.float32)
+    op = burst_operator(H, 2, 1.0, (8, 8))
+    model = torch.nn.Sequential(torch.nn.Identity(), op)
+    assert model(torch.rand(1, 3, 8, 8)).shape == (1, 2, 3, 4, 4)
+
+
+def test_exception():
+    with pytest.raises(ValueError, match="integer >= 1, got 2.5"):
+        burst_operator(torch.eye(3)[None], 2.5, 1.0, (8, 8))
+    op = burst_operator(torch.eye(3)[None], 2, 1.0, (8, 8))
+    with pytest.raises(ValueError, match="frames must have"):
+        op.A_adjoint(torch.rand(1, 2, 3, 4, 4))
+
+
+@pytest.mark.cuda
+def test_burst_cuda(rng):
+    dev = torch.device("cuda")
+    H = random_test_homographies(4, (8, 10), generator=rng)
+    op_c = burst_operator(H, 2, 1.0, (16, 20), "RGGB")
+    op_g = burst_operator(H.to(dev), 2, 1.0, (16, 20), "RGGB").to(dev)
+    x = torch.rand(1, 3, 16, 20, dtype=torch.float64, generator=rng)
+    torch.testing.assert_close(op_g.A(x.to(dev)).cpu(), op_c.to(torch.float64).A(x))
+    check_adjoint(op_g.to(torch.float64), (1, 3, 16, 20), device=dev)

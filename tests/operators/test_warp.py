@@ -1,0 +1,106 @@
+"""Warp: kornia agreement, direction of H, differentiability in H, errors."""
+
+from __future__ import annotations
+
+import kornia
+import pytest
+import torch
+
+from srtorch.core.checks import ShapeError
+from srtorch.operators import Warp, scale_homography
+from srtorch.operators.functional import warp_homography, warp_homography_adjoint
+from srtorch.operators.registry import random_test_homographies
+from srtorch.testing import check_adjoint
+
+
+def _H(dtype=torch.float64):
+    H = torch.eye(3, dtype=dtype).repeat(3, 1, 1)
+    H[1] = torch.tensor([[1.02, 0.03, 1.3], [-0.02, 0.99, -0.7], [1e-3, -5e-4, 1]], dtype=dtype)
+    H[2] = torch.tensor([[0.98, -0.05, -2.2], [0.04, 1.01, 0.4], [-8e-4, 6e-4, 1]], dtype=dtype)
+    return H
+
+
+class TestWarp:
+    @pytest.mark.parametrize("out_size", [(20, 30), (15, 25)])
+    def test_matches_kornia(self, rng, out_size):
+        x = torch.rand(2, 3, 20, 30, dtype=torch.float64, generator=rng)
+        H = _H()
+        ours = Warp(H, (20, 30), out_size).A(x)
+        assert ours.shape == (2, 3, 3, *out_size)
+        for k in range(3):
+            Hinv = torch.linalg.inv(H[k]).expand(2, 3, 3)
+            ref = kornia.geometry.transform.warp_perspective(x, Hinv, out_size, align_corners=True)
+            torch.testing.assert_close(ours[:, k], ref, rtol=0, atol=1e-12)
+
+    def test_direction_of_H(self):
+        # frame(p) = ref(H p): a translation by +1 in x reads the pixel to the right
+        x = torch.arange(20.0).reshape(1, 1, 4, 5)
+        H = torch.eye(3)[None].clone()
+        H[0, 0, 2] = 1.0
+        f = warp_homography(x, H)[0, 0, 0]
+        assert torch.equal(f[:, :4], x[0, 0, :, 1:])
+        assert torch.equal(f[:, 4], torch.zeros(4))
+
+    def test_subpixel_bilinear(self):
+        x = torch.tensor([[[[0.0, 1.0, 2.0], [10.0, 11.0, 12.0]]]], dtype=torch.float64)
+        H = torch.eye(3, dtype=torch.float64)[None].clone()
+        H[0, 0, 2], H[0, 1, 2] = 0.25, 0.5
+        f = warp_homography(x, H)[0, 0, 0]
+        assert f[0, 0] == pytest.approx(0.25 + 5.0)
+        # row 1 reads y = 1.5: half of it outside (zero)
+        assert f[1, 0] == pytest.approx(0.5 * (10.25))
+
+    def test_shared_and_batched_H(self, rng):
+        x = torch.rand(2, 1, 6, 7, generator=rng, dtype=torch.float64)
+        H = _H()
+        a = warp_homography(x, H)
+        b = warp_homography(x, H.expand(2, 3, 3, 3))
+        torch.testing.assert_close(a, b)
+
+    def test_adjoint_exact_large_motion(self, rng):
+        H = _H()
+        H[1, 0, 2] = 4.7  # a frame half outside
+        check_adjoint(Warp(H, (9, 8), (7, 11)), (2, 2, 9, 8), generator=rng)
+
+    def test_gradcheck_wrt_H(self, rng):
+        H0 = random_test_homographies(2, (4, 5), generator=rng, identity_first=False)[0]
+        x = torch.rand(1, 1, 4, 5, dtype=torch.float64, generator=rng)
+        y = torch.rand(1, 2, 1, 4, 5, dtype=torch.float64, generator=rng)
+        Hp = H0.clone().requires_grad_()
+        assert torch.autograd.gradcheck(lambda H: warp_homography(x, H), (Hp,))
+        assert torch.autograd.gradcheck(lambda H: warp_homography_adjoint(y, H, (4, 5)), (Hp,))
+
+    def test_scale_homography(self):
+        H = torch.tensor([[1.0, 0.1, 0.5], [0.0, 1.0, -0.25], [0.01, 0.0, 1.0]], dtype=torch.float64)
+        S = torch.diag(torch.tensor([3.0, 3.0, 1.0], dtype=torch.float64))
+        torch.testing.assert_close(scale_homography(H, 3), S @ H @ torch.linalg.inv(S))
+        # consistent with D: LR pixel p maps as H_lr, HR pixel 3p maps to 3 * H_lr(p)
+        p = torch.tensor([2.0, 1.0, 1.0], dtype=torch.float64)
+        q_lr = H @ p
+        q_hr = scale_homography(H, 3) @ (S @ p)
+        torch.testing.assert_close(q_hr[:2] / q_hr[2], 3 * q_lr[:2] / q_lr[2])
+
+    def test_dtype_device_follow(self):
+        H = _H(torch.float32)
+        y = Warp(H, (5, 6)).A(torch.rand(1, 2, 5, 6))
+        assert y.dtype == torch.float32
+
+    def test_exception(self):
+        with pytest.raises(ShapeError, match="at least 2x2"):
+            warp_homography(torch.rand(1, 1, 1, 5), torch.eye(3)[None])
+        with pytest.raises(ShapeError, match="H_ref_src"):
+            Warp(torch.eye(3), (4, 4))
+        with pytest.raises(ShapeError, match="x must have"):
+            Warp(torch.eye(3)[None], (4, 4)).A(torch.rand(1, 1, 5, 4))
+
+
+@pytest.mark.cuda
+def test_warp_cuda():
+    dev = torch.device("cuda")
+    x = torch.rand(1, 3, 16, 20, dtype=torch.float64, device=dev)
+    H = _H().to(dev)
+    op = Warp(H, (16, 20))
+    y = op.A(x)
+    assert y.device.type == "cuda"
+    torch.testing.assert_close(y.cpu(), Warp(H.cpu(), (16, 20)).A(x.cpu()))
+    check_adjoint(op, (1, 3, 16, 20), device=dev)
