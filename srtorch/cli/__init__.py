@@ -81,6 +81,12 @@ def main(argv: Sequence[str] | None = None) -> int:
     except KeyboardInterrupt:
         print("srtorch: interrupted", file=sys.stderr)
         return EXIT_INTERRUPTED
+    except BrokenPipeError:  # e.g. `srtorch info ... | head`
+        import os
+
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+        return EXIT_OK
     except (SrtorchError, ValueError, FileNotFoundError, IsADirectoryError, PermissionError) as e:
         print(f"srtorch {args.command}: error: {e}", file=sys.stderr)
         return EXIT_USAGE

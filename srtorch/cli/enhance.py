@@ -128,6 +128,13 @@ def run(args: argparse.Namespace) -> int:
         H = _load_homographies(args.homographies, n)
         valid = torch.ones(n, dtype=torch.bool)
         status = ["reference" if i == args.reference else "given" for i in range(n)]
+        eye = torch.eye(3, dtype=H.dtype)
+        if not torch.allclose(H[args.reference] / H[args.reference, 2, 2], eye, atol=1e-6) and not args.quiet:
+            print(
+                f"warning: the homography of the reference frame {args.reference} is not the identity; "
+                "H.json must map every frame to the reference (check --reference)",
+                file=sys.stderr,
+            )
     elif n == 1:
         H = torch.eye(3, dtype=torch.float64)[None]
         valid = torch.ones(1, dtype=torch.bool)
@@ -157,7 +164,7 @@ def run(args: argparse.Namespace) -> int:
         bar = tqdm(desc=f"enhance ({args.method})", leave=False, dynamic_ncols=True, file=sys.stderr)
 
     def on_iter(k, x, info):
-        if bar is not None:
+        if bar is not None and bar.total is None:  # untiled: one tick per iteration
             bar.update(1)
             bar.set_postfix(cost=f"{info['cost']:.4g}")
 

@@ -15,7 +15,9 @@ from srtorch.features.structure_tensor import structure_tensor
 __all__ = ["Harris", "harris_response"]
 
 
-def harris_response(image: torch.Tensor, k: float = 0.04, sigma: float = 1.0, window: int = 7) -> torch.Tensor:
+def harris_response(
+    image: torch.Tensor, k: float = 0.04, sigma: float = 1.0, window: int = 7
+) -> torch.Tensor:
     r"""Harris cornerness :math:`R = \det A - k\,(\operatorname{tr} A)^2` of every channel.
 
     Identical to ``kornia.feature.harris_response(image, k)`` for the defaults (tested); the

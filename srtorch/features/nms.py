@@ -41,7 +41,9 @@ def prepare_mask(mask: torch.Tensor | None, b: int, h: int, w: int, device) -> t
     if mask.dim() == 3:
         mask = mask[:, None]
     if mask.dim() != 4 or mask.shape[1] != 1 or mask.shape[-2:] != (h, w) or mask.shape[0] not in (1, b):
-        raise ShapeError(f"mask must be (H, W) or (1|B, 1, H, W) with H, W = {h}, {w}, got {tuple(mask.shape)}")
+        raise ShapeError(
+            f"mask must be (H, W) or (1|B, 1, H, W) with H, W = {h}, {w}, got {tuple(mask.shape)}"
+        )
     return (mask > 0.5 if mask.is_floating_point() else mask.bool()).to(device).expand(b, 1, h, w)
 
 

@@ -116,7 +116,7 @@ class Burst:
         return self.frames[None]
 
     def exposure_tensor(self) -> torch.Tensor:
-        """Exposure times as a ``(N,)`` tensor on the frames' device (float64 on CPU... follows frames).
+        """Exposure times as a ``(N,)`` tensor with the frames' dtype and device.
 
         Raises:
             BurstError: some exposure time is unknown (give ``exposure_s=`` to :func:`load_burst`).

@@ -6,6 +6,7 @@ import contextlib
 import os
 import sys
 import tempfile
+import threading
 
 from srtorch.core.checks import SrtorchError
 
@@ -55,10 +56,17 @@ def check_readable(path: str | os.PathLike) -> str:
     return p
 
 
+_CAPTURE_LOCK = threading.Lock()
+_CAPTURE: dict = {"depth": 0, "saved": -1, "tmp": None}
+
+
 @contextlib.contextmanager
 def captured_stderr():
     """Collect what C libraries (LibRaw, libpng...) print on the process's stderr (fd 2) while
     the block runs, instead of letting it reach the terminal; ``box["text"]`` holds it after.
+
+    Re-entrant and thread-safe: concurrent or nested blocks share one redirection, which is
+    undone when the last one exits (anything written to fd 2 meanwhile is collected too).
 
     Example:
         >>> with captured_stderr() as box:
@@ -68,20 +76,33 @@ def captured_stderr():
     """
     box = {"text": ""}
     fd = 2  # C libraries write to fd 2 whatever sys.stderr is
+    with _CAPTURE_LOCK:
+        if _CAPTURE["depth"] == 0:
+            try:
+                saved = os.dup(fd)
+            except OSError:
+                saved = -1
+            if saved >= 0:
+                tmp = tempfile.TemporaryFile()
+                with contextlib.suppress(Exception):
+                    sys.stderr.flush()
+                os.dup2(tmp.fileno(), fd)
+                _CAPTURE.update(saved=saved, tmp=tmp)
+        _CAPTURE["depth"] += 1
+        tmp = _CAPTURE["tmp"]
+        start = os.lseek(tmp.fileno(), 0, os.SEEK_CUR) if tmp is not None else 0
     try:
-        saved = os.dup(fd)
-    except OSError:
         yield box
-        return
-    with tempfile.TemporaryFile() as tmp:
-        with contextlib.suppress(Exception):
-            sys.stderr.flush()
-        os.dup2(tmp.fileno(), fd)
-        try:
-            yield box
-        finally:
-            os.dup2(saved, fd)
-            os.close(saved)
-            tmp.seek(0)
-            text = tmp.read().decode("utf-8", "replace").strip()
+    finally:
+        with _CAPTURE_LOCK:
+            _CAPTURE["depth"] -= 1
+            text = ""
+            if tmp is not None:
+                end = os.lseek(tmp.fileno(), 0, os.SEEK_CUR)
+                text = os.pread(tmp.fileno(), max(end - start, 0), start).decode("utf-8", "replace").strip()
+            if _CAPTURE["depth"] == 0 and _CAPTURE["tmp"] is not None:
+                os.dup2(_CAPTURE["saved"], fd)
+                os.close(_CAPTURE["saved"])
+                _CAPTURE["tmp"].close()
+                _CAPTURE.update(saved=-1, tmp=None)
             box["text"] = one_line(text, 120) if text else ""

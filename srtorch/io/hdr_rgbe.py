@@ -26,6 +26,7 @@ References:
 
 from __future__ import annotations
 
+import hashlib
 import itertools
 import os
 
@@ -36,6 +37,7 @@ from srtorch.io.errors import ImageReadError
 __all__ = ["decode_rgbe", "read_rgbe", "write_rgbe"]
 
 _MAX_HEADER = 1 << 16
+_REPAIRED: dict[str, np.ndarray] = {}  # sha1 of a damaged file -> repaired RGBE planes
 
 
 def decode_rgbe(rgbe: np.ndarray) -> np.ndarray:
@@ -140,7 +142,16 @@ def read_rgbe(
         n_cr, n_lf, n_crlf = body.count(b"\r"), body.count(b"\n"), body.count(b"\r\n")
         if not (n_crlf > 0 and n_cr == n_lf == n_crlf):
             raise
-        out = _decode_crlf_damaged(data, pos, h, w)
+        key = hashlib.sha1(data).hexdigest()
+        out = _REPAIRED.get(key)
+        if out is None:  # the repair takes seconds: keep the last few results for this process
+            out = _decode_crlf_damaged(data, pos, h, w)
+            if out is not None:
+                _REPAIRED[key] = out
+                while len(_REPAIRED) > 2:
+                    _REPAIRED.pop(next(iter(_REPAIRED)))
+        if out is not None:
+            out = out.copy()
         if out is None:
             raise ImageReadError(
                 f"{p}: corrupt RLE data; CR LF line-ending damage repair failed too"

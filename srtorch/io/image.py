@@ -507,6 +507,24 @@ def write_image(
     return Path(p)
 
 
+def _final_mode(p: str) -> int:
+    """The mode of the file being replaced, else ``0o666`` less the umask."""
+    try:
+        return os.stat(p).st_mode & 0o7777
+    except OSError:
+        pass
+    umask = 0o022
+    try:
+        with open("/proc/self/status") as f:
+            for line in f:
+                if line.startswith("Umask:"):
+                    umask = int(line.split()[1], 8)
+                    break
+    except (OSError, ValueError):
+        pass
+    return 0o666 & ~umask
+
+
 def _write_atomic(p: str, arr_hwc: np.ndarray, oiio_type: str) -> None:
     oiio = _oiio()
     folder = os.path.dirname(os.path.abspath(p))
@@ -536,6 +554,7 @@ def _write_atomic(p: str, arr_hwc: np.ndarray, oiio_type: str) -> None:
             closed = out.close()
         if not closed:
             raise ImageWriteError(f"{p}: write failed on close ({_oiio_error(oiio, out)})")
+        os.chmod(tmp, _final_mode(p))  # mkstemp makes 0600 files; give the usual permissions
         os.replace(tmp, p)
     except BaseException:
         Path(tmp).unlink(missing_ok=True)

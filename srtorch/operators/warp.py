@@ -16,6 +16,7 @@ from srtorch.core.checks import ShapeError, check_shape
 from srtorch.operators.base import LinearOperator
 from srtorch.operators.functional.warp import (
     homography_grid,
+    identity_frames,
     normalize_homographies,
     warp_adjoint_with_grid,
     warp_with_grid,
@@ -56,19 +57,21 @@ class Warp(LinearOperator):
         self.hr_size = (int(hr_size[0]), int(hr_size[1]))
         self.out_size = tuple(out_size) if out_size is not None else self.hr_size
         self.cache_grid = cache_grid
-        self._grid_cache: tuple[tuple, torch.Tensor] | None = None
+        self._grid_cache: tuple[tuple, tuple[torch.Tensor, torch.Tensor | None]] | None = None
 
-    def grid(self, dtype: torch.dtype, device: torch.device) -> torch.Tensor:
-        """The ``grid_sample`` grid ``(B_H, N h, w, 2)`` of the homographies (cached when allowed)."""
-        H = self.H_ref_src
+    def grid(self, dtype: torch.dtype, device: torch.device) -> tuple[torch.Tensor, torch.Tensor | None]:
+        """The ``grid_sample`` grid ``(B_H, N h, w, 2)`` and the identity-frame mask (cached when allowed)."""
+        H = self.H_ref_src.to(device)
         differentiating = H.requires_grad and torch.is_grad_enabled()
         if not self.cache_grid or differentiating:
-            return homography_grid(H.to(device), self.hr_size, self.out_size, dtype=dtype)
-        key = (H.data_ptr(), H._version, H.device, H.dtype, dtype, torch.device(device))
+            g = homography_grid(H, self.hr_size, self.out_size, dtype=dtype)
+            return g, identity_frames(H, self.hr_size, self.out_size)
+        key = (self.H_ref_src.data_ptr(), self.H_ref_src._version, H.device, H.dtype, dtype)
         if self._grid_cache is None or self._grid_cache[0] != key:
             with torch.no_grad():
-                g = homography_grid(H.to(device), self.hr_size, self.out_size, dtype=dtype)
-            self._grid_cache = (key, g)
+                g = homography_grid(H, self.hr_size, self.out_size, dtype=dtype)
+                ident = identity_frames(H, self.hr_size, self.out_size)
+            self._grid_cache = (key, (g, ident))
         return self._grid_cache[1]
 
     def _apply(self, fn, recurse=True):  # .to() / .cuda() / .double(): drop the cached grid
@@ -81,19 +84,19 @@ class Warp(LinearOperator):
 
     def A(self, x: torch.Tensor) -> torch.Tensor:  # noqa: N802
         check_shape(x, "B C H W", name="x", H=self.hr_size[0], W=self.hr_size[1])
-        grid = self.grid(x.dtype, x.device)
+        grid, ident = self.grid(x.dtype, x.device)
         if grid.shape[0] != x.shape[0]:
             if grid.shape[0] != 1:
                 raise ShapeError(f"x has {x.shape[0]} batch items but H_ref_src has {grid.shape[0]}")
             grid = grid.expand(x.shape[0], *grid.shape[1:])
-        return warp_with_grid(x, grid, self.n_frames)
+        return warp_with_grid(x, grid, self.n_frames, ident)
 
     def A_adjoint(self, y: torch.Tensor) -> torch.Tensor:  # noqa: N802
         check_shape(y, "B N C h w", name="y", N=self.n_frames, h=self.out_size[0], w=self.out_size[1])
-        grid = self.grid(y.dtype, y.device)
+        grid, ident = self.grid(y.dtype, y.device)
         if grid.shape[0] not in (1, y.shape[0]):
             raise ShapeError(f"y has {y.shape[0]} batch items but H_ref_src has {grid.shape[0]}")
-        return warp_adjoint_with_grid(y, grid, self.hr_size)
+        return warp_adjoint_with_grid(y, grid, self.hr_size, ident)
 
     def in_shape(self, y: torch.Tensor) -> tuple[int, ...]:
         return (y.shape[0], y.shape[2], *self.hr_size)

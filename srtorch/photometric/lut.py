@@ -92,8 +92,8 @@ def invert_lut(y: torch.Tensor, lut: torch.Tensor) -> torch.Tensor:
     above ``lut[..., -1]`` give 1. Differentiable in ``y`` and ``lut``.
 
     Convention:
-        As :func:`apply_lut`; ``lut`` must be strictly increasing along its last axis
-        (see :func:`make_strictly_increasing`).
+        As :func:`apply_lut`; ``lut`` must be non-decreasing along its last axis
+        (flat runs map to their first knot).
 
     Example:
         >>> lut = torch.linspace(0, 1, 256).pow(2.0)[None]
@@ -118,8 +118,9 @@ def invert_lut(y: torch.Tensor, lut: torch.Tensor) -> torch.Tensor:
 def make_strictly_increasing(lut: torch.Tensor, min_step: float = 1e-6) -> torch.Tensor:
     """Project curves onto strictly increasing ones (running maximum plus a tiny ramp).
 
-    ``out[k] = max(lut[..k]) + k * min_step * span``, where ``span`` is the curve's
-    range, so that the curve can be inverted by :func:`invert_lut`.
+    ``out[k] = max(lut[..k]) + k * min_step * span / K``, where ``span`` is the
+    curve's range. (The ramp can vanish in rounding for low-precision dtypes;
+    :func:`invert_lut` only needs non-decreasing tables.)
 
     Example:
         >>> out = make_strictly_increasing(torch.tensor([[0.0, 0.5, 0.4, 1.0]]))

@@ -89,7 +89,7 @@ def crf_Mitsunaga1999(
     order: int = 6,
     refine_ratios: bool = True,
     iterations: int = 100,
-    tol: float = 1e-7,
+    tol: float = 1e-5,
     samples: int = 8192,
     valid: torch.Tensor | None = None,
     levels: int = 256,

@@ -11,7 +11,7 @@ Convention:
     ``z`` is the camera's encoded intensity on [0, 1] (clamped), channel axis -3.
     ``E`` is linear exposure in the units of the estimator (any common scale:
     ``radiance = g(z) / t`` is then in the same units, and
-    ``z = f(radiance * t)``). The table is strictly increasing and non-negative.
+    ``z = f(radiance * t)``). The table is non-decreasing and non-negative.
     ``f(E)`` saturates: below ``g(0)`` it returns 0, above ``g(1)`` it returns 1.
 """
 
@@ -26,15 +26,15 @@ from torch import nn
 from srtorch.core.checks import ShapeError, check_finite, check_tensor
 from srtorch.photometric.lut import apply_lut, invert_lut, make_strictly_increasing
 
-__all__ = ["CameraResponse", "simulate_exposures"]
+__all__ = ["CameraResponse", "crf_rmse_levels", "simulate_exposures"]
 
 
 class CameraResponse(nn.Module):
     """Inverse camera response ``E = g(z)`` as a ``(C, K)`` table, with its inverse ``z = f(E)``.
 
     Args:
-        inverse_lut: ``(C, K)`` values of ``g`` at ``z = k / (K - 1)``; made strictly
-            increasing and clamped at 0 here (:func:`make_strictly_increasing`).
+        inverse_lut: ``(C, K)`` values of ``g`` at ``z = k / (K - 1)``; made
+            non-decreasing (running maximum) and clamped at 0 here.
         exposure_times: optional ``(N,)`` exposure times the table is consistent with
             (those an estimator used or refined), in the caller's units.
         method: name of the estimator that produced it (for reports).
@@ -58,7 +58,7 @@ class CameraResponse(nn.Module):
             raise ShapeError(f"inverse_lut must have shape (C, K) with K >= 2, got {tuple(inverse_lut.shape)}")
         check_finite(inverse_lut, "inverse_lut")
         lut = inverse_lut if inverse_lut.is_floating_point() else inverse_lut.float()
-        self.register_buffer("inverse_lut", make_strictly_increasing(lut.clamp_min(0)))
+        self.register_buffer("inverse_lut", torch.cummax(lut.clamp_min(0), dim=-1).values)
         if exposure_times is not None:
             exposure_times = torch.as_tensor(exposure_times, dtype=lut.dtype, device=lut.device)
         self.exposure_times = exposure_times
@@ -190,3 +190,37 @@ def simulate_exposures(
     if levels is not None:
         z = torch.round(z * (levels - 1)) / (levels - 1)
     return z
+
+
+def crf_rmse_levels(
+    est: CameraResponse,
+    true: CameraResponse,
+    low: float = 5.0 / 255.0,
+    high: float = 250.0 / 255.0,
+) -> float:
+    """Scale-invariant CRF error in gray levels (0..255), averaged over channels.
+
+    A bracket determines the inverse response only up to a factor (``s g`` with
+    ``q / s`` fits the same frames), so ``s`` is fitted first (mean of
+    ``ln g_true - ln g_est`` over the levels in ``(low, high)``); the error is the RMSE
+    of ``255 (f_est(g_true(z) / s) - z)`` over those levels: how far, in gray levels,
+    the estimated camera would render the exposures that the true camera renders as
+    ``z``.
+
+    Example:
+        >>> crf_rmse_levels(CameraResponse.gamma(2.2).scaled(3.0), CameraResponse.gamma(2.2)) < 1e-2
+        True
+    """
+    K = true.levels
+    z = torch.linspace(0, 1, K, dtype=torch.float64)
+    sel = (z > low) & (z < high)
+    ge = est.inverse_lut.double().cpu()
+    gt = true.inverse_lut.double().cpu()
+    if ge.shape != gt.shape:
+        raise ShapeError(f"CRFs differ in shape: {tuple(ge.shape)} vs {tuple(gt.shape)}")
+    tiny = 1e-300
+    log_s = (torch.log(gt[:, sel].clamp_min(tiny)) - torch.log(ge[:, sel].clamp_min(tiny))).mean(1, keepdim=True)
+    E = gt[:, sel] / torch.exp(log_s)
+    est64 = CameraResponse(ge)
+    zhat = est64(E[:, :, None]).squeeze(-1)
+    return float(((zhat - z[sel]) * 255).pow(2).mean().sqrt())

@@ -172,7 +172,9 @@ def ncc_match(
     return NCCMatches(m_src, m_ref, m_sc)
 
 
-def _refine_subpixel(ref: torch.Tensor, pts: torch.Tensor, desc_src: torch.Tensor, radius: int) -> torch.Tensor:
+def _refine_subpixel(
+    ref: torch.Tensor, pts: torch.Tensor, desc_src: torch.Tensor, radius: int
+) -> torch.Tensor:
     """Parabola fit of NCC over the 3x3 integer offsets around each matched reference point."""
     k = len(pts)
     d = torch.tensor([-1.0, 0.0, 1.0], device=pts.device, dtype=pts.dtype)

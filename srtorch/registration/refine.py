@@ -44,15 +44,25 @@ class RefineResult:
 
 
 def _corners_shift(Ha: torch.Tensor, Hb: torch.Tensor, h: int, w: int) -> float:
-    c = torch.tensor([[0, 0, 1], [w - 1, 0, 1], [w - 1, h - 1, 1], [0, h - 1, 1]], dtype=Ha.dtype, device=Ha.device)
+    c = torch.tensor(
+        [[0, 0, 1], [w - 1, 0, 1], [w - 1, h - 1, 1], [0, h - 1, 1]], dtype=Ha.dtype, device=Ha.device
+    )
     pa = c @ Ha.T
     pb = c @ Hb.T
     return float((pa[:, :2] / pa[:, 2:] - pb[:, :2] / pb[:, 2:]).norm(dim=1).max())
 
 
+def _blur(x: torch.Tensor, sigma: float) -> torch.Tensor:
+    if sigma <= 0:
+        return x
+    ks = 2 * int(round(3 * sigma)) + 1
+    return gaussian_blur2d(x, (ks, ks), (sigma, sigma))
+
+
 def _level_gn(
-    ref: torch.Tensor,
-    src: torch.Tensor,
+    ref_s: torch.Tensor,
+    ref_raw: torch.Tensor,
+    src_raw: torch.Tensor,
     H: torch.Tensor,
     wmask: torch.Tensor,
     ref_ok: torch.Tensor,
@@ -61,21 +71,32 @@ def _level_gn(
     tol: float,
     huber: float,
     damping: float,
+    presmooth: float,
 ) -> tuple[torch.Tensor, bool, int, float, float]:
-    h, w = src.shape[-2:]
-    hr, wr = ref.shape[-2:]
-    dev, dt = src.device, src.dtype
+    """Gauss-Newton at one level, alternating the intensity mapping fit and the geometric step.
+
+    The mapping ``P`` is fitted on the raw frames (``ref_raw(H x) ~ P(src_raw(x))``), then the
+    mapped source is smoothed, ``t = K * P(src)``, and matched to the smoothed reference
+    ``ref_s(H x)``: smoothing after the (nonlinear) mapping keeps edges unbiased.
+    """
+    h, w = src_raw.shape[-2:]
+    hr, wr = ref_s.shape[-2:]
+    dev, dt = src_raw.device, src_raw.dtype
     yy, xx = torch.meshgrid(
-        torch.arange(h, device=dev, dtype=torch.float64), torch.arange(w, device=dev, dtype=torch.float64), indexing="ij"
+        torch.arange(h, device=dev, dtype=torch.float64),
+        torch.arange(w, device=dev, dtype=torch.float64),
+        indexing="ij",
     )
     cx, cy, sc = (w - 1) / 2, (h - 1) / 2, max(h, w) / 2
-    T = torch.tensor([[1 / sc, 0, -cx / sc], [0, 1 / sc, -cy / sc], [0, 0, 1]], dtype=torch.float64, device=dev)
+    T = torch.tensor(
+        [[1 / sc, 0, -cx / sc], [0, 1 / sc, -cy / sc], [0, 0, 1]], dtype=torch.float64, device=dev
+    )
     Tinv = torch.linalg.inv(T)
     xn = ((xx - cx) / sc).flatten().to(dt)
     yn = ((yy - cy) / sc).flatten().to(dt)
     pts = torch.stack([xx.flatten(), yy.flatten(), torch.ones_like(xx.flatten())], dim=1)  # (P, 3)
-    s = src.flatten()
-    phi = torch.stack([s**k for k in range(degree + 1)], dim=1)  # (P, D)
+    s = src_raw.flatten()
+    phi = torch.stack([s**k for k in range(degree + 1)], dim=1).to(torch.float64)  # (P, D)
     sigma_r = None
     converged, it, rms, vfrac = False, 0, float("nan"), 0.0
     for it in range(1, iterations + 1):
@@ -83,7 +104,10 @@ def _level_gn(
         px, py = q[:, 0] / q[:, 2], q[:, 1] / q[:, 2]
         grid = torch.stack([2 * px / max(wr - 1, 1) - 1, 2 * py / max(hr - 1, 1) - 1], dim=1).to(dt)
         grid4 = grid.view(1, h, w, 2)
-        rw = F.grid_sample(ref, grid4, mode="bilinear", align_corners=True)
+        rw = F.grid_sample(ref_s, grid4, mode="bilinear", align_corners=True)
+        rw_raw = (
+            F.grid_sample(ref_raw, grid4, mode="bilinear", align_corners=True).flatten().to(torch.float64)
+        )
         okw = F.grid_sample(ref_ok, grid4, mode="bilinear", align_corners=True) > 0.999
         inside = (px >= 1) & (px <= wr - 2) & (py >= 1) & (py <= hr - 2)
         g = spatial_gradient(rw, mode="sobel", normalized=True)[0, 0]  # (2, h, w)
@@ -94,35 +118,34 @@ def _level_gn(
         vfrac = float(valid.to(torch.float64).mean())
         if int(valid.sum()) < 16 * (8 + degree + 1):
             return H, False, it, float("nan"), vfrac
-        r = rw.flatten()
-        # d(warp)/dp at identity in normalised coords, times sc for pixels
+        # 1. intensity mapping on the raw frames (weighted least squares)
+        pv = phi[valid]
+        a = torch.linalg.lstsq(pv, rw_raw[valid][:, None]).solution[:, 0]
+        target = _blur((phi @ a).to(dt).view(1, 1, h, w), presmooth).flatten()
+        # 2. geometric Gauss-Newton step on the smoothed frames
+        e = (rw.flatten() - target)[valid].to(torch.float64)
         gxs, gys = gx * sc, gy * sc
         d = gxs * xn + gys * yn
         G = torch.stack([gxs * xn, gxs * yn, gxs, gys * xn, gys * yn, gys, -d * xn, -d * yn], dim=1)
-        J = torch.cat([G, -phi], dim=1)[valid].to(torch.float64)
-        rv = r[valid].to(torch.float64)
-        wts = torch.ones_like(rv)
+        J = G[valid].to(torch.float64)
+        wts = torch.ones_like(e)
         if sigma_r is not None and huber > 0:
-            # residual of the current photometric fit decides the robust weights
-            a_prev = a_cur
-            e = rv - phi[valid].to(torch.float64) @ a_prev
             thr = huber * sigma_r
             wts = torch.where(e.abs() <= thr, torch.ones_like(e), thr / e.abs().clamp_min(1e-12))
         Jw = J * wts[:, None]
         A = Jw.T @ J
-        bvec = -(Jw.T @ rv)
-        A = A + damping * torch.diag(torch.diagonal(A)).clamp_min(0) + 1e-12 * torch.eye(A.shape[0], dtype=A.dtype)
+        A = A + damping * torch.diag(torch.diagonal(A)) + 1e-12 * torch.eye(8, dtype=A.dtype, device=dev)
         try:
-            sol = torch.linalg.solve(A, bvec)
+            dp = torch.linalg.solve(A, -(Jw.T @ e))
         except RuntimeError:
             return H, False, it, float("nan"), vfrac
-        dp, a_cur = sol[:8], sol[8:]
-        e_now = rv + J[:, :8] @ dp - phi[valid].to(torch.float64) @ a_cur
-        mad = (e_now - e_now.median()).abs().median()
+        mad = (e - e.median()).abs().median()
         sigma_r = float(1.4826 * mad) + 1e-6
-        rms = float(((wts * e_now**2).sum() / wts.sum()).sqrt())
+        rms = float(((wts * e**2).sum() / wts.sum()).sqrt())
         D = torch.tensor(
-            [[1 + dp[0], dp[1], dp[2]], [dp[3], 1 + dp[4], dp[5]], [dp[6], dp[7], 1.0]], dtype=torch.float64, device=dev
+            [[1 + dp[0], dp[1], dp[2]], [dp[3], 1 + dp[4], dp[5]], [dp[6], dp[7], 1.0]],
+            dtype=torch.float64,
+            device=dev,
         )
         H_new = H @ (Tinv @ D @ T)
         H_new = H_new / H_new[2, 2]
@@ -208,17 +231,27 @@ def refine_homography(
         ref_ok = ref_ok * mask_ref.reshape(ref_ok.shape).to(dt)
     if mask_src is not None:
         src_ok = src_ok & mask_src.reshape(src_ok.shape).bool()
-    if presmooth > 0:
-        ks = 2 * int(round(3 * presmooth)) + 1
-        ref = gaussian_blur2d(ref, (ks, ks), (presmooth, presmooth))
-        src = gaussian_blur2d(src, (ks, ks), (presmooth, presmooth))
+    # pixels whose smoothed value or gradient sees the padding or a clipped pixel carry false
+    # content: erode the valid masks by the smoothing radius and drop a margin at the borders
+    rad = int(round(3 * presmooth)) if presmooth > 0 else 0
+    margin = rad + 2
+    src_ok = src_ok.to(dt)
+    if rad > 0:
+        ref_ok = -F.max_pool2d(-ref_ok, 2 * rad + 1, stride=1, padding=rad)
+        src_ok = -F.max_pool2d(-src_ok, 2 * rad + 1, stride=1, padding=rad)
+    for ok in (ref_ok, src_ok):
+        ok[..., :margin, :] = 0
+        ok[..., -margin:, :] = 0
+        ok[..., :, :margin] = 0
+        ok[..., :, -margin:] = 0
+    ref_s = _blur(ref, presmooth)
     # pyramid: coarse pixel i sits at fine 2 i + 0.5
-    pyr = [(ref, src, ref_ok, src_ok.to(dt))]
+    pyr = [(ref_s, ref, src, ref_ok, src_ok)]
     for _ in range(levels - 1):
-        r, s, ro, so = pyr[-1]
+        rs, r, s, ro, so = pyr[-1]
         if min(s.shape[-2:]) < 32 or min(r.shape[-2:]) < 32:
             break
-        pyr.append((F.avg_pool2d(r, 2), F.avg_pool2d(s, 2), F.avg_pool2d(ro, 2), F.avg_pool2d(so, 2)))
+        pyr.append(tuple(F.avg_pool2d(t, 2) for t in (rs, r, s, ro, so)))
     S = torch.tensor([[2.0, 0, 0.5], [0, 2.0, 0.5], [0, 0, 1]], dtype=torch.float64, device=src.device)
     Sinv = torch.linalg.inv(S)
     nl = len(pyr)
@@ -227,10 +260,20 @@ def refine_homography(
         H = Sinv @ H @ S
     converged, it, rms, vfrac = False, 0, float("nan"), 0.0
     for lev in range(nl - 1, -1, -1):
-        r, s, ro, so = pyr[lev]
-        wmask = so > 0.999
+        rs, r, s, ro, so = pyr[lev]
         H, converged, it, rms, vfrac = _level_gn(
-            r, s, H, wmask, (ro > 0.999).to(dt), iterations, degree, tol * 2.0**-lev, huber, damping
+            rs if lev == 0 else r,
+            r,
+            s,
+            H,
+            so > 0.999,
+            (ro > 0.999).to(dt),
+            iterations,
+            degree,
+            tol * 2.0**-lev,
+            huber,
+            damping,
+            presmooth if lev == 0 else 0.0,
         )
         if lev > 0:
             H = S @ H @ Sinv

@@ -206,7 +206,14 @@ def register_pair(
             keypoints_ref = detect_keypoints(rg, detector, threshold_rel=1e-3, top_n=top_n)[0].points
         kp_s = detect_keypoints(sg, detector, threshold_rel=1e-3, top_n=top_n)[0].points
         m = ncc_match(
-            rg, sg, keypoints_ref, kp_s, H_ref_src=H_init, radius=window, search=search, threshold=ncc_threshold
+            rg,
+            sg,
+            keypoints_ref,
+            kp_s,
+            H_ref_src=H_init,
+            radius=window,
+            search=search,
+            threshold=ncc_threshold,
         )
     else:
         m = _sift_matches(rg, sg)
@@ -305,7 +312,12 @@ def register_burst(
         check_shape(frames, "B N C H W", name="frames")
         outs = [
             register_burst(
-                f, reference, chain=chain, refine_to_reference=refine_to_reference, generator=generator, **pair_options
+                f,
+                reference,
+                chain=chain,
+                refine_to_reference=refine_to_reference,
+                generator=generator,
+                **pair_options,
             )
             for f in frames
         ]
@@ -351,7 +363,9 @@ def register_burst(
         if pair_options.get("matcher", "ncc") != "ncc":
             return None
         if i not in kp_cache:
-            kp_cache[i] = detect_keypoints(gray[i : i + 1], detector, threshold_rel=1e-3, top_n=top_n)[0].points
+            kp_cache[i] = detect_keypoints(gray[i : i + 1], detector, threshold_rel=1e-3, top_n=top_n)[
+                0
+            ].points
         return kp_cache[i]
 
     pos = order.index(reference)

@@ -74,23 +74,29 @@ def cg_solve(
     w: torch.Tensor | None,
     terms: list[QuadraticTerm],
     loop: Loop,
+    state: dict[str, torch.Tensor] | None = None,
 ) -> tuple[torch.Tensor, torch.Tensor]:
     """Run CG on ``(Hᵀ W H + Σ μ Lᵀ U L) x = Hᵀ W y`` for ``loop``'s iterations.
 
-    Every iteration costs one ``A`` and one ``A_adjoint``; ``H x`` is carried
-    along by recurrence so the objective is recorded for free. Returns
+    Every iteration costs one ``A`` and one ``A_adjoint``; ``H x`` and
+    ``Hᵀ W H x`` are carried along by recurrence, so the objective is recorded
+    for free and a warm restart (IRLS) passes them in ``state`` (keys ``b``,
+    ``Ax``, ``AtWAx``; updated in place) instead of recomputing them. Returns
     ``(x, H x)``. Scalars (step ``α``, ``β``) are per burst.
     """
 
     def wmul(t: torch.Tensor) -> torch.Tensor:
         return t if w is None else w * t
 
-    def normal(p: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    def data_normal(p: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         Ap = op.A(p)
-        Np = op.A_adjoint(wmul(Ap))
+        return op.A_adjoint(wmul(Ap)), Ap
+
+    def prior_normal(p: torch.Tensor) -> torch.Tensor:
+        out = torch.zeros_like(p)
         for t in terms:
-            Np = Np + t.normal(p)
-        return Np, Ap
+            out = out + t.normal(p)
+        return out
 
     def cost(x: torch.Tensor, Ax: torch.Tensor) -> torch.Tensor:
         c = data_cost(y - Ax, w)
@@ -99,21 +105,27 @@ def cg_solve(
         return c
 
     x = x0
-    b = op.A_adjoint(wmul(y))
-    Nx, Ax = normal(x)
-    r = b - Nx
+    st = {} if state is None else state
+    if "b" not in st:
+        st["b"] = op.A_adjoint(wmul(y))
+    if "Ax" not in st or "AtWAx" not in st:
+        st["AtWAx"], st["Ax"] = data_normal(x)
+    b, Ax, AtWAx = st["b"], st["Ax"], st["AtWAx"]
+    r = b - AtWAx - prior_normal(x)
     p = r
     rs = _bsum(r * r)
     b2 = _bsum(b * b).clamp_min(torch.finfo(b.dtype).tiny)
     loop.info["rel_residual"] = [float((rs / b2).detach().sqrt().max())]
     for _ in loop:
-        Np, Ap = normal(p)
+        AtWAp, Ap = data_normal(p)
+        Np = AtWAp + prior_normal(p)
         pNp = _bsum(p * Np)
         ok = pNp > 0
         alpha = torch.where(ok, rs / torch.where(ok, pNp, torch.ones_like(pNp)), torch.zeros_like(rs))
         c = cost(x, Ax)
         x_new = x + _bview(alpha, x) * p
         Ax = Ax + _bview(alpha, Ax) * Ap
+        AtWAx = AtWAx + _bview(alpha, AtWAx) * AtWAp
         r = r - _bview(alpha, r) * Np
         rs_new = _bsum(r * r)
         beta = torch.where(
@@ -126,6 +138,7 @@ def cg_solve(
         x = x_new
         if stop:
             break
+    st["Ax"], st["AtWAx"] = Ax, AtWAx
     loop.info["final_cost"] = float(cost(x, Ax).detach().sum())
     return x, Ax
 

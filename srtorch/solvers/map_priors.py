@@ -237,13 +237,16 @@ def _huber_irls(op, y, x0, w, mu, T, inner_iter, loop: Loop) -> SRResult:
         return 0.5 * d + 0.5 * mu * _bsum(huber(L.apply(x), T))
 
     x = x0
-    Ax = op.A(x)
+    state: dict[str, torch.Tensor] = {}
+    state["AtWAx"], state["Ax"] = None, op.A(x)
+    state["AtWAx"] = op.A_adjoint(state["Ax"] if w is None else w * state["Ax"])
+    Ax = state["Ax"]
     for _ in loop:
         c = cost(x, Ax)
         a = L.apply(x).abs()
         u = torch.where(a <= T, torch.ones_like(a), T / a.clamp_min(T))
         inner = Loop("cg", max_iter=inner_iter, tol=0.0)
-        x_new, Ax = cg_solve(op, y, x, w, [QuadraticTerm(mu, L.apply, L.adjoint, u)], inner)
+        x_new, Ax = cg_solve(op, y, x, w, [QuadraticTerm(mu, L.apply, L.adjoint, u)], inner, state)
         stop = loop.step(x, x_new, cost=c, step=float("nan"))
         x = x_new
         if stop:

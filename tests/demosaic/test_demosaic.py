@@ -132,9 +132,21 @@ class TestPeers:
             # colour-demosaicing pads bilinear/Malvar with scipy's "reflect" (edge repeated), which
             # breaks the CFA parity at the border; srtorch mirrors about the edge sample. Interior
             # (2 px) must agree exactly; Menon (scipy "mirror" = ours) everywhere.
-            b = 0 if name == "menon2007" else 2
-            inner = (slice(b, -b or None), slice(b, -b or None))
-            np.testing.assert_allclose(ours[inner], theirs[inner], atol=1e-6, err_msg=name)
+            if name == "menon2007":
+                # 8-bit data makes exact ties in the direction decision; summation order then
+                # breaks a few of them differently: require agreement almost everywhere.
+                bad = np.abs(ours - theirs) > 1e-6
+                assert bad.mean() < 0.01 and np.abs(ours - theirs).mean() < 1e-4, name
+            else:
+                np.testing.assert_allclose(ours[2:-2, 2:-2], theirs[2:-2, 2:-2], atol=1e-6, err_msg=name)
+
+    @pytest.mark.parametrize("pattern", CFA_PATTERNS)
+    def test_colour_demosaicing_menon_exact(self, pattern, rng):
+        cd = pytest.importorskip("colour_demosaicing")
+        z = mosaic(_rand_rgb(rng, b=1, h=12, w=15, dtype=torch.float64), pattern)
+        ours = demosaic(z, pattern, method="menon2007")[0].permute(1, 2, 0).numpy()
+        theirs = cd.demosaicing_CFA_Bayer_Menon2007(z[0, 0].numpy(), pattern)
+        np.testing.assert_allclose(ours, theirs, atol=1e-9)
 
     @pytest.mark.parametrize("pattern", CFA_PATTERNS)
     def test_kornia_bilinear(self, pattern, rng):

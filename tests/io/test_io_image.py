@@ -179,6 +179,14 @@ class TestReadErrors:
             read_image(p)
         _one_line_naming(ei.value, p)
 
+    def test_truncated_jpeg(self, tmp_path, rng):
+        good = write_image(tmp_path / "good.jpg", torch.rand(3, 64, 80, generator=rng))
+        p = tmp_path / "cut.jpg"
+        p.write_bytes(good.read_bytes()[: good.stat().st_size * 2 // 3])
+        with pytest.raises(ImageReadError, match="truncated or corrupt") as ei:
+            read_image(p)
+        _one_line_naming(ei.value, p)
+
     def test_missing_empty_folder_raw(self, tmp_path):
         with pytest.raises(MissingFileError, match="no such file") as ei:
             read_image(tmp_path / "nope.png")

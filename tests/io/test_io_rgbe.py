@@ -122,6 +122,7 @@ def test_memorial_hdr_loads_and_is_plausible(data_dir):
     d = data_dir / "hdr_memorial"
     rad, info = read_image_with_info(d / "memorial.hdr")
     assert rad.shape == (3, 768, 512) and info.is_float
+    assert "CR LF" in info.attributes["srtorch:repaired"]  # this copy went through a text-mode transfer
     assert bool(torch.isfinite(rad).all()) and float(rad.min()) >= 0
     assert float((rad > 0).float().mean()) > 0.999
     assert 50 < float(rad.max()) < 5000 and 1e-3 < float(rad.median()) < 1

@@ -104,3 +104,27 @@ def test_warp_cuda():
     assert y.device.type == "cuda"
     torch.testing.assert_close(y.cpu(), Warp(H.cpu(), (16, 20)).A(x.cpu()))
     check_adjoint(op, (1, 3, 16, 20), device=dev)
+
+
+class TestIdentityFrames:
+    def test_identity_frame_is_copied_exactly(self, rng):
+        x = torch.rand(1, 3, 37, 53, generator=rng)  # float32: resampling would not be exact
+        H = torch.eye(3).repeat(2, 1, 1)
+        H[1, 0, 2] = 0.3
+        op = Warp(H, (37, 53))
+        y = op.A(x)
+        assert torch.equal(y[0, 0], x[0])
+        r = torch.rand(y.shape, generator=rng)
+        z = op.A_adjoint(r)
+        # the adjoint of the copied frame is the frame itself
+        r2 = r.clone()
+        r2[:, 1] = 0
+        assert torch.equal(op.A_adjoint(r2), r[:, 0])
+        assert z.shape == x.shape
+
+    def test_gradient_wrt_H_at_identity_flows(self, rng):
+        H = torch.eye(3, dtype=torch.float64)[None].clone().requires_grad_()
+        yy, xx = torch.meshgrid(torch.arange(6.0), torch.arange(7.0), indexing="ij")
+        x = (0.1 * xx + 0.05 * yy**2).double()[None, None]
+        warp_homography(x, H).sum().backward()
+        assert float(H.grad[0, 0, 2].abs()) > 0  # d/dtx of sum(x(p + t)) is the x-gradient

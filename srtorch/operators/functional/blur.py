@@ -288,10 +288,11 @@ def blur_decimate_adjoint(
     pads = _pads(psf)
     kh, kw = psf.shape[-2:]
     Hp, Wp = H + kh - 1, W + kw - 1
-    # conv_transpose2d returns (h - 1) F + k; output_padding cannot exceed F - 1, so pad the rest
-    base_h, base_w = (h - 1) * factor + kh, (w - 1) * factor + kw
-    z = F.conv_transpose2d(y.reshape(1, L * C, h, w), wts, stride=factor, groups=L * C)
-    if base_h < Hp or base_w < Wp:
-        z = F.pad(z, (0, max(Wp - base_w, 0), 0, max(Hp - base_h, 0)))
-    z = z[..., :Hp, :Wp]
+    # conv_transpose2d returns (h - 1) F + k + output_padding; the padded HR size needs
+    # output_padding = H - 1 - (h - 1) F, which lies in [0, F - 1] because h = ceil(H / F)
+    op_h, op_w = H - 1 - (h - 1) * factor, W - 1 - (w - 1) * factor
+    z = F.conv_transpose2d(
+        y.reshape(1, L * C, h, w), wts, stride=factor, groups=L * C, output_padding=(op_h, op_w)
+    )
+    assert z.shape[-2:] == (Hp, Wp)
     return _unpad(z, (H, W), pads, border).reshape(*lead, C, H, W)

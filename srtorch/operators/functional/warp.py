@@ -25,6 +25,7 @@ from srtorch.core.dtypes import linalg_dtype
 
 __all__ = [
     "homography_grid",
+    "identity_frames",
     "normalize_homographies",
     "scale_homography",
     "warp_adjoint_with_grid",
@@ -170,15 +171,47 @@ def warp_homography(
     N = Hs.shape[1]
     h, w = out_size if out_size is not None else (Hh, Wh)
     grid = homography_grid(Hs, (Hh, Wh), (h, w), dtype=x.dtype)
-    return warp_with_grid(x, grid, N)
+    return warp_with_grid(x, grid, N, identity_frames(Hs, (Hh, Wh), (h, w)))
 
 
-def warp_with_grid(x: torch.Tensor, grid: torch.Tensor, n_frames: int) -> torch.Tensor:
-    """:func:`warp_homography` with a precomputed :func:`homography_grid` ``(B, N h, w, 2)``."""
+def identity_frames(
+    H_ref_src: torch.Tensor, in_size: tuple[int, int], out_size: tuple[int, int]
+) -> torch.Tensor | None:
+    """``(B, N)`` mask of frames whose homography is exactly the identity, or ``None``.
+
+    Such frames are copied exactly instead of resampled (normalised grid coordinates
+    are not exact in floating point, so bilinear sampling at "integer" positions
+    would mix in ~1e-16 (float64) to ~1e-5 (float32, large images) of the
+    neighbours). ``None`` when the sizes differ, when no frame is the identity, or
+    when ``H_ref_src`` is being differentiated (the resampling path carries the
+    gradient with respect to ``H``).
+
+    Example:
+        >>> H = torch.eye(3).repeat(1, 2, 1, 1); H[0, 1, 0, 2] = 0.5
+        >>> identity_frames(H, (4, 4), (4, 4))
+        tensor([[ True, False]])
+    """
+    if tuple(in_size) != tuple(out_size) or (H_ref_src.requires_grad and torch.is_grad_enabled()):
+        return None
+    eye = torch.eye(3, dtype=H_ref_src.dtype, device=H_ref_src.device)
+    mask = (H_ref_src == eye).all(-1).all(-1)
+    return mask if bool(mask.any()) else None
+
+
+def warp_with_grid(
+    x: torch.Tensor, grid: torch.Tensor, n_frames: int, identity: torch.Tensor | None = None
+) -> torch.Tensor:
+    """:func:`warp_homography` with a precomputed :func:`homography_grid` ``(B, N h, w, 2)``.
+
+    ``identity`` is an optional ``(B, N)`` mask of :func:`identity_frames` copied exactly.
+    """
     B, C = x.shape[:2]
     h, w = grid.shape[1] // n_frames, grid.shape[2]
     out = F.grid_sample(x, grid.to(x.dtype), mode="bilinear", padding_mode="zeros", align_corners=True)
-    return out.reshape(B, C, n_frames, h, w).transpose(1, 2)
+    out = out.reshape(B, C, n_frames, h, w).transpose(1, 2)
+    if identity is not None:
+        out = torch.where(identity.expand(B, n_frames)[:, :, None, None, None], x[:, None], out)
+    return out
 
 
 def warp_homography_adjoint(
@@ -213,16 +246,26 @@ def warp_homography_adjoint(
     if Hs.shape[1] != N:
         raise ShapeError(f"y has {N} frames but H_ref_src has {Hs.shape[1]}")
     grid = homography_grid(Hs, (Hh, Wh), (h, w), dtype=y.dtype)
-    return warp_adjoint_with_grid(y, grid, in_size)
+    return warp_adjoint_with_grid(y, grid, in_size, identity_frames(Hs, (Hh, Wh), (h, w)))
 
 
-def warp_adjoint_with_grid(y: torch.Tensor, grid: torch.Tensor, in_size: tuple[int, int]) -> torch.Tensor:
-    """:func:`warp_homography_adjoint` with a precomputed :func:`homography_grid`."""
+def warp_adjoint_with_grid(
+    y: torch.Tensor,
+    grid: torch.Tensor,
+    in_size: tuple[int, int],
+    identity: torch.Tensor | None = None,
+) -> torch.Tensor:
+    """:func:`warp_homography_adjoint` with a precomputed :func:`homography_grid` (and identity mask)."""
     B, N, C, h, w = y.shape
     Hh, Wh = in_size
     grid = grid.to(y.dtype)
     if grid.shape[0] != B:
         grid = grid.expand(B, *grid.shape[1:])
+    copied = None
+    if identity is not None:
+        m = identity.expand(B, N)[:, :, None, None, None]
+        copied = torch.where(m, y, torch.zeros((), dtype=y.dtype, device=y.device)).sum(1)
+        y = torch.where(m, torch.zeros((), dtype=y.dtype, device=y.device), y)
     g_out = y.transpose(1, 2).reshape(B, C, N * h, w)
     # a real (not expanded) zero tensor: the double-backward formula misbehaves on stride-0 inputs
     shape_ref = y.new_zeros(B, C, Hh, Wh)
@@ -232,4 +275,4 @@ def warp_adjoint_with_grid(y: torch.Tensor, grid: torch.Tensor, in_size: tuple[i
     gx, _ = torch.ops.aten.grid_sampler_2d_backward(
         g_out.contiguous(), shape_ref, grid, 0, 0, True, [True, False]
     )
-    return gx
+    return gx if copied is None else gx + copied

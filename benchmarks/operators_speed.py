@@ -1,0 +1,123 @@
+"""Speed of the burst operator ``A = D C W_k`` and its exact adjoint on the CPU (or GPU).
+
+Default: an 8-frame burst on a 1000 x 1000 HR grid (1 MP), RGB, ×2, Gaussian PSF
+σ = 1 LR px (13 x 13 on the HR grid) and σ = 0.5 LR px (7 x 7). Timed: ``A`` and
+``A_adjoint`` with the cached sampling grid (what a solver iteration costs), the
+first call (grid built), and two peers in the same process:
+
+* forward: kornia ``warp_perspective`` per frame + ``filter2d`` + slicing (same map);
+* adjoint: the generic autograd adjoint (``torch.func.vjp`` of our ``A``), the
+  approach of deepinv's ``adjoint_function``.
+
+Run: ``python -m benchmarks.operators_speed [--size 1000] [--frames 8] [--repeats 5] [--threads N]``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import statistics
+import time
+
+import torch
+
+from benchmarks.common import save_json, time_call
+
+
+def cpu_time(fn, repeats: int) -> float:
+    """Median process CPU seconds of ``fn()`` (robust to other processes sharing the cores;
+    with T threads it counts up to T x the wall time of an idle machine)."""
+    fn()
+    ts = []
+    for _ in range(repeats):
+        t0 = time.process_time()
+        fn()
+        ts.append(time.process_time() - t0)
+    return statistics.median(ts)
+
+
+def bench_one(sigma_lr: float, H, x, F: int, repeats: int, dev) -> dict:
+    import kornia
+
+    from srtorch.operators import burst_operator, gaussian_psf
+
+    n, S = H.shape[0], x.shape[-1]
+    psf = gaussian_psf(sigma_lr * F, device=dev)
+    op = burst_operator(H, F, psf, (S, S))
+    with torch.no_grad():
+        y = op.A(x)
+        t_first = time_call(lambda: burst_operator(H, F, psf, (S, S)).A(x), repeats=1, warmup=0, device=dev)
+        t_a = time_call(lambda: op.A(x), repeats=repeats, device=dev)
+        t_at = time_call(lambda: op.A_adjoint(y), repeats=repeats, device=dev)
+        cpu_a = cpu_time(lambda: op.A(x), repeats) if dev.type == "cpu" else None
+        cpu_at = cpu_time(lambda: op.A_adjoint(y), repeats) if dev.type == "cpu" else None
+        Hinv = torch.linalg.inv(op.warp.H_ref_src[0])
+
+        def kornia_fwd():
+            out = []
+            for k in range(n):
+                w = kornia.geometry.transform.warp_perspective(x, Hinv[k : k + 1], (S, S), align_corners=True)
+                out.append(kornia.filters.filter2d(w, psf[None], border_type="constant")[..., ::F, ::F])
+            return torch.stack(out, 1)
+
+        t_k = time_call(kornia_fwd, repeats=max(2, repeats // 2), device=dev)
+    x0 = torch.zeros_like(x)
+
+    def vjp_adjoint():
+        _, f = torch.func.vjp(op.A, x0)
+        return f(y)[0]
+
+    t_vjp = time_call(vjp_adjoint, repeats=max(2, repeats // 2), device=dev)
+    return {
+        "sigma_lr": sigma_lr,
+        "psf": list(psf.shape),
+        "A_s": t_a,
+        "A_adjoint_s": t_at,
+        "A_first_call_s": t_first,
+        "A_cpu_s": cpu_a,
+        "A_adjoint_cpu_s": cpu_at,
+        "kornia_forward_s": t_k,
+        "vjp_adjoint_s": t_vjp,
+        "kornia_over_A": t_k["median_s"] / t_a["median_s"],
+        "vjp_over_A_adjoint": t_vjp["median_s"] / t_at["median_s"],
+    }
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--size", type=int, default=1000, help="HR size (square)")
+    p.add_argument("--frames", type=int, default=8)
+    p.add_argument("--scale", type=int, default=2)
+    p.add_argument("--repeats", type=int, default=5)
+    p.add_argument("--device", default="cpu")
+    p.add_argument("--threads", type=int, default=0, help="torch CPU threads (0: leave the default)")
+    args = p.parse_args(argv)
+    if args.threads > 0:
+        torch.set_num_threads(args.threads)
+
+    from srtorch.synth import random_homographies
+
+    dev = torch.device(args.device)
+    F, n, S = args.scale, args.frames, args.size
+    g = torch.Generator().manual_seed(0)
+    H = random_homographies(n, (S // F, S // F), generator=g, dtype=torch.float32)[0].to(dev)
+    x = torch.rand(1, 3, S, S, generator=g).to(dev)
+    rows = []
+    for sigma_lr in (1.0, 0.5):
+        r = bench_one(sigma_lr, H, x, F, args.repeats, dev)
+        rows.append(r)
+        print(
+            f"psf {tuple(r['psf'])}: A {r['A_s']['median_s']:.3f}s (IQR {r['A_s']['iqr_s']:.3f}), "
+            f"A^T {r['A_adjoint_s']['median_s']:.3f}s (IQR {r['A_adjoint_s']['iqr_s']:.3f}), "
+            f"first A {r['A_first_call_s']['median_s']:.3f}s; CPU time A {r['A_cpu_s']}s, "
+            f"A^T {r['A_adjoint_cpu_s']}s; "
+            f"kornia fwd {r['kornia_forward_s']['median_s']:.3f}s ({r['kornia_over_A']:.2f}x), "
+            f"vjp adjoint {r['vjp_adjoint_s']['median_s']:.3f}s ({r['vjp_over_A_adjoint']:.2f}x)"
+        )
+    config = {"hr_size": [S, S], "frames": n, "scale": F, "channels": 3, "device": str(dev)}
+    out = save_json("operators_speed", {"config": config, "rows": rows})
+    print(f"wrote {out}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,297 @@
+"""The Empirical Model of Response (EMoR): parser, sampling and a CRF fit in its basis.
+
+M. D. Grossberg, S. K. Nayar, "Modeling the space of camera response functions",
+IEEE PAMI 26(10), 2004, doi:10.1109/TPAMI.2004.88 (BIBLIOGRAPHY.bib: grossberg2004).
+
+``emor.txt`` holds the response model ``f = f0 + sum_n c_n h_n`` sampled at 1024
+exposures ``E`` on [0, 1]; ``invemor.txt`` the inverse model
+``g = g0 + sum_n c_n hinv_n`` at 1024 intensities ``B`` on [0, 1] (a PCA of the 201
+measured DoRF curves; the bases are orthonormal over the samples, ``f(0) = g(0) = 0``
+and ``f(1) = g(1) = 1``).
+
+:func:`crf_EMoR2004` fits the inverse model to a bracket with known exposure times:
+``g0(z_ij) + sum_n c_n hinv_n(z_ij) = q_i t_j`` is linear in ``(c, q)``; the ``q_i`` are
+eliminated exactly (variable projection), the residuals are weighted by the
+certainty and divided by the slope ``g'(z_ij)`` of the current fit (so they measure
+intensity errors ``z - f(q t)``; re-weighted a few times), and a small
+ridge keeps the coefficients tame. A bracket determines ``g`` only up to a scale,
+so the fit frees the scale (``g(z_mid)`` is held at ``g0(z_mid)`` instead of
+``g(1) = 1``) and renormalises to ``g(1) = 1`` afterwards.
+
+Convention:
+    Files are found through ``path``, ``$SRTORCH_EMOR``, ``$SRTORCH_DATA/crf_emor``, or
+    ``../shared/data/crf_emor`` next to the repository.
+"""
+
+from __future__ import annotations
+
+import os
+import re
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from functools import lru_cache
+from pathlib import Path
+
+import torch
+
+from srtorch.photometric._common import prepare_burst, prepare_valid, sample_pixels
+from srtorch.photometric.lut import apply_lut
+from srtorch.photometric.response import CameraResponse
+from srtorch.photometric.weighting import certainty
+
+__all__ = ["EMoR", "crf_EMoR2004", "find_emor_dir", "load_emor", "parse_emor_file", "sample_emor_crfs"]
+
+_BLOCK = re.compile(r"([A-Za-z][A-Za-z0-9]*(?:\(\d+\))?)\s*=")
+
+
+def parse_emor_file(path: str | os.PathLike) -> dict[str, torch.Tensor]:
+    """Parse an ``emor.txt`` / ``invemor.txt`` file into ``{name: (1024,) float64 tensor}``.
+
+    Blocks are a name followed by ``=`` (``E =``, ``f0 =``, ``h(1)=`` ...) and
+    whitespace-separated numbers.
+
+    Raises:
+        FileNotFoundError: missing file. ValueError: a block is empty or has another length than the first.
+    """
+    text = Path(path).read_text()
+    parts = _BLOCK.split(text)
+    if len(parts) < 3:
+        raise ValueError(f"{path}: no 'name =' blocks found; is this an EMoR file?")
+    out: dict[str, torch.Tensor] = {}
+    for name, body in zip(parts[1::2], parts[2::2]):
+        try:
+            vals = [float(x) for x in body.split()]
+        except ValueError as e:
+            raise ValueError(f"{path}: block {name!r} holds a non-number ({e})") from e
+        if not vals:
+            raise ValueError(f"{path}: block {name!r} is empty")
+        out[name] = torch.tensor(vals, dtype=torch.float64)
+    n = {v.numel() for v in out.values()}
+    if len(n) != 1:
+        raise ValueError(f"{path}: blocks have different lengths {sorted(n)}")
+    return out
+
+
+@dataclass(frozen=True)
+class EMoR:
+    """The EMoR model: ``E (S,)``, ``f0 (S,)``, ``h (M, S)``, ``B (S,)``, ``g0 (S,)``, ``hinv (M, S)``."""
+
+    E: torch.Tensor
+    f0: torch.Tensor
+    h: torch.Tensor
+    B: torch.Tensor
+    g0: torch.Tensor
+    hinv: torch.Tensor
+
+    @property
+    def n_basis(self) -> int:
+        """Number of basis functions ``M`` (25 in the published files)."""
+        return self.h.shape[0]
+
+    def response(self, coeffs: torch.Tensor) -> torch.Tensor:
+        """``f = f0 + sum_n c_n h_n`` for coefficients ``(R, n)`` -> ``(R, S)`` (not made monotone)."""
+        n = coeffs.shape[-1]
+        return self.f0 + coeffs.to(self.h.dtype) @ self.h[:n]
+
+    def inverse_basis(self, levels: int = 256) -> tuple[torch.Tensor, torch.Tensor]:
+        """``(g0 (levels,), hinv (M, levels))`` resampled on ``z = k / (levels - 1)``."""
+        z = torch.linspace(0, 1, levels, dtype=self.B.dtype)[None, :, None]  # (1, levels, 1)
+        tab = torch.cat([self.g0[None], self.hinv])  # (M+1, S), sampled at B (uniform on [0, 1])
+        out = apply_lut(z.expand(tab.shape[0], levels, 1), tab)[..., 0]  # (M+1, levels)
+        return out[0], out[1:]
+
+
+def find_emor_dir(path: str | os.PathLike | None = None) -> Path:
+    """Folder holding ``emor.txt`` and ``invemor.txt`` (see the module's Convention)."""
+    cands: list[Path] = []
+    if path is not None:
+        cands.append(Path(path))
+    if os.environ.get("SRTORCH_EMOR"):
+        cands.append(Path(os.environ["SRTORCH_EMOR"]))
+    if os.environ.get("SRTORCH_DATA"):
+        cands.append(Path(os.environ["SRTORCH_DATA"]) / "crf_emor")
+    repo = Path(__file__).resolve().parents[2]
+    cands += [repo.parent / "shared" / "data" / "crf_emor", repo / "data" / "crf_emor"]
+    for c in cands:
+        if (c / "emor.txt").is_file() and (c / "invemor.txt").is_file():
+            return c
+    raise FileNotFoundError(
+        "EMoR files emor.txt / invemor.txt not found; pass path= or set SRTORCH_EMOR "
+        f"(looked in: {', '.join(str(c) for c in cands)})"
+    )
+
+
+@lru_cache(maxsize=4)
+def _load(folder: str) -> EMoR:
+    fw = parse_emor_file(Path(folder) / "emor.txt")
+    iv = parse_emor_file(Path(folder) / "invemor.txt")
+    try:
+        n = sum(1 for k in fw if k.startswith("h("))
+        h = torch.stack([fw[f"h({i})"] for i in range(1, n + 1)])
+        hinv = torch.stack([iv[f"hinv({i})"] for i in range(1, n + 1)])
+        return EMoR(fw["E"], fw["f0"], h, iv["B"], iv["g0"], hinv)
+    except KeyError as e:
+        raise ValueError(f"EMoR files in {folder} lack block {e}") from e
+
+
+def load_emor(path: str | os.PathLike | None = None) -> EMoR:
+    """Load (and cache) the EMoR model from ``path`` or the default locations.
+
+    Example:
+        >>> try:
+        ...     m = load_emor()
+        ... except FileNotFoundError:
+        ...     m = None
+        >>> m is None or (m.n_basis, m.E.numel()) == (25, 1024)
+        True
+    """
+    m = _load(str(find_emor_dir(path)))
+    return m
+
+
+def sample_emor_crfs(
+    n: int,
+    channels: int = 3,
+    *,
+    n_basis: int = 5,
+    scale: float = 1.5,
+    model: EMoR | None = None,
+    levels: int = 256,
+    generator: torch.Generator | None = None,
+) -> list[CameraResponse]:
+    """Draw ``n`` random monotone cameras from the EMoR model.
+
+    Coefficients ``c_m ~ N(0, (scale / m)^2)`` on the first ``n_basis`` basis functions
+    (shared by the channels), redrawn until ``f0 + sum c_m h_m`` is increasing. (The
+    distribution of the DoRF coefficients is not published with the model; this one
+    spans curves visibly different from the mean, gamma ~ 1.5 to 3.)
+
+    Returns:
+        list of :class:`CameraResponse` (float32, ``channels`` equal channels); each has
+        ``.coeffs``.
+    """
+    model = load_emor() if model is None else model
+    out: list[CameraResponse] = []
+    sig = scale / torch.arange(1, n_basis + 1, dtype=torch.float64)
+    tries = 0
+    while len(out) < n:
+        tries += 1
+        if tries > 1000 * n:
+            raise RuntimeError("sample_emor_crfs: could not draw monotone curves; lower scale")
+        c = torch.randn(n_basis, generator=generator, dtype=torch.float64) * sig
+        f = model.response(c[None])[0]
+        if bool((f.diff() <= 0).any()) or f[0] < -1e-9:
+            continue
+        crf = CameraResponse.from_response(model.E, f.clamp(0, 1).expand(channels, -1).clone(), levels)
+        crf = CameraResponse(crf.inverse_lut.float(), method="emor-sample")
+        crf.coeffs = c
+        out.append(crf)
+    return out
+
+
+def crf_EMoR2004(
+    burst: torch.Tensor,
+    exposure_times: torch.Tensor | Sequence[float],
+    *,
+    n_basis: int = 8,
+    ridge: float = 1e-4,
+    reweight: int = 3,
+    samples: int = 8192,
+    weight: str | Callable[[torch.Tensor], torch.Tensor] = "debevec",
+    valid: torch.Tensor | None = None,
+    model: EMoR | None = None,
+    levels: int = 256,
+    generator: torch.Generator | None = None,
+) -> CameraResponse:
+    """Fit the inverse EMoR model ``g = g0 + sum_n c_n hinv_n`` per channel to a bracket.
+
+    Args:
+        burst: ``(B, N, C, H, W)`` (or ``(N, C, H, W)``) registered frames on [0, 1], any order.
+        exposure_times: ``(N,)`` or ``(B, N)`` exposure times.
+        n_basis: number of basis functions (1..25).
+        ridge: Tikhonov weight on the coefficients (relative to the mean data weight).
+        reweight: passes of re-weighting by ``1 / g'`` (the first pass uses ``g0``).
+        samples: pixel locations per burst.
+        weight: certainty on the observations.
+        valid: optional boolean mask broadcastable to the burst.
+        model: an :class:`EMoR` (default: :func:`load_emor`).
+        levels: table entries.
+        generator: randomness for the samples.
+
+    Returns:
+        :class:`CameraResponse` with ``g(1) = 1`` (exposure that saturates = 1) and
+        ``.coeffs`` ``(C, n_basis)`` (on the scale-freed basis, see the code).
+
+    Example:
+        >>> try:
+        ...     m = load_emor()
+        ... except FileNotFoundError:
+        ...     m = None
+        >>> if m is not None:
+        ...     g = torch.Generator().manual_seed(0)
+        ...     q = torch.exp(torch.rand(1, 1, 32, 32, generator=g) * 6 - 4)
+        ...     from srtorch.photometric.response import simulate_exposures
+        ...     t = [0.25, 1.0, 4.0, 16.0]
+        ...     crf = crf_EMoR2004(simulate_exposures(q, t, CameraResponse.gamma(2.2, 1)), t, model=m, generator=g)
+        ...     from srtorch.photometric.response import crf_rmse_levels
+        ...     ok = crf_rmse_levels(crf, CameraResponse.gamma(2.2, 1)) < 2.0          # gray levels
+        ... else:
+        ...     ok = True
+        >>> ok
+        True
+    """
+    burst, t = prepare_burst(burst, exposure_times)
+    v = prepare_valid(valid, burst)
+    model = load_emor() if model is None else model
+    if not 1 <= n_basis <= model.n_basis:
+        raise ValueError(f"n_basis must be in 1..{model.n_basis}, got {n_basis}")
+    B, N, C = burst.shape[:3]
+    f64 = torch.float64
+    dev = burst.device
+    z, ok, bidx = sample_pixels(burst, v, samples, generator, levels=levels)  # (P, N, C)
+    tt = t.to(f64)[bidx][:, :, None]  # (P, N, 1)
+    g0, hinv = model.inverse_basis(levels)
+    g0 = g0.to(dev)
+    Hn = hinv[:n_basis].to(dev)  # (n, L)
+    # A bracket fixes g only up to scale (g s, q s fit alike); the basis pins g(1) = 1, so
+    # a fit with g(1) = 1 forced would bend the curve near saturation to absorb the scale.
+    # Free the scale instead: g = s (g0 + H c) written as g0 + H~ c with g(z_mid) = g0(z_mid),
+    # h~_n = h_n - g0 h_n(z_mid) / g0(z_mid); the result is rescaled to g(1) = 1 at the end.
+    zr = levels // 2
+    Hn = Hn - g0[None] * (Hn[:, zr : zr + 1] / g0[zr])
+    base = certainty(z, weight).to(f64) * ok.to(f64)  # (P, N, C)
+    # evaluate g0 and the basis at the samples: (C, P, N) and (C, P, N, n)
+    zz = z.to(f64).clamp(0, 1) * (levels - 1)
+    i0 = zz.floor().clamp(0, levels - 2).long()
+    fr = zz - i0
+    a = g0[i0] * (1 - fr) + g0[i0 + 1] * fr  # (P, N, C)
+    Hs = Hn[:, i0] * (1 - fr) + Hn[:, i0 + 1] * fr  # (n, P, N, C)
+    Hs = Hs.permute(1, 2, 3, 0)  # (P, N, C, n)
+    coeffs = torch.zeros(C, n_basis, dtype=f64, device=dev)
+    for _ in range(max(1, reweight)):
+        # residuals in intensity units: (g(z) - q t) / g'(z) ~ z - f(q t)
+        g_lut = g0[None] + coeffs @ Hn  # (C, L)
+        dg = torch.gradient(g_lut, dim=1)[0] * (levels - 1)
+        dg = dg.clamp_min(1e-3 * float(g_lut[:, -1].mean()))
+        gp = dg.T[i0, torch.arange(C, device=dev)] * (1 - fr) + dg.T[i0 + 1, torch.arange(C, device=dev)] * fr
+        w2 = (base / gp) ** 2
+        # eliminate q_i: q_i = sum_j w2 t_j (a + H c) / sum_j w2 t_j^2
+        S = (w2 * tt**2).sum(1, keepdim=True).clamp_min(1e-300)  # (P, 1, C)
+        pa = (w2 * tt * a).sum(1, keepdim=True) / S
+        pH = (w2[..., None] * tt[..., None] * Hs).sum(1, keepdim=True) / S[..., None]
+        at = a - tt * pa  # (P, N, C)
+        Ht = Hs - tt[..., None] * pH  # (P, N, C, n)
+        Hc = Ht.permute(2, 0, 1, 3).reshape(C, -1, n_basis)
+        wc = w2.permute(2, 0, 1).reshape(C, -1, 1)
+        ac = at.permute(2, 0, 1).reshape(C, -1, 1)
+        A = (Hc * wc).transpose(1, 2) @ Hc
+        lam = ridge * wc.sum(1, keepdim=True) / max(1, Hc.shape[1])
+        A = A + lam * torch.eye(n_basis, dtype=f64, device=dev)
+        coeffs = torch.linalg.solve(A, -(Hc * wc).transpose(1, 2) @ ac).squeeze(-1)  # (C, n)
+    g = (g0[None] + coeffs @ Hn).clamp_min(0)  # (C, L)
+    scale = g[:, -1:]
+    g = g / scale.clamp_min(1e-12)
+    coeffs = coeffs / scale  # coefficients of g / s - (1 - 1/s) g0 on the modified basis
+    crf = CameraResponse(g.to(burst.dtype), t[0] if B == 1 else None, method="emor")
+    crf.coeffs = coeffs.to(burst.dtype)
+    return crf

@@ -1,0 +1,227 @@
+"""Joint super-resolution and dynamic-range enhancement in the irradiance domain (Gevrekci 2009, 3.12-3.14).
+
+Each registered frame is taken back to radiance through the inverse camera
+response, its gain and offset (eq. 3.13): ``r_i = (f⁻¹(z_i) − b_i) / a_i`` (here
+``a_i = t_i``, the exposure time, ``b_i = 0`` unless given), and the
+high-resolution radiance ``q`` minimises
+
+``C(q) = ½ Σ_i (r_i − H_i q)ᵀ W_i (r_i − H_i q)``,  ``W_i = diag w(z_i)`` (3.14)
+
+with the certainty of the observed intensities (saturated and black pixels carry
+no radiance information). The initial estimate is a standard HDR merge
+(:func:`srtorch.photometric.hdr_merge.hdr_merge`, Debevec & Malik, log domain,
+hat weights) of the frames interpolated to the HR grid and warped onto the
+reference. The radiance is normalised by the reference's largest measurable
+value ``f⁻¹(1) / t_ref`` while solving, so every solver of
+:data:`srtorch.solvers.SOLVERS` sees values of order 1. The output is the HR
+radiance (write it as EXR) and a tone-mapped image (gamma 0.5, as in the
+dissertation, or Reinhard).
+
+Reference: M. Gevrekci, "Super resolution and dynamic range enhancement of image
+sequences", PhD dissertation, Auburn University, 2009, eqs. 3.12-3.14.
+
+Convention:
+    Frames ``(N, C, h, w)`` on [0, 1]; ``H_ref_src`` ``(N, 3, 3)`` LR pixels;
+    exposure times ``(N,)``; radiance in the CRF's exposure units per time unit
+    (``z = f(q t)``), on the reference's HR grid.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import Any
+
+import torch
+
+from srtorch.core.checks import BurstError, check_choice, check_shape
+
+__all__ = ["estimate_crf_registered", "irradiance_domain_sr", "merge_interpolated", "warp_to_reference"]
+
+
+def warp_to_reference(
+    frames: torch.Tensor, H_ref_src: torch.Tensor, out_size: tuple[int, int] | None = None
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """Frames resampled on the reference grid: ``(warped (N, C, h, w), valid (N, 1, h, w) bool)``.
+
+    ``warped_i(p) = frame_i(H_ref_src[i]⁻¹ p)`` (bilinear); ``H_ref_src`` on the grid of ``frames``.
+
+    Example:
+        >>> f = torch.arange(6.0).view(1, 1, 2, 3).repeat(2, 1, 1, 1)
+        >>> H = torch.eye(3).repeat(2, 1, 1); H[1, 0, 2] = 1.0       # frame 1 pixel x is ref x + 1
+        >>> w, m = warp_to_reference(f, H)
+        >>> w[1, 0, 0].tolist(), m[1, 0, 0].tolist()
+        ([0.0, 0.0, 1.0], [False, True, True])
+    """
+    from srtorch.operators.functional import warp_homography
+
+    Hinv = torch.linalg.inv(H_ref_src.to(torch.float64)).to(dtype=frames.dtype, device=frames.device)
+    size = out_size if out_size is not None else tuple(frames.shape[-2:])
+    warped = warp_homography(frames, Hinv[:, None], size)[:, 0]
+    ones = warp_homography(torch.ones_like(frames[:, :1]), Hinv[:, None], size)[:, 0]
+    return warped, ones > 0.999
+
+
+def estimate_crf_registered(
+    frames: torch.Tensor,
+    H_ref_src: torch.Tensor,
+    exposure_times: Sequence[float] | torch.Tensor,
+    *,
+    smoothness: float = 50.0,
+    generator: torch.Generator | None = None,
+):
+    """Debevec-Malik CRF (:func:`srtorch.photometric.debevec1997.crf_Debevec1997`) of registered frames.
+
+    The frames are warped onto the reference; pixels outside the overlap are excluded.
+
+    Example:
+        >>> from srtorch.photometric.response import CameraResponse, simulate_exposures
+        >>> q = torch.exp(torch.rand(1, 1, 24, 24, generator=torch.Generator().manual_seed(0)) * 5 - 4)
+        >>> z = simulate_exposures(q, [0.25, 1.0, 4.0], CameraResponse.gamma(2.2, 1))[0]
+        >>> crf = estimate_crf_registered(z, torch.eye(3).repeat(3, 1, 1), [0.25, 1.0, 4.0])
+        >>> crf.channels
+        1
+    """
+    from srtorch.photometric.debevec1997 import crf_Debevec1997
+
+    warped, valid = warp_to_reference(frames, H_ref_src)
+    return crf_Debevec1997(warped, exposure_times, smoothness=smoothness, valid=valid, generator=generator)
+
+
+def merge_interpolated(
+    frames: torch.Tensor,
+    H_ref_src: torch.Tensor,
+    scale: int,
+    exposure_times: Sequence[float] | torch.Tensor,
+    crf: Any,
+    *,
+    weight: str = "hat",
+) -> torch.Tensor:
+    """Standard HDR merge of the frames interpolated to the HR grid and warped onto the reference.
+
+    Returns:
+        ``(C, F h, F w)`` radiance (the initial estimate of the joint SR + HDR).
+
+    Example:
+        >>> from srtorch.photometric.response import CameraResponse
+        >>> crf = CameraResponse.gamma(2.2, channels=1)
+        >>> z = torch.full((2, 1, 4, 4), 0.5); z[1] = crf(crf.inverse(z[1]) * 2)
+        >>> q = merge_interpolated(z, torch.eye(3).repeat(2, 1, 1), 2, [1.0, 2.0], crf)
+        >>> q.shape, round(float(q.mean()), 4) == round(float(crf.inverse(torch.tensor([[[0.5]]]))), 4)
+        (torch.Size([1, 8, 8]), True)
+    """
+    from srtorch.operators import scale_homography, upsample_to_hr
+    from srtorch.photometric.hdr_merge import hdr_merge
+
+    F = int(scale)
+    up = upsample_to_hr(frames, F).clamp(0, 1)
+    Hh = scale_homography(H_ref_src.to(torch.float64), F)
+    warped, valid = warp_to_reference(up, Hh)
+    return hdr_merge(warped[None], exposure_times, crf, weight=weight, valid=valid[None])[0]
+
+
+def irradiance_domain_sr(
+    frames: torch.Tensor,
+    H_ref_src: torch.Tensor,
+    scale: int,
+    exposure_times: Sequence[float] | torch.Tensor,
+    *,
+    crf: Any = None,
+    reference: int = 0,
+    method: str = "sd",
+    weights: str = "hat",
+    psf: Any = 1.0,
+    gains: Sequence[float] | torch.Tensor | None = None,
+    offsets: Sequence[float] | torch.Tensor | None = None,
+    tonemap: str = "gamma",
+    robust: bool = False,
+    robust_options: dict[str, Any] | None = None,
+    callback: Any = None,
+    generator: torch.Generator | None = None,
+    **sr_options: Any,
+) -> dict[str, Any]:
+    """Joint SR + HDR (eqs. 3.12-3.14) of registered, differently exposed frames.
+
+    Args:
+        frames: ``(N, C, h, w)`` registered frames on [0, 1] (all used).
+        H_ref_src: ``(N, 3, 3)`` finite LR homographies.
+        scale: factor ``F``.
+        exposure_times: ``(N,)`` exposure times ``t_i`` (> 0).
+        crf: :class:`~srtorch.photometric.response.CameraResponse`; ``None``: estimated
+            from the registered frames (Debevec-Malik).
+        reference: reference frame (geometry; normalisation).
+        method: any of :data:`srtorch.solvers.SOLVERS`.
+        weights: certainty of the observed intensities: ``"hat"``, ``"debevec"`` or ``"unit"``.
+        psf: Gaussian PSF sigma in LR pixels (or HR kernel, or ``None``).
+        gains, offsets: ``a_i`` and ``b_i`` of eq. 3.13 (default ``a_i = t_i``, ``b_i = 0``).
+        tonemap: ``"gamma"`` (0.5, dissertation) or ``"reinhard"``.
+        robust: robust IRLS weights (:mod:`srtorch.pipelines.robust`).
+        robust_options: options of the robust stage.
+        callback: per-iteration solver callback.
+        generator: randomness for the CRF estimation.
+        **sr_options: solver options.
+
+    Returns:
+        dict with ``radiance`` ``(C, F h, F w)``, ``tonemapped`` ``(C, F h, F w)`` on
+        [0, 1], ``x0_radiance`` (the merge), ``crf``, ``sr`` (SRResult),
+        ``weights``, ``robust_weights``, ``robust_dropped``, ``scale`` (the normalisation).
+
+    Example:
+        >>> from srtorch.photometric.response import CameraResponse
+        >>> from srtorch.pipelines.synthetic import synthetic_photometric_burst
+        >>> g = torch.Generator().manual_seed(0)
+        >>> crf = CameraResponse.gamma(2.2, channels=1)
+        >>> sb = synthetic_photometric_burst(torch.rand(1, 24, 24, generator=g) * 2, 2, [0.25, 1.0, 4.0], crf, generator=g)
+        >>> out = irradiance_domain_sr(sb.frames, sb.H_ref_src, 2, [0.25, 1.0, 4.0], crf=crf, reference=0, max_iter=3)
+        >>> out["radiance"].shape, float(out["tonemapped"].max()) <= 1.0
+        (torch.Size([1, 24, 24]), True)
+    """
+    from srtorch.pipelines.burst_sr import certainty_weights
+    from srtorch.photometric.tonemap import tonemap_gamma, tonemap_reinhard
+    from srtorch.solvers import super_resolve
+
+    s = check_shape(frames, "N C h w", name="frames")
+    N, C = s["N"], s["C"]
+    check_choice(tonemap, ("gamma", "reinhard"), "tone map")
+    dt, dev = frames.dtype, frames.device
+    t = torch.as_tensor(exposure_times, dtype=dt).flatten().to(dev)
+    if t.numel() != N or not bool((t > 0).all()):
+        raise BurstError(f"need {N} positive exposure times, got {t.tolist()}")
+    if crf is None:
+        if N < 2:
+            raise BurstError("estimating the CRF needs at least 2 differently exposed frames")
+        crf = estimate_crf_registered(frames, H_ref_src, t, generator=generator)
+    crf = crf.to(dev)
+    if crf.channels != C:
+        raise BurstError(f"the CRF has {crf.channels} channels, the frames {C}")
+    a = t if gains is None else torch.as_tensor(gains, dtype=dt).flatten().to(dev)
+    b = torch.zeros_like(a) if offsets is None else torch.as_tensor(offsets, dtype=dt).flatten().to(dev)
+    r = (crf.inverse(frames) - b.view(N, 1, 1, 1)) / a.view(N, 1, 1, 1)
+    norm = float(crf.inverse_lut[:, -1].max()) / float(a[reference])
+    rn = r / norm
+    W = certainty_weights(frames, weights)
+    q0 = merge_interpolated(frames, H_ref_src, scale, t, crf)
+    x0 = (q0 / norm)[None]
+    Hs = H_ref_src.to(dt)
+    out: dict[str, Any] = {"crf": crf, "x0_radiance": q0, "scale": norm, "robust_weights": None, "robust_dropped": []}
+    if robust and N > 1:
+        from srtorch.pipelines.robust import robust_super_resolve
+
+        # residuals of dark frames are amplified in radiance: compare in the reference's intensities
+        res, rw, rinfo = robust_super_resolve(
+            rn[None], Hs, scale, weights=W[None], reference=reference, method=method, psf=psf, x0=x0,
+            callback=callback, **(robust_options or {}), **sr_options,
+        )
+        out["robust_weights"], out["robust_dropped"] = rw[0], rinfo["dropped"][0]
+        out["weights"] = W * rw[0]
+    else:
+        res = super_resolve(
+            rn[None], Hs, scale, psf=psf, method=method, weights=W[None], reference=reference, x0=x0,
+            callback=callback, **sr_options,
+        )
+        out["weights"] = W
+    q = (res.x[0] * norm).clamp_min(0)
+    out["sr"] = res
+    out["radiance"] = q
+    tm = tonemap_gamma(q[None], 0.5) if tonemap == "gamma" else tonemap_reinhard(q[None])
+    out["tonemapped"] = tm[0].clamp(0, 1)
+    return out

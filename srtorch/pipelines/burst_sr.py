@@ -1,0 +1,644 @@
+"""Super-resolution under photometric diversity: the intensity-domain pipeline (Gevrekci 2009, Table 3).
+
+Enhance the reference frame ``z_r`` of a burst whose frames may differ in
+exposure. After geometric registration, every frame ``z_i`` is mapped into the
+reference's tonal range by its intensity mapping function ``g_ri`` (estimated on
+the registered overlap from the comparagram; no camera response is needed), and
+the weighted cost (eq. 3.8)
+
+``C(x) = ½ Σ_i (g_ri(z_i) − H_i x)ᵀ W_i (g_ri(z_i) − H_i x)``,  ``W_i = diag w(z_i)``
+
+is minimised by steepest descent with the exact line search (eqs. 3.9-3.11,
+solver ``"sd"``) from the interpolated reference. ``w`` is the dissertation's
+certainty (Fig. 22: 0 at the ends of the range, 1 between 15 and 240 of 255), so
+saturated and black pixels, whose mapping is not invertible, do not pull the
+estimate (with unit weights they wash colours out, Fig. 28). Any solver of
+:data:`srtorch.solvers.SOLVERS` can be used with the same weights.
+
+:func:`enhance_burst` is the front door: registration -> photometric detection
+and estimation -> certainty weights -> robust weights (:mod:`.robust`) -> SR, or
+joint SR + HDR in the irradiance domain (:mod:`.burst_hdr`). Every stage is a
+public function usable on its own.
+
+Reference: M. Gevrekci, "Super resolution and dynamic range enhancement of image
+sequences", PhD dissertation, Auburn University, 2009, chapter III-C, Table 3.
+
+Convention:
+    Frames ``(N, C, h, w)`` on [0, 1]; ``H_ref_src`` ``(N, 3, 3)`` in LR pixels maps
+    frame pixels to reference pixels; IMF tables ``(N, C, L)`` map frame ``i``'s
+    intensities to the reference's; the output ``(C, F h, F w)`` lies on the
+    reference's HR grid (LR pixel ``i`` at HR pixel ``F i``).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import torch
+
+from srtorch.core.checks import BurstError, ShapeError, check_choice, check_finite, check_shape
+
+__all__ = [
+    "PHOTOMETRIC_MODES",
+    "WEIGHT_KINDS",
+    "EnhanceResult",
+    "PhotometricModel",
+    "certainty_weights",
+    "detect_exposure_differences",
+    "enhance_burst",
+    "estimate_photometric",
+    "intensity_domain_sr",
+    "overlap_with_reference",
+    "register_frames",
+]
+
+PHOTOMETRIC_MODES = ("auto", "none", "affine", "imf")
+WEIGHT_KINDS = ("hat", "unit", "debevec")
+
+
+@dataclass
+class PhotometricModel:
+    """Per-frame mapping into the reference's tonal range.
+
+    Attributes:
+        model: ``"none"``, ``"affine"`` or ``"imf"``.
+        luts: ``(N, C, L)`` IMF tables (``"imf"``), else ``None``.
+        alpha, beta: ``(N, C)`` gains and offsets (``"affine"``), else ``None``.
+        reference: the reference frame (identity mapping).
+    """
+
+    model: str
+    luts: torch.Tensor | None = None
+    alpha: torch.Tensor | None = None
+    beta: torch.Tensor | None = None
+    reference: int = 0
+
+    def apply(self, frames: torch.Tensor) -> torch.Tensor:
+        """Map ``(N, C, h, w)`` frames into the reference's tonal range."""
+        if self.model == "none":
+            return frames
+        if self.model == "affine":
+            from srtorch.photometric.affine import affine_photometric_apply
+
+            return affine_photometric_apply(frames, self.alpha.to(frames.dtype), self.beta.to(frames.dtype))
+        from srtorch.photometric.imf import apply_imf
+
+        return apply_imf(frames, self.luts.to(frames.dtype))
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-ready summary (IMFs sampled at 17 levels)."""
+        d: dict[str, Any] = {"model": self.model, "reference": self.reference}
+        if self.luts is not None:
+            L = self.luts.shape[-1]
+            idx = torch.linspace(0, L - 1, 17).round().long()
+            d["imf_levels"] = (idx.double() / (L - 1)).tolist()
+            d["imf"] = self.luts[..., idx].double().cpu().tolist()
+        if self.alpha is not None:
+            d["alpha"] = self.alpha.double().cpu().tolist()
+            d["beta"] = self.beta.double().cpu().tolist()
+        return d
+
+
+@dataclass
+class EnhanceResult:
+    """What :func:`enhance_burst` returns: the image and every intermediate.
+
+    Attributes:
+        image: ``(C, F h, F w)`` result on [0, 1] (intensity domain: in the reference's
+            tonal range; with ``hdr=True``: the tone-mapped radiance).
+        radiance: ``(C, F h, F w)`` HR radiance (``hdr=True``), else ``None``.
+        bicubic: ``(C, F h, F w)`` bicubic interpolation of the reference (baseline).
+        reference: reference frame index (in the input burst).
+        H_ref_src: ``(N, 3, 3)`` homographies of all input frames (NaN where failed).
+        status: per-frame registration status.
+        frames_used: input indices of the frames that entered the solver.
+        frames_dropped: ``[{"index", "path", "reason"}]`` for the frames left out.
+        photometric: the photometric model applied (``"none"``, ``"affine"``, ``"imf"``,
+            ``"irradiance"``).
+        detection: how ``photometric="auto"`` decided (source, ratios).
+        model: the :class:`PhotometricModel` (intensity domain), else ``None``.
+        crf: the camera response (``hdr=True``), else ``None``.
+        exposure_times: exposure times used (``hdr=True`` or EXIF), else ``None``.
+        weights: ``(N_used, C|1, h, w)`` final data weights (certainty x robust).
+        robust_weights: ``(N_used, 1, h, w)`` robust weights (``robust=True``), else ``None``.
+        method: the solver.
+        history: the solver's cost history (last robust round).
+        sr_info: the solver's ``SRResult.to_dict()``.
+        timings: seconds per stage.
+    """
+
+    image: torch.Tensor
+    radiance: torch.Tensor | None
+    bicubic: torch.Tensor
+    reference: int
+    H_ref_src: torch.Tensor
+    status: list[str]
+    frames_used: list[int]
+    frames_dropped: list[dict[str, Any]]
+    photometric: str
+    detection: dict[str, Any] = field(default_factory=dict)
+    model: PhotometricModel | None = None
+    crf: Any = None
+    exposure_times: list[float] | None = None
+    weights: torch.Tensor | None = None
+    robust_weights: torch.Tensor | None = None
+    method: str = "sd"
+    history: dict[str, list[float]] = field(default_factory=dict)
+    sr_info: dict[str, Any] = field(default_factory=dict)
+    timings: dict[str, float] = field(default_factory=dict)
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-ready report (no images)."""
+        H = self.H_ref_src.double().cpu()
+        return {
+            "reference": self.reference,
+            "output_size_hw": list(self.image.shape[-2:]),
+            "method": self.method,
+            "photometric": self.photometric,
+            "detection": self.detection,
+            "photometric_model": None if self.model is None else self.model.to_dict(),
+            "crf": None if self.crf is None else self.crf.to_dict(),
+            "exposure_times": self.exposure_times,
+            "registration_status": list(self.status),
+            "H_ref_src": [[[v if math.isfinite(v) else None for v in row] for row in h] for h in H.tolist()],
+            "frames_used": list(self.frames_used),
+            "frames_dropped": list(self.frames_dropped),
+            "robust": self.robust_weights is not None,
+            "robust_mean_weight": None
+            if self.robust_weights is None
+            else [float(v) for v in self.robust_weights.flatten(1).mean(1)],
+            "cost_history": [float(c) for c in self.history.get("cost", [])],
+            "solver": self.sr_info,
+            "timings_s": {k: round(v, 4) for k, v in self.timings.items()},
+        }
+
+
+# ----------------------------------------------------------------------------- stages
+
+
+def register_frames(
+    frames: torch.Tensor,
+    reference: int = 0,
+    homographies: torch.Tensor | None = None,
+    generator: torch.Generator | None = None,
+    **options: Any,
+) -> tuple[torch.Tensor, torch.Tensor, list[str]]:
+    """Geometric registration stage: ``(H_ref_src (N, 3, 3) float64, valid (N,), status)``.
+
+    With ``homographies`` given they are checked and used (status ``"given"``);
+    otherwise :func:`srtorch.registration.register_burst` (exposure-aware: it chains
+    through the tonal order) registers every frame to ``reference``. Non-finite
+    homographies count as failed.
+
+    Example:
+        >>> H, valid, status = register_frames(torch.rand(2, 1, 8, 8), 0, torch.eye(3).repeat(2, 1, 1))
+        >>> valid.tolist(), status
+        ([True, True], ['reference', 'given'])
+    """
+    n = frames.shape[0]
+    if homographies is not None:
+        H = torch.as_tensor(homographies).to(torch.float64)
+        if H.dim() == 2:
+            H = H[None]
+        if tuple(H.shape) != (n, 3, 3):
+            raise ShapeError(f"homographies must have shape ({n}, 3, 3), got {tuple(H.shape)}")
+        valid = torch.isfinite(H).flatten(1).all(1)
+        status = ["reference" if i == reference else ("given" if valid[i] else "failed: non-finite") for i in range(n)]
+        return H.to(frames.device), valid.to(frames.device), status
+    from srtorch.registration import register_burst
+
+    reg = register_burst(frames, reference=reference, generator=generator, **options)
+    H = reg.H_ref_src.to(torch.float64)
+    valid = reg.valid.bool() & torch.isfinite(H).flatten(1).all(1)
+    status = [str(s) for s in reg.status]
+    return H, valid, status
+
+
+def overlap_with_reference(
+    frames: torch.Tensor, H_ref_src: torch.Tensor, reference: int = 0
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """The reference warped into every frame, and the overlap mask.
+
+    Returns:
+        ``(ref_in_frame (N, C, h, w), overlap (N, 1, h, w) bool)``: pixel ``p`` of frame
+        ``i`` sees the reference at ``H_ref_src[i] p`` (bilinear).
+
+    Example:
+        >>> f = torch.rand(2, 1, 6, 6)
+        >>> H = torch.eye(3).repeat(2, 1, 1); H[1, 0, 2] = 1.0
+        >>> r, m = overlap_with_reference(f, H)
+        >>> torch.allclose(r[1, :, :, :5], f[0, :, :, 1:]), m[1, 0, 0].tolist()
+        (True, [True, True, True, True, True, False])
+    """
+    from srtorch.operators.functional import warp_homography
+
+    Hs = H_ref_src.to(dtype=frames.dtype, device=frames.device)
+    ref = frames[reference : reference + 1]
+    rw = warp_homography(ref, Hs)[0]
+    ones = warp_homography(torch.ones_like(ref[:, :1]), Hs)[0]
+    return rw, ones > 0.999
+
+
+def detect_exposure_differences(
+    frames: torch.Tensor,
+    H_ref_src: torch.Tensor | None = None,
+    reference: int = 0,
+    exposure_s: Sequence[float | None] | None = None,
+    *,
+    ratio_threshold: float = 1.08,
+) -> dict[str, Any]:
+    """Do the frames differ in exposure? (the ``photometric="auto"`` test).
+
+    EXIF exposure times, when known for every frame, decide: photometric when
+    ``max/min > ratio_threshold``. Otherwise intensity statistics on the registered
+    overlap: per frame the ratio of the reference's mean to the frame's mean over
+    the pixels well exposed in both (0.02..0.98), and photometric when some ratio
+    (or its inverse) exceeds ``ratio_threshold``.
+
+    Returns:
+        ``{"photometric": bool, "source": "exif" | "intensity", "ratios": [...]}``
+        (ratios: reference / frame).
+
+    Example:
+        >>> f = torch.rand(3, 1, 16, 16, generator=torch.Generator().manual_seed(0)) * 0.4 + 0.2
+        >>> detect_exposure_differences(f)["photometric"]
+        False
+        >>> detect_exposure_differences(torch.stack([f[0], f[0] * 2]))["photometric"]
+        True
+    """
+    n = frames.shape[0]
+    if exposure_s is not None and len(exposure_s) == n and all(t is not None and t > 0 for t in exposure_s):
+        ratios = [float(exposure_s[reference]) / float(t) for t in exposure_s]
+        r = max(exposure_s) / min(exposure_s)
+        return {"photometric": bool(r > ratio_threshold), "source": "exif", "ratios": ratios}
+    if H_ref_src is None:
+        H_ref_src = torch.eye(3, dtype=torch.float64).repeat(n, 1, 1)
+    ok = torch.isfinite(H_ref_src).flatten(1).all(1)
+    Hs = torch.where(ok.view(-1, 1, 1), H_ref_src, torch.eye(3, dtype=H_ref_src.dtype, device=H_ref_src.device))
+    rw, m = overlap_with_reference(frames, Hs, reference)
+    good = m & (rw > 0.02) & (rw < 0.98) & (frames > 0.02) & (frames < 0.98)
+    g = good.to(frames.dtype)
+    cnt = g.flatten(1).sum(1).clamp_min(1)
+    mr = (rw * g).flatten(1).sum(1) / cnt
+    mf = (frames * g).flatten(1).sum(1) / cnt
+    ratios = (mr / mf.clamp_min(1e-6)).where(ok & (cnt > 16), torch.ones_like(mr))
+    rmax = float(torch.maximum(ratios, 1 / ratios.clamp_min(1e-6)).max())
+    return {
+        "photometric": bool(rmax > ratio_threshold),
+        "source": "intensity",
+        "ratios": [float(v) for v in ratios],
+    }
+
+
+def estimate_photometric(
+    frames: torch.Tensor,
+    H_ref_src: torch.Tensor,
+    reference: int = 0,
+    model: str = "imf",
+    *,
+    valid: torch.Tensor | None = None,
+    levels: int = 256,
+    min_count: float = 3.0,
+) -> PhotometricModel:
+    """Estimate each frame's mapping into the reference's tonal range, on the registered overlap.
+
+    ``"imf"``: the comparagram of frame ``i`` against the reference warped into it,
+    made monotone (:func:`srtorch.photometric.imf.imf_from_comparagram`);
+    ``"affine"``: least-squares gain and offset on the pixels well exposed in both
+    (:func:`srtorch.photometric.affine.affine_photometric_fit`); ``"none"``: identity.
+
+    Args:
+        frames: ``(N, C, h, w)`` on [0, 1].
+        H_ref_src: ``(N, 3, 3)`` LR homographies (finite for the frames used).
+        reference: reference index (its mapping is the identity).
+        model: ``"imf"``, ``"affine"`` or ``"none"``.
+        valid: optional ``(N, 1|C, h, w)`` boolean mask of usable pixels (e.g. robust).
+        levels: IMF table size.
+        min_count: pixels a comparagram level needs to count.
+
+    Example:
+        >>> g = torch.Generator().manual_seed(0)
+        >>> z = torch.rand(1, 1, 32, 32, generator=g)
+        >>> pm = estimate_photometric(torch.cat([z, z.sqrt()]), torch.eye(3).repeat(2, 1, 1))
+        >>> round(float(pm.apply(torch.full((2, 1, 1, 1), 0.5))[1]), 2)   # (0.5)^2
+        0.25
+    """
+    check_choice(model, ("none", "affine", "imf"), "photometric model")
+    s = check_shape(frames, "N C h w", name="frames")
+    N, C = s["N"], s["C"]
+    if model == "none":
+        return PhotometricModel("none", reference=reference)
+    rw, m = overlap_with_reference(frames, H_ref_src, reference)
+    if valid is not None:
+        m = m & valid.bool()
+    if model == "affine":
+        from srtorch.photometric.affine import affine_photometric_fit, valid_pixels
+
+        mm = m & valid_pixels(frames) & valid_pixels(rw)
+        few = mm.flatten(1).sum(1) < 2 * C
+        mm = torch.where(few.view(-1, 1, 1, 1), valid_pixels(frames) & m, mm)
+        alpha, beta = affine_photometric_fit(frames, rw, mask=mm)
+        alpha[reference], beta[reference] = 1.0, 0.0
+        return PhotometricModel("affine", alpha=alpha, beta=beta, reference=reference)
+    from srtorch.photometric.imf import imf_from_comparagram
+
+    luts = imf_from_comparagram(frames, rw, mask=m, levels=levels, min_count=min_count)
+    luts[reference] = torch.linspace(0, 1, levels, dtype=luts.dtype, device=luts.device)
+    return PhotometricModel("imf", luts=luts, reference=reference)
+
+
+def certainty_weights(frames: torch.Tensor, kind: str = "hat") -> torch.Tensor:
+    """Certainty ``W_i = diag w(z_i)`` of the *observed* intensities, same shape as ``frames``.
+
+    ``"hat"``: the dissertation's piecewise-linear certainty (Fig. 22);
+    ``"debevec"``: the triangle; ``"unit"``: all ones.
+
+    Example:
+        >>> certainty_weights(torch.tensor([0.0, 0.5, 1.0]).view(1, 1, 1, 3)).flatten().tolist()
+        [0.0, 1.0, 0.0]
+    """
+    check_choice(kind, WEIGHT_KINDS, "weights")
+    if kind == "unit":
+        return torch.ones_like(frames)
+    from srtorch.photometric.weighting import certainty
+
+    return certainty(frames, "hat" if kind == "hat" else "debevec")
+
+
+def intensity_domain_sr(
+    frames: torch.Tensor,
+    H_ref_src: torch.Tensor,
+    scale: int,
+    *,
+    reference: int = 0,
+    photometric: str | PhotometricModel = "imf",
+    weights: str | torch.Tensor = "hat",
+    method: str = "sd",
+    psf: Any = 1.0,
+    robust: bool = False,
+    robust_options: dict[str, Any] | None = None,
+    callback: Any = None,
+    **sr_options: Any,
+) -> tuple[Any, dict[str, Any]]:
+    """Table 3 of the dissertation on registered frames: map, weight, solve.
+
+    Args:
+        frames: ``(N, C, h, w)`` registered frames (all used) on [0, 1].
+        H_ref_src: ``(N, 3, 3)`` finite LR homographies.
+        scale: factor ``F``.
+        reference: the reference frame (x0 = its interpolation, tonal range).
+        photometric: a :class:`PhotometricModel` or a model name to estimate.
+        weights: ``"hat"`` / ``"unit"`` / ``"debevec"`` or explicit ``(N, C|1, h, w)`` weights.
+        method: any of :data:`srtorch.solvers.SOLVERS` (dissertation: ``"sd"``).
+        psf: Gaussian sigma in LR pixels, an HR kernel, or ``None``.
+        robust: IRLS robust weights (:func:`srtorch.pipelines.robust.robust_super_resolve`).
+        robust_options: options of the robust stage.
+        callback: per-iteration solver callback.
+        **sr_options: solver options (``max_iter``, ``lam``...).
+
+    Returns:
+        ``(SRResult, extras)`` with extras ``model``, ``weights``, ``robust_weights``,
+        ``robust_info``, ``mapped``.
+
+    Example:
+        >>> g = torch.Generator().manual_seed(0)
+        >>> f = torch.rand(3, 1, 12, 12, generator=g)
+        >>> res, ex = intensity_domain_sr(f, torch.eye(3).repeat(3, 1, 1), 2, photometric="none", max_iter=2)
+        >>> res.x.shape, ex["model"].model
+        (torch.Size([1, 1, 24, 24]), 'none')
+    """
+    from srtorch.solvers import super_resolve
+
+    check_shape(frames, "N C h w", name="frames")
+    pm = photometric if isinstance(photometric, PhotometricModel) else estimate_photometric(
+        frames, H_ref_src, reference, photometric
+    )
+    mapped = pm.apply(frames)
+    W = certainty_weights(frames, weights) if isinstance(weights, str) else weights.to(frames.dtype)
+    Hs = H_ref_src.to(frames.dtype)
+    extras: dict[str, Any] = {"model": pm, "mapped": mapped, "robust_weights": None, "robust_info": None}
+    if robust:
+        from srtorch.pipelines.robust import robust_super_resolve
+
+        res, rw, rinfo = robust_super_resolve(
+            mapped[None],
+            Hs,
+            scale,
+            weights=W[None],
+            reference=reference,
+            method=method,
+            psf=psf,
+            callback=callback,
+            **(robust_options or {}),
+            **sr_options,
+        )
+        extras["robust_weights"], extras["robust_info"] = rw[0], rinfo
+        extras["weights"] = W * rw[0]
+    else:
+        res = super_resolve(
+            mapped[None], Hs, scale, psf=psf, method=method, weights=W[None], reference=reference,
+            callback=callback, **sr_options,
+        )
+        extras["weights"] = W
+    return res, extras
+
+
+# ----------------------------------------------------------------------------- front door
+
+
+def _as_frames(burst: Any) -> tuple[torch.Tensor, list[float | None] | None, list[str]]:
+    from srtorch.io import Burst
+
+    if isinstance(burst, Burst):
+        return burst.frames, list(burst.exposure_s), list(burst.paths)
+    if isinstance(burst, torch.Tensor):
+        x = burst[0] if burst.dim() == 5 and burst.shape[0] == 1 else burst
+        if x.dim() != 4:
+            raise ShapeError(f"burst must be a Burst or a (N, C, h, w) tensor, got shape {tuple(burst.shape)}")
+        return x, None, [""] * x.shape[0]
+    raise TypeError(f"burst must be an srtorch.io.Burst or a tensor, got {type(burst).__name__}")
+
+
+def enhance_burst(
+    burst: Any,
+    scale: int,
+    *,
+    reference: int | None = None,
+    method: str = "sd",
+    photometric: str = "auto",
+    weights: str = "hat",
+    hdr: bool = False,
+    homographies: torch.Tensor | None = None,
+    robust: bool = True,
+    psf: Any = 1.0,
+    exposure_s: Sequence[float] | None = None,
+    crf: Any = None,
+    robust_options: dict[str, Any] | None = None,
+    registration_options: dict[str, Any] | None = None,
+    callback: Any = None,
+    generator: torch.Generator | None = None,
+    **sr_options: Any,
+) -> EnhanceResult:
+    """Enhance a burst into one HR image: register, map photometrically, weight, super-resolve.
+
+    Args:
+        burst: :class:`srtorch.io.Burst` or ``(N, C, h, w)`` tensor on [0, 1].
+        scale: integer factor ``F``.
+        reference: reference frame (default 0; with ``hdr=True`` and known exposures,
+            the middle exposure).
+        method: solver name (:data:`srtorch.solvers.SOLVERS`); dissertation ``"sd"``.
+        photometric: ``"auto"`` (detect exposure differences, then ``"imf"`` or
+            ``"none"``), ``"none"``, ``"affine"`` or ``"imf"``. Ignored with ``hdr=True``.
+        weights: certainty ``"hat"`` (dissertation), ``"unit"`` or ``"debevec"``.
+        hdr: joint SR + HDR in the irradiance domain (:mod:`srtorch.pipelines.burst_hdr`);
+            needs exposure times (EXIF, ``exposure_s``) and a CRF (``crf``, or estimated).
+        homographies: ``(N, 3, 3)`` LR ``H_ref_src`` to skip registration.
+        robust: down-weight regions that disagree with the model (:mod:`.robust`).
+        psf: Gaussian PSF sigma in LR pixels (or HR kernel, or ``None``).
+        exposure_s: exposure times overriding the burst's.
+        crf: :class:`~srtorch.photometric.response.CameraResponse` for ``hdr=True``.
+        robust_options, registration_options: options of those stages.
+        callback: per-iteration solver callback ``(k, x, info)``.
+        generator: randomness of the registration (RANSAC).
+        **sr_options: solver options (``max_iter``, ``lam``, ...).
+
+    Returns:
+        :class:`EnhanceResult`.
+
+    Raises:
+        BurstError: fewer than 2 frames, bad reference, or the reference failed.
+
+    Example:
+        >>> g = torch.Generator().manual_seed(0)
+        >>> from srtorch.pipelines.synthetic import synthetic_photometric_burst
+        >>> sb = synthetic_photometric_burst(torch.rand(3, 32, 32, generator=g), 2, [1.0, 0.5, 2.0], generator=g)
+        >>> out = enhance_burst(sb.frames, 2, homographies=sb.H_ref_src, max_iter=3)
+        >>> out.image.shape, out.photometric, out.frames_used
+        (torch.Size([3, 32, 32]), 'imf', [0, 1, 2])
+    """
+    from srtorch.operators import check_factor, upsample_to_hr
+
+    check_choice(photometric, PHOTOMETRIC_MODES, "photometric mode")
+    check_choice(weights, WEIGHT_KINDS, "weights")
+    from srtorch.solvers import SOLVERS
+
+    SOLVERS[method]
+    F = check_factor(scale)
+    frames, exif_t, paths = _as_frames(burst)
+    if not frames.is_floating_point():
+        raise TypeError(f"frames must be floating on [0, 1], got {frames.dtype}")
+    check_finite(frames, "burst")
+    n = frames.shape[0]
+    if n < 2:
+        raise BurstError(f"a burst needs at least 2 frames to enhance, got {n}")
+    times = list(exposure_s) if exposure_s is not None else exif_t
+    if times is not None and len(times) != n:
+        raise ShapeError(f"exposure_s has {len(times)} entries for {n} frames")
+    known_t = times is not None and all(t is not None and t > 0 for t in times)
+    if reference is None:
+        if hdr and known_t:
+            order = sorted(range(n), key=lambda i: times[i])
+            reference = order[(n - 1) // 2]
+        else:
+            reference = 0
+    if not 0 <= reference < n:
+        raise BurstError(f"reference {reference} is not a frame index (0..{n - 1})")
+    timings: dict[str, float] = {}
+
+    t0 = time.perf_counter()
+    H, valid, status = register_frames(
+        frames, reference, homographies, generator=generator, **(registration_options or {})
+    )
+    timings["registration"] = time.perf_counter() - t0
+    if not bool(valid[reference]):
+        raise BurstError(f"the reference frame {reference} is not usable")
+    used = [i for i in range(n) if bool(valid[i])]
+    dropped = [{"index": i, "path": paths[i], "reason": status[i]} for i in range(n) if not bool(valid[i])]
+    fv = frames[used]
+    Hv = H[used]
+    ref_new = used.index(reference)
+    tv = [times[i] for i in used] if known_t else None
+    bicubic = upsample_to_hr(frames[reference : reference + 1], F)[0]
+
+    if hdr:
+        from srtorch.pipelines.burst_hdr import irradiance_domain_sr
+
+        if tv is None:
+            raise BurstError(
+                "hdr=True needs the exposure time of every frame (EXIF, or exposure_s=...)"
+            )
+        t1 = time.perf_counter()
+        out = irradiance_domain_sr(
+            fv, Hv, F, tv, crf=crf, reference=ref_new, method=method, weights=weights, psf=psf,
+            robust=robust and len(used) > 1, robust_options=robust_options, callback=callback, **sr_options,
+        )
+        timings["sr_hdr"] = time.perf_counter() - t1
+        timings["total"] = time.perf_counter() - t0
+        res = out["sr"]
+        for i in out.get("robust_dropped", []):
+            dropped.append({"index": used[i], "path": paths[used[i]], "reason": "rejected: disagrees with the model"})
+        return EnhanceResult(
+            image=out["tonemapped"],
+            radiance=out["radiance"],
+            bicubic=bicubic.clamp(0, 1),
+            reference=reference,
+            H_ref_src=H,
+            status=status,
+            frames_used=[used[i] for i in range(len(used)) if i not in out.get("robust_dropped", [])],
+            frames_dropped=dropped,
+            photometric="irradiance",
+            detection={"source": "hdr"},
+            model=None,
+            crf=out["crf"],
+            exposure_times=[float(t) for t in tv],
+            weights=out["weights"],
+            robust_weights=out["robust_weights"],
+            method=method,
+            history=res.history,
+            sr_info=res.to_dict(),
+            timings=timings,
+        )
+
+    t1 = time.perf_counter()
+    if len(used) == 1:
+        detection = {"photometric": False, "source": "single frame", "ratios": [1.0]}
+        mode = "none"
+    else:
+        detection = detect_exposure_differences(fv, Hv, ref_new, tv)
+        mode = photometric if photometric != "auto" else ("imf" if detection["photometric"] else "none")
+    pm = estimate_photometric(fv, Hv, ref_new, mode)
+    timings["photometric"] = time.perf_counter() - t1
+    t2 = time.perf_counter()
+    res, ex = intensity_domain_sr(
+        fv, Hv, F, reference=ref_new, photometric=pm, weights=weights, method=method, psf=psf,
+        robust=robust and len(used) > 1, robust_options=robust_options, callback=callback, **sr_options,
+    )
+    timings["sr"] = time.perf_counter() - t2
+    timings["total"] = time.perf_counter() - t0
+    rdrop = [] if ex["robust_info"] is None else ex["robust_info"]["dropped"][0]
+    for i in rdrop:
+        dropped.append({"index": used[i], "path": paths[used[i]], "reason": "rejected: disagrees with the model"})
+    return EnhanceResult(
+        image=res.x[0].clamp(0, 1),
+        radiance=None,
+        bicubic=bicubic.clamp(0, 1),
+        reference=reference,
+        H_ref_src=H,
+        status=status,
+        frames_used=[used[i] for i in range(len(used)) if i not in rdrop],
+        frames_dropped=dropped,
+        photometric=mode,
+        detection=detection,
+        model=pm,
+        exposure_times=None if tv is None else [float(t) for t in tv],
+        weights=ex["weights"],
+        robust_weights=ex["robust_weights"],
+        method=method,
+        history=res.history,
+        sr_info=res.to_dict(),
+        timings=timings,
+    )

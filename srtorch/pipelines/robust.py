@@ -1,0 +1,248 @@
+"""Robust weights: down-weight frames and regions that disagree with the model (beyond the dissertation).
+
+The SR model of chapter III assumes every frame sees the same static scene, up to
+a homography and a photometric mapping. Moving objects, parallax and
+misregistration violate it and leave *ghosts* (semi-transparent copies) in a
+least-squares estimate. Here the disagreeing pixels get a low weight, by
+iteratively re-weighted least squares (IRLS) on the residuals ``r_i = y_i − H_i x``
+of the photometrically mapped frames:
+
+1. an initial outlier map from the difference between each mapped frame and the
+   reference warped into that frame (:func:`reference_difference_weights`), so
+   that the first estimate is not already ghosted;
+2. then ``iterations`` rounds of: solve, residuals, new weights
+   (:func:`residual_weights`): a per-pixel residual magnitude (max over channels,
+   3x3 local mean), divided by a robust per-frame noise scale
+   ``σ_i = max(1.4826 MAD, σ_min)``; weight 1 below ``k_low σ_i``, 0 above
+   ``k_high σ_i``, linear between; outliers are dilated by one LR pixel (the PSF
+   fringe). The reference frame always keeps weight 1: the result shows the scene
+   as the reference saw it.
+
+A frame with more than ``max_outlier_fraction`` of its pixels rejected is dropped
+as a whole (e.g. a misregistered frame).
+
+Convention:
+    Frames ``(B, N, C, h, w)`` already mapped into the reference's tonal range;
+    weights ``(B, N, 1, h, w)`` in [0, 1]; ``H_ref_src`` in LR pixels.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import torch
+import torch.nn.functional as Fnn
+
+from srtorch.core.checks import check_shape
+
+__all__ = ["reference_difference_weights", "residual_weights", "robust_super_resolve"]
+
+
+def _magnitude(r: torch.Tensor, valid: torch.Tensor | None) -> torch.Tensor:
+    """Local residual magnitude ``(B, N, 1, h, w)``: max over channels, 3x3 mean."""
+    B, N, C, h, w = r.shape
+    e = r.abs().amax(2, keepdim=True)
+    if valid is not None:
+        e = e * valid
+    return Fnn.avg_pool2d(e.reshape(B * N, 1, h, w), 3, 1, 1, count_include_pad=False).reshape(B, N, 1, h, w)
+
+
+def _scale(e: torch.Tensor, valid: torch.Tensor | None, sigma_min: float) -> torch.Tensor:
+    """Robust per-frame scale ``(B, N, 1, 1, 1)``: 1.4826 x the median of ``e`` over valid pixels."""
+    B, N = e.shape[:2]
+    flat = e.reshape(B, N, -1)
+    if valid is not None:
+        m = valid.expand_as(e).reshape(B, N, -1) > 0
+        flat = torch.where(m, flat, torch.full_like(flat, float("nan")))
+    med = torch.nanmedian(flat, dim=-1).values
+    med = torch.nan_to_num(med, nan=sigma_min)
+    return (1.4826 * med).clamp_min(sigma_min).reshape(B, N, 1, 1, 1)
+
+
+def _ramp(e: torch.Tensor, s: torch.Tensor, k_low: float, k_high: float, dilate: int) -> torch.Tensor:
+    B, N, _, h, w = e.shape
+    wgt = ((k_high - e / s) / (k_high - k_low)).clamp(0, 1)
+    if dilate > 0:  # grow the outliers (min-filter of the weights)
+        k = 2 * dilate + 1
+        wgt = -Fnn.max_pool2d(-wgt.reshape(B * N, 1, h, w), k, 1, dilate).reshape(B, N, 1, h, w)
+    return wgt
+
+
+def residual_weights(
+    residuals: torch.Tensor,
+    *,
+    valid: torch.Tensor | None = None,
+    reference: int = 0,
+    k_low: float = 3.0,
+    k_high: float = 6.0,
+    sigma_min: float = 0.01,
+    dilate: int = 1,
+) -> torch.Tensor:
+    """Robust per-pixel weights ``(B, N, 1, h, w)`` from residuals ``(B, N, C, h, w)``.
+
+    Args:
+        residuals: ``y_i − H_i x`` (or any per-frame disagreement) on the [0, 1] scale.
+        valid: optional ``(B, N, 1|C, h, w)`` mask (> 0) of pixels that count in the noise scale.
+        reference: frame that keeps weight 1.
+        k_low, k_high: the ramp, in units of the robust noise scale.
+        sigma_min: floor of the noise scale (quantisation, aliasing the model misses).
+        dilate: LR pixels by which outliers are grown.
+
+    Example:
+        >>> r = torch.zeros(1, 3, 1, 16, 16); r[:, 1, :, 4:8, 4:8] = 0.5
+        >>> w = residual_weights(r)
+        >>> float(w[0, 1, 0, 6, 6]), float(w[0, 1, 0, 12, 12]), float(w[0, 0].min())
+        (0.0, 1.0, 1.0)
+    """
+    check_shape(residuals, "B N C h w", name="residuals")
+    v = None if valid is None else (valid > 0).to(residuals.dtype).amax(2, keepdim=True)
+    e = _magnitude(residuals, v)
+    s = _scale(e, v, sigma_min)
+    wgt = _ramp(e, s, k_low, k_high, dilate)
+    wgt[:, reference] = 1.0
+    return wgt
+
+
+def reference_difference_weights(
+    mapped: torch.Tensor,
+    H_ref_src: torch.Tensor,
+    *,
+    reference: int = 0,
+    k_low: float = 4.0,
+    k_high: float = 8.0,
+    sigma_min: float = 0.02,
+    dilate: int = 1,
+) -> torch.Tensor:
+    """Initial outlier weights: each mapped frame against the reference warped into it.
+
+    Both are smoothed by a 3x3 Gaussian first (aliasing differs between the frames);
+    the thresholds are more tolerant than :func:`residual_weights`' since the warped
+    reference is only an interpolation.
+
+    Args:
+        mapped: ``(B, N, C, h, w)`` frames in the reference's tonal range.
+        H_ref_src: ``(B, N, 3, 3)`` / ``(N, 3, 3)`` LR homographies.
+        reference: the reference frame (weight 1).
+
+    Returns:
+        ``(B, N, 1, h, w)`` weights in [0, 1].
+
+    Example:
+        >>> y = torch.rand(1, 1, 1, 16, 16, generator=torch.Generator().manual_seed(0)).expand(1, 3, 1, 16, 16).clone()
+        >>> y[:, 2, :, 4:9, 4:9] = 1.0 - y[:, 2, :, 4:9, 4:9]
+        >>> w = reference_difference_weights(y, torch.eye(3).repeat(3, 1, 1))
+        >>> float(w[0, 1].min()), float(w[0, 2, 0, 6, 6])
+        (1.0, 0.0)
+    """
+    from kornia.filters import gaussian_blur2d
+
+    from srtorch.operators.functional import warp_homography
+
+    s = check_shape(mapped, "B N C h w", name="mapped")
+    B, N, C, h, w = s["B"], s["N"], s["C"], s["h"], s["w"]
+    Hs = H_ref_src if H_ref_src.dim() == 4 else H_ref_src[None].expand(B, N, 3, 3)
+    Hs = Hs.to(dtype=mapped.dtype, device=mapped.device)
+    sm = gaussian_blur2d(mapped.reshape(B * N, C, h, w), (5, 5), (1.0, 1.0)).reshape(B, N, C, h, w)
+    ref = sm[:, reference]
+    ref_w = warp_homography(ref, Hs)  # (B, N, C, h, w)
+    ones = warp_homography(torch.ones_like(ref[:, :1]), Hs)
+    valid = (ones > 0.999).to(mapped.dtype)
+    r = (sm - ref_w) * valid
+    return residual_weights(
+        r, valid=valid, reference=reference, k_low=k_low, k_high=k_high, sigma_min=sigma_min, dilate=dilate
+    )
+
+
+def robust_super_resolve(
+    frames: torch.Tensor,
+    H_ref_src: torch.Tensor,
+    scale: int,
+    *,
+    weights: torch.Tensor | None = None,
+    reference: int = 0,
+    method: str = "sd",
+    psf: Any = 1.0,
+    iterations: int = 2,
+    k_low: float = 3.0,
+    k_high: float = 6.0,
+    sigma_min: float = 0.01,
+    max_outlier_fraction: float = 0.5,
+    initial: bool = True,
+    x0: torch.Tensor | None = None,
+    callback: Any = None,
+    **sr_options: Any,
+):
+    """IRLS super-resolution: solve, re-weight the disagreeing pixels, solve again.
+
+    Args:
+        frames: ``(B, N, C, h, w)`` frames in the reference's tonal range (or radiance
+            normalised to about [0, 1]).
+        H_ref_src: LR homographies ``(B, N, 3, 3)`` / ``(N, 3, 3)``.
+        scale: factor ``F``.
+        weights: base certainty ``(B, N, C|1, h, w)`` (e.g. the hat of the raw frames).
+        reference: reference frame (weight 1, initial estimate).
+        method, psf, sr_options: passed to :func:`srtorch.solvers.super_resolve`.
+        iterations: re-weighting rounds after the first solve.
+        k_low, k_high, sigma_min: see :func:`residual_weights`.
+        max_outlier_fraction: a frame with more rejected (weight < 0.5) pixels is dropped.
+        initial: start from :func:`reference_difference_weights` (else from all ones).
+        x0: initial estimate of the first solve.
+        callback: per-iteration callback of the solver.
+
+    Returns:
+        ``(SRResult, robust_weights (B, N, 1, h, w), info)``; ``info`` holds per-round
+        ``outlier_fraction`` (per frame) and the frames ``dropped``.
+
+    Example:
+        >>> y = torch.full((1, 3, 1, 12, 12), 0.5); y[:, 2, :, 3:7, 3:7] = 1.0
+        >>> res, w, info = robust_super_resolve(y, torch.eye(3).repeat(3, 1, 1), 2, max_iter=3)
+        >>> res.x.shape, float(w[0, 2, 0, 5, 5]), info["dropped"]
+        (torch.Size([1, 1, 24, 24]), 0.0, [[]])
+    """
+    from srtorch.operators import gaussian_psf
+    from srtorch.solvers import coverage_mask, make_operator, super_resolve
+
+    s = check_shape(frames, "B N C h w", name="frames")
+    B, N, h, w = s["B"], s["N"], s["h"], s["w"]
+    Hs = H_ref_src if H_ref_src.dim() == 4 else H_ref_src[None].expand(B, N, 3, 3)
+    base = torch.ones_like(frames[:, :, :1]) if weights is None else weights.to(frames.dtype)
+    rw = (
+        reference_difference_weights(frames, Hs, reference=reference)
+        if initial
+        else torch.ones_like(frames[:, :, :1])
+    )
+    info: dict[str, Any] = {"outlier_fraction": [], "dropped": [[] for _ in range(B)]}
+    F = int(scale)
+    k = gaussian_psf(float(psf) * F, dtype=frames.dtype, device=frames.device) if isinstance(psf, (int, float)) else psf
+    op = make_operator(Hs, F, k, (F * h, F * w), dtype=frames.dtype, device=frames.device)
+    margin = 1.0 if k is None else float(max(k.shape[-2] // 2, k.shape[-1] // 2)) + 1.0
+    cov = coverage_mask(Hs, (h, w), (F * h, F * w), F, margin).to(frames.dtype)
+    res = None
+    for rnd in range(iterations + 1):
+        frac = ((rw < 0.5).to(frames.dtype) * cov).flatten(2).sum(-1) / cov.flatten(2).sum(-1).clamp_min(1)
+        drop = frac > max_outlier_fraction
+        drop[:, reference] = False
+        rw = torch.where(drop.view(B, N, 1, 1, 1), torch.zeros_like(rw), rw)
+        info["outlier_fraction"].append(frac.tolist())
+        res = super_resolve(
+            frames,
+            Hs,
+            F,
+            psf=psf,
+            method=method,
+            weights=base * rw,
+            reference=reference,
+            x0=x0,
+            callback=callback,
+            **sr_options,
+        )
+        if rnd == iterations:
+            break
+        with torch.no_grad():
+            r = (frames - op.A(res.x)) * cov
+        rw_new = residual_weights(
+            r, valid=cov * (base > 0), reference=reference, k_low=k_low, k_high=k_high, sigma_min=sigma_min
+        )
+        rw = torch.where(drop.view(B, N, 1, 1, 1), torch.zeros_like(rw_new), rw_new)
+    info["dropped"] = [[i for i in range(N) if bool(drop[b, i])] for b in range(B)]
+    return res, rw, info
