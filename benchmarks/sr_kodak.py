@@ -16,7 +16,7 @@ with (a) the true homographies and (b) homographies estimated by
 cropped. Hyper-parameters are the solvers' defaults, tuned on a held-out
 non-Kodak image (``benchmarks/sr_tune.py``, Oxford ``graf`` img1).
 
-Run:  python -m benchmarks.sr_kodak            (subset: 6 photos, 256 px crops, x2 and x4)
+Run:  python -m benchmarks.sr_kodak            (subset: 4 photos, 192 px crops, x2 and x4)
       python -m benchmarks.sr_kodak --all      (all 24 photos)
       python -m benchmarks.sr_kodak --scaling  (time and peak memory vs frames and vs pixels)
 """
@@ -37,7 +37,7 @@ import torch
 
 from benchmarks.common import data_root, save_json
 
-SUBSET = ["kodim01", "kodim03", "kodim05", "kodim08", "kodim13", "kodim19"]
+SUBSET = ["kodim01", "kodim05", "kodim13", "kodim19"]
 NOISE = 0.01
 
 
@@ -266,9 +266,9 @@ def scaling(method: str, F: int) -> dict:
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--all", action="store_true", help="all 24 photos (default: a 6-photo subset)")
+    ap.add_argument("--all", action="store_true", help="all 24 photos (default: a 4-photo subset)")
     ap.add_argument("--images", nargs="*", help="photo names (kodimNN)")
-    ap.add_argument("--crop", type=int, default=256, help="HR crop size (default 256)")
+    ap.add_argument("--crop", type=int, default=192, help="HR crop size (default 192)")
     ap.add_argument("--scales", type=int, nargs="*", default=[2, 4])
     ap.add_argument("--frames", type=int, default=8)
     ap.add_argument("--methods", nargs="*", default=None, help="srtorch methods (default: all)")

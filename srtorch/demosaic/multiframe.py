@@ -1,10 +1,266 @@
-"""Multi-frame POCS demosaicking (placeholder, filled in below)."""
+"""Multi-frame POCS demosaicking of a registered Bayer burst (Gevrekci 2009, chapter IV-C).
+
+Reference:
+    M. Gevrekci, "Super resolution and dynamic range enhancement of image sequences",
+    PhD dissertation, LSU, 2009, chapter IV-C, Algorithm 1 (key ``Gevrekci2009``); after
+    B. K. Gunturk et al., "Color plane interpolation using alternating projections", 2002.
+
+The observation set ``C_o`` (4.4) uses the samples of *every* frame: a colour missing at a
+reference pixel may have been sampled by another frame. Each frame's samples are mapped
+onto the reference grid with ``H_ref_src`` and spread onto the four nearest reference
+pixels with bilinear weights (a weighted splat, vectorised over frames and pixels). To avoid
+the blur of averaging raw samples that sit up to a pixel away, the splat averages the
+*residuals* ``z_n(p) - x_c(H_ref_src p)`` of the current estimate ``x`` (bilinear
+interpolation at the sample position), so the observation image is
+``y_bar = x + sum(w r) / sum(w)`` where ``sum(w) >= w_min``; it is recomputed every
+iteration (a normalised back-projection) and averages the noise of all frames. The
+projection keeps ``|x - y_bar| <= T_o`` on all three channels.
+
+The colour-consistency set (4.5-4.7) is extended across frames through the motion (Fig. 32):
+the bilateral average of the colour differences also takes the motion-compensated pixel of
+every other frame (its single-frame estimate warped onto the reference), weighted by the
+intensity (green) similarity.
+
+Convention:
+    Burst ``(B, N, 1, H, W)`` of Bayer mosaics with the same pattern; ``H_ref_src``
+    ``(B, N, 3, 3)`` maps pixel coordinates ``(x, y)`` of frame ``n`` to those of the reference
+    (``H_ref_src[:, ref]`` is the identity); pixel centres at integer coordinates.
+"""
 
 from __future__ import annotations
 
-__all__ = ["demosaic_multiframe"]
+import math
+
+import torch
+import torch.nn.functional as F
+
+from srtorch.core.cfa import cfa_channel_index, check_cfa
+from srtorch.core.checks import BurstError, check_finite, check_shape
+from srtorch.demosaic._common import check_mosaic, masks_for
+from srtorch.demosaic.gevrekci2009 import demosaic_Gevrekci2009
+from srtorch.demosaic.gunturk2002 import detail_projection, observation_projection
+
+__all__ = ["demosaic_multiframe", "splat_residuals"]
 
 
-def demosaic_multiframe(*args, **kwargs):
-    """Not implemented yet."""
-    raise NotImplementedError
+def _ref_coords(H_ref_src: torch.Tensor, h: int, w: int) -> torch.Tensor:
+    """``(B, N, H, W, 2)`` reference-frame coordinates ``(x, y)`` of every source pixel."""
+    dev, dt = H_ref_src.device, H_ref_src.dtype
+    ys, xs = torch.meshgrid(
+        torch.arange(h, device=dev, dtype=dt), torch.arange(w, device=dev, dtype=dt), indexing="ij"
+    )
+    p = torch.stack([xs, ys, torch.ones_like(xs)], dim=-1)  # (H, W, 3)
+    q = torch.einsum("bnij,hwj->bnhwi", H_ref_src, p)
+    return q[..., :2] / q[..., 2:3]
+
+
+def _sample(x: torch.Tensor, q: torch.Tensor) -> torch.Tensor:
+    """Bilinear samples of ``x`` (B, C, H, W) at ``q`` (B, N, H, W, 2) -> (B, N, C, H, W); 0 outside."""
+    b, n, h, w, _ = q.shape
+    hh, ww = x.shape[-2:]
+    grid = torch.stack([2 * q[..., 0] / (ww - 1) - 1, 2 * q[..., 1] / (hh - 1) - 1], dim=-1)
+    xs = x[:, None].expand(b, n, *x.shape[1:]).reshape(b * n, *x.shape[1:])
+    out = F.grid_sample(
+        xs, grid.reshape(b * n, h, w, 2), mode="bilinear", padding_mode="zeros", align_corners=True
+    )
+    return out.reshape(b, n, x.shape[1], h, w)
+
+
+def splat_residuals(
+    values: torch.Tensor, channel: torch.Tensor, q: torch.Tensor, size: tuple[int, int], valid: torch.Tensor
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """Bilinear splat of per-sample values onto a 3-channel reference grid.
+
+    Args:
+        values: ``(B, N, H, W)`` one value per source sample.
+        channel: ``(H, W)`` long tensor, colour channel of each source sample (0, 1, 2).
+        q: ``(B, N, H, W, 2)`` reference coordinates ``(x, y)`` of the samples.
+        size: ``(h, w)`` of the reference grid.
+        valid: ``(B, N, H, W)`` boolean, samples to use.
+
+    Returns:
+        ``(num, den)``, both ``(B, 3, h, w)``: ``sum(w * value)`` and ``sum(w)``.
+    """
+    b, n, h, w = values.shape
+    hh, ww = size
+    x0 = q[..., 0].floor()
+    y0 = q[..., 1].floor()
+    fx = q[..., 0] - x0
+    fy = q[..., 1] - y0
+    x0, y0 = x0.long(), y0.long()
+    bidx = torch.arange(b, device=values.device).view(b, 1, 1, 1)
+    cidx = channel.to(values.device).view(1, 1, h, w)
+    num = values.new_zeros(b * 3 * hh * ww)
+    den = values.new_zeros(b * 3 * hh * ww)
+    for dy, dx in ((0, 0), (0, 1), (1, 0), (1, 1)):  # the four corners, vectorised over samples
+        xi, yi = x0 + dx, y0 + dy
+        wgt = (fx if dx else 1 - fx) * (fy if dy else 1 - fy)
+        ok = valid & (xi >= 0) & (xi < ww) & (yi >= 0) & (yi < hh)
+        wgt = torch.where(ok, wgt, torch.zeros_like(wgt))
+        flat = ((bidx * 3 + cidx) * hh + yi.clamp(0, hh - 1)) * ww + xi.clamp(0, ww - 1)
+        flat = flat.expand(b, n, h, w).reshape(-1)
+        num = num.index_add(0, flat, (wgt * values).reshape(-1))
+        den = den.index_add(0, flat, wgt.reshape(-1))
+    return num.view(b, 3, hh, ww), den.view(b, 3, hh, ww)
+
+
+def _consistency_multiframe(x, g_w, d_w, valid_w, *, t_c, sigma_s, sigma_i, window):
+    """Colour-consistency projection with the spatial window of the reference plus the
+    motion-compensated pixels of the other frames (``g_w``, ``d_w``: (B, N-1, 1|2, H, W))."""
+    g = x[:, 1:2]
+    d = x[:, 0::2] - g
+    p = window // 2
+    h, w = d.shape[-2:]
+    dp = F.pad(d, (p, p, p, p), mode="reflect")
+    gp = F.pad(g, (p, p, p, p), mode="reflect")
+    inv_s, inv_i = 1.0 / (2 * sigma_s**2), 1.0 / (2 * sigma_i**2)
+    num = torch.zeros_like(d)
+    den = torch.zeros_like(g)
+    for dy in range(window):
+        for dx in range(window):
+            ws = math.exp(-((dy - p) ** 2 + (dx - p) ** 2) * inv_s)
+            wgt = ws * torch.exp(-((gp[..., dy : dy + h, dx : dx + w] - g) ** 2) * inv_i)
+            num = num + wgt * dp[..., dy : dy + h, dx : dx + w]
+            den = den + wgt
+    if g_w is not None:
+        wgt = torch.exp(-((g_w - g[:, None]) ** 2) * inv_i) * valid_w  # (B, N-1, 1, H, W)
+        num = num + (wgt * d_w).sum(1)
+        den = den + wgt.sum(1)
+    avg = num / den
+    d = torch.minimum(torch.maximum(d, avg - t_c), avg + t_c)
+    rb = g + d
+    return torch.cat([rb[:, 0:1], g, rb[:, 1:2]], dim=1)
+
+
+def demosaic_multiframe(
+    burst: torch.Tensor,
+    H_ref_src: torch.Tensor,
+    pattern: str = "RGGB",
+    *,
+    ref: int = 0,
+    n_iter: int = 3,
+    t_d: float = 5 / 255,
+    t_o: float = 0.0,
+    t_c: float = 2 / 255,
+    sigma_s: float = 1.41,
+    sigma_i: float = 1.41 / 255,
+    window: int = 5,
+    w_min: float = 0.25,
+    consistency: bool = True,
+    init: str = "menon2007",
+) -> torch.Tensor:
+    """Multi-frame POCS demosaicking: detail, colour-consistency and multi-frame observation sets.
+
+    Convention:
+        ``burst`` ``(B, N, 1, H, W)``, all frames with the CFA ``pattern`` (named by its
+        top-left 2x2 block); ``H_ref_src`` ``(B, N, 3, 3)`` maps frame ``n`` pixel coordinates to
+        the reference frame ``ref`` (identity there); thresholds on the 0..1 scale (``T / 255``).
+        Output on the reference grid, not clipped.
+
+    Args:
+        burst: ``(B, N, 1, H, W)`` mosaics, ``H, W >= 5``.
+        H_ref_src: ``(B, N, 3, 3)`` homographies (float).
+        pattern: CFA pattern of every frame.
+        ref: index of the reference frame.
+        n_iter: POCS iterations (3).
+        t_d: detail threshold (5 / 255).
+        t_o: observation threshold (0: the estimate equals the multi-frame observation where
+            there is one; raise it to about the noise level to keep more detail).
+        t_c: colour-consistency threshold (2 / 255).
+        sigma_s: bilateral spatial sigma (pixels).
+        sigma_i: bilateral intensity sigma (0..1 scale).
+        window: bilateral window.
+        w_min: minimum total splat weight for a reference pixel to count as observed.
+        consistency: use the (multi-frame) colour-consistency set.
+        init: single-frame initial estimate of each frame (see ``srtorch.demosaic.gunturk2002``).
+
+    Returns:
+        ``(B, 3, H, W)`` image of the reference frame.
+
+    Raises:
+        ShapeError: wrong shapes. BurstError: fewer than two frames or ``ref`` out of range.
+
+    Example:
+        >>> burst = torch.full((1, 3, 1, 8, 9), 0.5)
+        >>> H = torch.eye(3).expand(1, 3, 3, 3).clone()
+        >>> H[0, 1, 0, 2] = 0.5  # frame 1 is shifted by half a pixel
+        >>> out = demosaic_multiframe(burst, H, "RGGB")
+        >>> out.shape, bool(torch.allclose(out, torch.full_like(out, 0.5)))
+        (torch.Size([1, 3, 8, 9]), True)
+    """
+    s = check_shape(burst, "B N 1 H W", name="burst")
+    check_shape(H_ref_src, "B N 3 3", name="H_ref_src", B=s["B"], N=s["N"])
+    b, n, h, w = s["B"], s["N"], s["H"], s["W"]
+    if n < 2:
+        raise BurstError(f"multi-frame demosaicking needs at least 2 frames, got {n}; use demosaic() for one")
+    if not -n <= ref < n:
+        raise BurstError(f"reference frame index {ref} is out of range for {n} frames")
+    ref = ref % n
+    pattern = check_cfa(pattern)
+    check_mosaic(burst[:, 0], "burst frame")
+    check_finite(burst, "burst")
+    check_finite(H_ref_src, "H_ref_src")
+    dt = burst.dtype
+    Hs = H_ref_src.to(dt)
+
+    # Single-frame estimates of every frame (vectorised over B*N), the reference one starts POCS.
+    frames = burst.reshape(b * n, 1, h, w)
+    single = demosaic_Gevrekci2009(
+        frames,
+        pattern,
+        n_iter=n_iter,
+        t_d=t_d,
+        t_c=t_c,
+        sigma_s=sigma_s,
+        sigma_i=sigma_i,
+        window=window,
+        init=init,
+    ).reshape(b, n, 3, h, w)
+    x = single[:, ref]
+
+    q = _ref_coords(Hs, h, w)  # (B, N, H, W, 2) where each source sample lands on the reference
+    valid = (q[..., 0] >= 0) & (q[..., 0] <= w - 1) & (q[..., 1] >= 0) & (q[..., 1] <= h - 1)
+    idx = torch.tensor(cfa_channel_index(pattern), device=burst.device)
+    chan = idx[
+        torch.arange(h, device=burst.device)[:, None] % 2, torch.arange(w, device=burst.device)[None] % 2
+    ]
+    m_src = masks_for(frames, pattern)  # (1, 3, H, W)
+    z = burst[:, :, 0]
+
+    # Other frames' single-frame estimates, warped onto the reference (for the consistency set).
+    g_w = d_w = valid_w = None
+    others = [i for i in range(n) if i != ref]
+    if consistency:
+        H_src_ref = torch.linalg.inv(Hs[:, others].to(torch.float64)).to(dt)
+        q_back = _ref_coords(H_src_ref, h, w)  # reference pixel -> coordinates in frame n
+        warped = torch.stack(
+            [_sample(single[:, i], q_back[:, j : j + 1])[:, 0] for j, i in enumerate(others)], 1
+        )
+        inside = (
+            (q_back[..., 0] >= 0)
+            & (q_back[..., 0] <= w - 1)
+            & (q_back[..., 1] >= 0)
+            & (q_back[..., 1] <= h - 1)
+        )
+        valid_w = inside[:, :, None].to(dt)
+        g_w = warped[:, :, 1:2]
+        d_w = warped[:, :, 0::2] - g_w
+
+    def observe(x: torch.Tensor) -> torch.Tensor:
+        pred = (_sample(x, q) * m_src[:, None]).sum(2)  # (B, N, H, W): x at each sample's position
+        num, den = splat_residuals(z - pred, chan, q, (h, w), valid)
+        observed = den >= w_min
+        y_bar = x + num / den.clamp_min(w_min)
+        return observation_projection(x, y_bar, observed, t_o)
+
+    x = observe(x)
+    for _ in range(n_iter):
+        g = x[:, 1:2]
+        rb = detail_projection(x[:, 0::2], g, t_d)
+        x = torch.cat([rb[:, 0:1], g, rb[:, 1:2]], dim=1)
+        if consistency:
+            x = _consistency_multiframe(
+                x, g_w, d_w, valid_w, t_c=t_c, sigma_s=sigma_s, sigma_i=sigma_i, window=window
+            )
+        x = observe(x)
+    return x

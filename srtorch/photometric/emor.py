@@ -9,14 +9,8 @@ exposures ``E`` on [0, 1]; ``invemor.txt`` the inverse model
 measured DoRF curves; the bases are orthonormal over the samples, ``f(0) = g(0) = 0``
 and ``f(1) = g(1) = 1``).
 
-:func:`crf_EMoR2004` fits the inverse model to a bracket with known exposure times:
-``g0(z_ij) + sum_n c_n hinv_n(z_ij) = q_i t_j`` is linear in ``(c, q)``; the ``q_i`` are
-eliminated exactly (variable projection), the residuals are weighted by the
-certainty and divided by the slope ``g'(z_ij)`` of the current fit (so they measure
-intensity errors ``z - f(q t)``; re-weighted a few times), and a small
-ridge keeps the coefficients tame. A bracket determines ``g`` only up to a scale,
-so the fit frees the scale (``g(z_mid)`` is held at ``g0(z_mid)`` instead of
-``g(1) = 1``) and renormalises to ``g(1) = 1`` afterwards.
+:func:`crf_EMoR2004` fits the inverse model to a bracket with known exposure times
+by Debevec & Malik's log-domain data term restricted to the basis (see there).
 
 Convention:
     Files are found through ``path``, ``$SRTORCH_EMOR``, ``$SRTORCH_DATA/crf_emor``, or
@@ -194,9 +188,9 @@ def crf_EMoR2004(
     exposure_times: torch.Tensor | Sequence[float],
     *,
     n_basis: int = 8,
-    ridge: float = 1e-4,
-    reweight: int = 3,
-    samples: int = 8192,
+    ridge: float = 1e-6,
+    iterations: int = 30,
+    samples: int = 4096,
     weight: str | Callable[[torch.Tensor], torch.Tensor] = "debevec",
     valid: torch.Tensor | None = None,
     model: EMoR | None = None,
@@ -205,12 +199,20 @@ def crf_EMoR2004(
 ) -> CameraResponse:
     """Fit the inverse EMoR model ``g = g0 + sum_n c_n hinv_n`` per channel to a bracket.
 
+    The cost is Debevec & Malik's data term (1.13) with ``g`` restricted to the basis:
+    ``sum_ij {w(z_ij) [ln g(z_ij) - ln q_i - ln t_j]}^2``; the ``ln q_i`` are eliminated in
+    closed form (weighted means, 1.14: variable projection) and the coefficients
+    found by Gauss-Newton with step halving, batched over channels, plus ``ridge |c|^2``;
+    the table is then made non-decreasing. A bracket determines ``g`` only up to scale, so the basis is modified to
+    hold ``g(z_mid) = g0(z_mid)`` instead of ``g(1) = 1`` (scale free), and the result
+    is renormalised to ``g(1) = 1``.
+
     Args:
         burst: ``(B, N, C, H, W)`` (or ``(N, C, H, W)``) registered frames on [0, 1], any order.
         exposure_times: ``(N,)`` or ``(B, N)`` exposure times.
         n_basis: number of basis functions (1..25).
-        ridge: Tikhonov weight on the coefficients (relative to the mean data weight).
-        reweight: passes of re-weighting by ``1 / g'`` (the first pass uses ``g0``).
+        ridge: Tikhonov weight on the coefficients.
+        iterations: maximum Gauss-Newton iterations.
         samples: pixel locations per burst.
         weight: certainty on the observations.
         valid: optional boolean mask broadcastable to the burst.
@@ -219,8 +221,8 @@ def crf_EMoR2004(
         generator: randomness for the samples.
 
     Returns:
-        :class:`CameraResponse` with ``g(1) = 1`` (exposure that saturates = 1) and
-        ``.coeffs`` ``(C, n_basis)`` (on the scale-freed basis, see the code).
+        :class:`CameraResponse` with ``g(1) = 1`` and ``.coeffs`` ``(C, n_basis)`` on
+        the scale-free basis.
 
     Example:
         >>> try:
@@ -230,10 +232,9 @@ def crf_EMoR2004(
         >>> if m is not None:
         ...     g = torch.Generator().manual_seed(0)
         ...     q = torch.exp(torch.rand(1, 1, 32, 32, generator=g) * 6 - 4)
-        ...     from srtorch.photometric.response import simulate_exposures
+        ...     from srtorch.photometric.response import simulate_exposures, crf_rmse_levels
         ...     t = [0.25, 1.0, 4.0, 16.0]
         ...     crf = crf_EMoR2004(simulate_exposures(q, t, CameraResponse.gamma(2.2, 1)), t, model=m, generator=g)
-        ...     from srtorch.photometric.response import crf_rmse_levels
         ...     ok = crf_rmse_levels(crf, CameraResponse.gamma(2.2, 1)) < 2.0          # gray levels
         ... else:
         ...     ok = True
@@ -249,49 +250,65 @@ def crf_EMoR2004(
     f64 = torch.float64
     dev = burst.device
     z, ok, bidx = sample_pixels(burst, v, samples, generator, levels=levels)  # (P, N, C)
-    tt = t.to(f64)[bidx][:, :, None]  # (P, N, 1)
+    lt = torch.log(t.to(f64))[bidx][:, :, None]  # (P, N, 1)
     g0, hinv = model.inverse_basis(levels)
     g0 = g0.to(dev)
     Hn = hinv[:n_basis].to(dev)  # (n, L)
-    # A bracket fixes g only up to scale (g s, q s fit alike); the basis pins g(1) = 1, so
-    # a fit with g(1) = 1 forced would bend the curve near saturation to absorb the scale.
-    # Free the scale instead: g = s (g0 + H c) written as g0 + H~ c with g(z_mid) = g0(z_mid),
-    # h~_n = h_n - g0 h_n(z_mid) / g0(z_mid); the result is rescaled to g(1) = 1 at the end.
     zr = levels // 2
-    Hn = Hn - g0[None] * (Hn[:, zr : zr + 1] / g0[zr])
-    base = certainty(z, weight).to(f64) * ok.to(f64)  # (P, N, C)
-    # evaluate g0 and the basis at the samples: (C, P, N) and (C, P, N, n)
-    zz = z.to(f64).clamp(0, 1) * (levels - 1)
+    Hn = Hn - g0[None] * (Hn[:, zr : zr + 1] / g0[zr])  # scale-free basis: g(z_mid) = g0(z_mid)
+    w = certainty(z, weight).to(f64) * ok.to(f64)  # (P, N, C)
+    if bool((w.sum((0, 1)) <= 0).any()):
+        raise ValueError("crf_EMoR2004: no usable (weighted) samples in some channel")
+    zz = z.to(f64).clamp(0, 1).permute(2, 0, 1).reshape(C, -1) * (levels - 1)  # (C, P N)
     i0 = zz.floor().clamp(0, levels - 2).long()
     fr = zz - i0
-    a = g0[i0] * (1 - fr) + g0[i0 + 1] * fr  # (P, N, C)
-    Hs = Hn[:, i0] * (1 - fr) + Hn[:, i0 + 1] * fr  # (n, P, N, C)
-    Hs = Hs.permute(1, 2, 3, 0)  # (P, N, C, n)
-    coeffs = torch.zeros(C, n_basis, dtype=f64, device=dev)
-    for _ in range(max(1, reweight)):
-        # residuals in intensity units: (g(z) - q t) / g'(z) ~ z - f(q t)
-        g_lut = g0[None] + coeffs @ Hn  # (C, L)
-        dg = torch.gradient(g_lut, dim=1)[0] * (levels - 1)
-        dg = dg.clamp_min(1e-3 * float(g_lut[:, -1].mean()))
-        gp = dg.T[i0, torch.arange(C, device=dev)] * (1 - fr) + dg.T[i0 + 1, torch.arange(C, device=dev)] * fr
-        w2 = (base / gp) ** 2
-        # eliminate q_i: q_i = sum_j w2 t_j (a + H c) / sum_j w2 t_j^2
-        S = (w2 * tt**2).sum(1, keepdim=True).clamp_min(1e-300)  # (P, 1, C)
-        pa = (w2 * tt * a).sum(1, keepdim=True) / S
-        pH = (w2[..., None] * tt[..., None] * Hs).sum(1, keepdim=True) / S[..., None]
-        at = a - tt * pa  # (P, N, C)
-        Ht = Hs - tt[..., None] * pH  # (P, N, C, n)
-        Hc = Ht.permute(2, 0, 1, 3).reshape(C, -1, n_basis)
-        wc = w2.permute(2, 0, 1).reshape(C, -1, 1)
-        ac = at.permute(2, 0, 1).reshape(C, -1, 1)
-        A = (Hc * wc).transpose(1, 2) @ Hc
-        lam = ridge * wc.sum(1, keepdim=True) / max(1, Hc.shape[1])
-        A = A + lam * torch.eye(n_basis, dtype=f64, device=dev)
-        coeffs = torch.linalg.solve(A, -(Hc * wc).transpose(1, 2) @ ac).squeeze(-1)  # (C, n)
-    g = (g0[None] + coeffs @ Hn).clamp_min(0)  # (C, L)
-    scale = g[:, -1:]
-    g = g / scale.clamp_min(1e-12)
-    coeffs = coeffs / scale  # coefficients of g / s - (1 - 1/s) g0 on the modified basis
+    w = w.permute(2, 0, 1).reshape(C, -1, N)  # (C, P, N)
+    lt = lt[:, :, 0][None]  # (1, P, N)
+    floor = 1e-6 * float(g0[-1])
+    Hs = torch.gather(Hn.T[None].expand(C, -1, -1), 1, i0[..., None].expand(-1, -1, n_basis)) * (1 - fr)[..., None]
+    Hs = Hs + torch.gather(Hn.T[None].expand(C, -1, -1), 1, (i0 + 1)[..., None].expand(-1, -1, n_basis)) * fr[..., None]
+    Hs = Hs.view(C, -1, N, n_basis)  # basis at the samples
+    g0s = (g0[i0] * (1 - fr) + g0[i0 + 1] * fr).view(C, -1, N)
+    wn = w / w.sum(2, keepdim=True).clamp_min(1e-300)  # weights of the per-pixel mean over frames
+    wsum = w.pow(2).sum()
+    eye = torch.eye(n_basis, dtype=f64, device=dev)
+
+    def residual(c: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        gs = (g0s + (Hs * c[:, None, None, :]).sum(-1)).clamp_min(floor)  # (C, P, N)
+        r = torch.log(gs) - lt
+        r = r - (wn * r).sum(2, keepdim=True)  # ln q_i eliminated (1.14)
+        return w * r, gs
+
+    def cost(c: torch.Tensor) -> torch.Tensor:
+        return (residual(c)[0] ** 2).sum((1, 2)) / wsum + ridge * (c**2).sum(1)  # (C,)
+
+    # Gauss-Newton with step halving (variable projection: d r / d c = w (I - mean_j) H / g)
+    c = torch.zeros(C, n_basis, dtype=f64, device=dev)
+    cur = cost(c)
+    for _ in range(iterations):
+        r, gs = residual(c)
+        Jd = Hs / gs[..., None]
+        Jd = Jd - (wn[..., None] * Jd).sum(2, keepdim=True)
+        J = (w[..., None] * Jd).reshape(C, -1, n_basis)
+        A = J.transpose(1, 2) @ J / wsum + ridge * eye
+        rhs = -(J.transpose(1, 2) @ r.reshape(C, -1, 1)).squeeze(-1) / wsum - ridge * c
+        step = torch.linalg.solve(A, rhs[..., None]).squeeze(-1)
+        lam = torch.ones(C, 1, dtype=f64, device=dev)
+        for _ in range(20):  # halve per channel until the cost does not grow
+            new = c + lam * step
+            nc = cost(new)
+            worse = nc > cur
+            if not bool(worse.any()):
+                break
+            lam = torch.where(worse[:, None], lam * 0.5, lam)
+        better = nc <= cur
+        c = torch.where(better[:, None], new, c)
+        gain = (cur - torch.where(better, nc, cur)) / cur.clamp_min(1e-300)
+        cur = torch.where(better, nc, cur)
+        if bool((gain < 1e-10).all()):
+            break
+    g = torch.cummax((g0[None] + c @ Hn).clamp_min(0), dim=1).values  # (C, L)
+    g = g / g[:, -1:].clamp_min(1e-300)
     crf = CameraResponse(g.to(burst.dtype), t[0] if B == 1 else None, method="emor")
-    crf.coeffs = coeffs.to(burst.dtype)
+    crf.coeffs = c.to(burst.dtype)
     return crf

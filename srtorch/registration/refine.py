@@ -72,6 +72,7 @@ def _level_gn(
     huber: float,
     damping: float,
     presmooth: float,
+    noise_weights: bool = True,
 ) -> tuple[torch.Tensor, bool, int, float, float]:
     """Gauss-Newton at one level, alternating the intensity mapping fit and the geometric step.
 
@@ -122,6 +123,9 @@ def _level_gn(
         pv = phi[valid]
         a = torch.linalg.lstsq(pv, rw_raw[valid][:, None]).solution[:, 0]
         target = _blur((phi @ a).to(dt).view(1, 1, h, w), presmooth).flatten()
+        # noise of the mapped source grows with the slope of the mapping: weight 1 / (1 + P'(s)^2)
+        slope = sum(k * a[k] * s[valid].to(torch.float64) ** (k - 1) for k in range(1, degree + 1))
+        w_noise = 1.0 / (1.0 + slope**2) if noise_weights else torch.ones_like(slope)
         # 2. geometric Gauss-Newton step on the smoothed frames
         e = (rw.flatten() - target)[valid].to(torch.float64)
         gxs, gys = gx * sc, gy * sc
@@ -131,7 +135,9 @@ def _level_gn(
         wts = torch.ones_like(e)
         if sigma_r is not None and huber > 0:
             thr = huber * sigma_r
-            wts = torch.where(e.abs() <= thr, torch.ones_like(e), thr / e.abs().clamp_min(1e-12))
+            en = e * w_noise.sqrt()
+            wts = torch.where(en.abs() <= thr, torch.ones_like(e), thr / en.abs().clamp_min(1e-12))
+        wts = wts * w_noise
         Jw = J * wts[:, None]
         A = Jw.T @ J
         A = A + damping * torch.diag(torch.diagonal(A)) + 1e-12 * torch.eye(8, dtype=A.dtype, device=dev)
@@ -139,7 +145,8 @@ def _level_gn(
             dp = torch.linalg.solve(A, -(Jw.T @ e))
         except RuntimeError:
             return H, False, it, float("nan"), vfrac
-        mad = (e - e.median()).abs().median()
+        en = e * w_noise.sqrt()
+        mad = (en - en.median()).abs().median()
         sigma_r = float(1.4826 * mad) + 1e-6
         rms = float(((wts * e**2).sum() / wts.sum()).sqrt())
         D = torch.tensor(
@@ -166,9 +173,9 @@ def refine_homography(
     *,
     iterations: int = 30,
     levels: int = 1,
-    degree: int = 3,
+    degree: int = 5,
     clip: tuple[float, float] = (0.02, 0.98),
-    presmooth: float = 1.0,
+    presmooth: float = 0.0,
     huber: float = 2.0,
     mask_src: torch.Tensor | None = None,
     mask_ref: torch.Tensor | None = None,
@@ -197,7 +204,8 @@ def refine_homography(
         levels: pyramid levels (1 = full resolution only).
         degree: degree of the intensity mapping polynomial.
         clip: intensities outside this range (in either frame) are ignored.
-        presmooth: Gaussian sigma applied to both frames (0 = off).
+        presmooth: Gaussian sigma applied to the reference and the mapped source (0 = off, the default:
+            with a nonlinear intensity mapping it costs accuracy).
         huber: Huber threshold in robust standard deviations (0 = off).
         mask_src: optional ``(H, W)`` valid region of ``src``.
         mask_ref: optional ``(H, W)`` valid region of ``ref``.

@@ -150,7 +150,7 @@ def register_pair(
     refine: bool = True,
     refine_levels: int = 1,
     refine_iterations: int = 30,
-    refine_degree: int = 3,
+    refine_degree: int = 5,
     clip: tuple[float, float] = (0.02, 0.98),
     acceptance: dict | None = None,
     keypoints_ref: torch.Tensor | None = None,
@@ -409,7 +409,7 @@ def register_burst(
                 H,
                 levels=opts.get("refine_levels", 1),
                 iterations=opts.get("refine_iterations", 30),
-                degree=opts.get("refine_degree", 3),
+                degree=opts.get("refine_degree", 5),
                 **refine_opts,
             )
             if rr.accepted:

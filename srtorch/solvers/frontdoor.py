@@ -41,7 +41,7 @@ SOLVERS.add("btv", sr_btv_Farsiu2004)
 SOLVERS.add("pocs", sr_pocs)
 
 #: the method :func:`super_resolve` uses by default (best on the held-out tuning image)
-DEFAULT_METHOD = "map_huber"
+DEFAULT_METHOD = "map_gmrf"
 
 
 def _psf_kernel(psf: torch.Tensor | float | None, scale: int, dtype, device) -> torch.Tensor | None:

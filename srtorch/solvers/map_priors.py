@@ -150,7 +150,7 @@ def sr_map(
     max_iter: int | None = None,
     tol: float = 1e-4,
     lam: float | None = None,
-    T: float = 0.02,
+    T: float = 0.005,
     inner_iter: int = 4,
     differentiable: bool = False,
     callback: Callback | None = None,
@@ -174,12 +174,12 @@ def sr_map(
         x0: initial estimate ``(B, C, H, W)``.
         prior: ``"tikhonov"``, ``"gmrf"`` or ``"huber"``.
         weights: per-pixel certainty ``W_i`` broadcasting against ``y``.
-        max_iter: CG iterations (quadratic priors, default 15) or IRLS outer
+        max_iter: CG iterations (quadratic priors, default 20) or IRLS outer
             iterations (Huber, default 6; each runs ``inner_iter`` CG steps).
         tol: relative-change stopping threshold (0 disables).
-        lam: relative prior weight ``λ >= 0`` (defaults: tikhonov 0.002, gmrf 0.01,
-            huber 0.01; tuned on a held-out image, see ``benchmarks/results/sr.md``).
-        T: Huber threshold (Huber prior only).
+        lam: relative prior weight ``λ >= 0`` (defaults: tikhonov 0.003, gmrf 0.001,
+            huber 0.003; tuned at x2 on a held-out non-Kodak image, ``benchmarks/sr_tune.py``).
+        T: Huber threshold (Huber prior only; default 0.005, tuned with ``lam``).
         inner_iter: CG steps per IRLS iteration (Huber prior only).
         differentiable: keep the autograd graph (default: ``torch.no_grad``).
         callback: ``callback(k, x, info)``; return ``True`` to stop.
@@ -205,7 +205,7 @@ def sr_map(
     """
     reject_options(f"map_{prior}", options)
     check_choice(prior, PRIORS, "prior")
-    defaults = {"tikhonov": (0.002, 15), "gmrf": (0.01, 15), "huber": (0.01, 6)}
+    defaults = {"tikhonov": (0.003, 20), "gmrf": (0.001, 20), "huber": (0.003, 6)}
     lam = defaults[prior][0] if lam is None else float(lam)
     max_iter = defaults[prior][1] if max_iter is None else int(max_iter)
     if lam < 0:

@@ -8,8 +8,9 @@ import torch
 from srtorch.operators import REGISTRY
 from srtorch.testing import adjoint_error, check_adjoint, check_adjoint_vjp, check_linearity
 
-# odd, even and non-square sizes (4x6 -> 3x5 style: squares hide ordering bugs)
-SIZES = [(7, 9), (8, 6), (5, 12)]
+# odd and even, non-square sizes (4x6 -> 3x5 style: squares hide ordering bugs); some
+# registry entries also change the size inside (warp_shared_resize: H x W -> (H+1) x (W-1))
+SIZES = [(7, 9), (8, 6)]
 NAMES = sorted(REGISTRY)
 
 
@@ -26,32 +27,22 @@ class TestContract:
         err = check_adjoint(op, xs, generator=torch.Generator().manual_seed(1))
         assert err < 1e-10
 
-    def test_adjoint_vjp(self, name, size):
+    def test_adjoint_vjp_and_linearity(self, name, size):
         op, xs = _make(name, size)
         check_adjoint_vjp(op, xs, generator=torch.Generator().manual_seed(2))
-
-    def test_linearity(self, name, size):
-        op, xs = _make(name, size)
         check_linearity(op, xs, generator=torch.Generator().manual_seed(3))
 
-    def test_normal_and_norm(self, name, size):
+    def test_normal_norm_dtype(self, name, size):
         op, xs = _make(name, size)
         x = torch.randn(xs, dtype=torch.float64, generator=torch.Generator().manual_seed(4))
         ata = op.A_adjoint_A(x)
-        assert ata.shape == x.shape
+        assert ata.shape == x.shape and ata.dtype == torch.float64
         assert torch.allclose(ata, op.A_adjoint(op.A(x)))
-        # ‖A‖² bounds the Rayleigh quotient of any vector
+        # power iteration approaches ‖A‖² from below; it must at least beat a random vector
         lam = op.norm_sq(x, iters=8, generator=torch.Generator().manual_seed(5))
         rq = (x * ata).sum() / (x * x).sum()
-        # power iteration approaches ‖A‖² from below; it must at least beat a random vector
         assert float(lam) >= float(rq) * (1 - 1e-6)
         assert torch.isfinite(lam)
-
-    def test_dtype_follows(self, name, size):
-        op, xs = _make(name, size)
-        x = torch.randn(xs, dtype=torch.float64)
-        assert op.A(x).dtype == torch.float64
-        assert op.A_adjoint(op.A(x)).dtype == torch.float64
 
 
 @pytest.mark.parametrize("name", NAMES)

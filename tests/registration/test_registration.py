@@ -1,0 +1,198 @@
+"""Tests of srtorch.registration: NCC matching, RANSAC, intensity refinement, pair and burst registration."""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+import torch
+from kornia.filters import gaussian_blur2d
+from kornia.geometry.transform import warp_perspective
+
+from srtorch.core.checks import BurstError, ShapeError
+from srtorch.metrics import corner_error
+from srtorch.registration import (
+    check_homography,
+    ncc_match,
+    ransac_homography,
+    refine_homography,
+    register_burst,
+    register_pair,
+)
+
+
+def _scene(rng, h=112, w=128):
+    """A smooth random texture with blobs and edges (many corners), on [0.1, 0.9]."""
+    x = gaussian_blur2d(torch.rand(1, 1, h, w, generator=rng), (9, 9), (1.5, 1.5))
+    x = (x - x.min()) / (x.max() - x.min())
+    return 0.1 + 0.8 * x
+
+
+def _homography(tx, ty, deg=0.0, s=1.0, size=(112, 128)):
+    h, w = size
+    c = torch.tensor([[1, 0, -(w - 1) / 2], [0, 1, -(h - 1) / 2], [0, 0, 1]], dtype=torch.float64)
+    t = math.radians(deg)
+    R = torch.tensor([[s * math.cos(t), -s * math.sin(t), 0], [s * math.sin(t), s * math.cos(t), 0], [0, 0, 1]])
+    T = torch.tensor([[1, 0, (w - 1) / 2 + tx], [0, 1, (h - 1) / 2 + ty], [0, 0, 1]], dtype=torch.float64)
+    return T @ R.double() @ c
+
+
+def _frame(ref, H_ref_src):
+    """Convention: src(p) = ref(H_ref_src p)."""
+    inv = torch.linalg.inv(H_ref_src)[None].to(ref.dtype)
+    return warp_perspective(ref, inv, tuple(ref.shape[-2:]), align_corners=True)
+
+
+def _crf(x, ratio):
+    """A gamma camera response with clipping: z = clip((ratio * x^2.2)^(1/2.2))."""
+    return (ratio * x.clamp(0, 1) ** 2.2).clamp(0, 1) ** (1 / 2.2)
+
+
+class TestNCC:
+    def test_gain_offset_invariance(self, rng):
+        ref = _scene(rng)
+        src = torch.roll(ref, shifts=(2, -3), dims=(2, 3))
+        pts_r = torch.tensor([[40.0, 40.0], [70.0, 50.0], [90.0, 80.0]])
+        pts_s = pts_r + torch.tensor([-3.0, 2.0])
+        m = ncc_match(ref, 0.4 * src + 0.3, pts_r, pts_s)
+        assert len(m) == 3
+        torch.testing.assert_close(m.src - m.ref, torch.tensor([[-3.0, 2.0]] * 3), atol=0.05, rtol=0)
+        assert bool((m.score > 0.99).all())
+
+    def test_search_window(self, rng):
+        ref = _scene(rng)
+        src = torch.roll(ref, shifts=(0, 20), dims=(2, 3))
+        p = torch.tensor([[50.0, 50.0]])
+        assert len(ncc_match(ref, src, p, p + torch.tensor([20.0, 0.0]), search=10)) == 0
+        assert len(ncc_match(ref, src, p, p + torch.tensor([20.0, 0.0]), search=30)) == 1
+
+
+class TestRANSAC:
+    def test_recovers_homography_with_outliers(self, rng):
+        H = _homography(3.0, -2.0, deg=2.0, s=1.02)
+        src = torch.rand(200, 2, generator=rng, dtype=torch.float64) * 120
+        ph = torch.cat([src, torch.ones(200, 1, dtype=torch.float64)], 1) @ H.T
+        dst = ph[:, :2] / ph[:, 2:]
+        dst[:60] = torch.rand(60, 2, generator=rng, dtype=torch.float64) * 120
+        H_est, inl = ransac_homography(src, dst, generator=rng)
+        assert int(inl[60:].sum()) == 140 and int(inl[:60].sum()) <= 3
+        assert float(corner_error(H_est, H, (112, 128))) < 1e-6
+
+    def test_seeded_repeatable(self, rng):
+        src = torch.rand(40, 2, generator=rng) * 100
+        dst = src + 1.0
+        dst[:15] = torch.rand(15, 2, generator=rng) * 100
+        a = ransac_homography(src, dst, generator=torch.Generator().manual_seed(1))
+        b = ransac_homography(src, dst, generator=torch.Generator().manual_seed(1))
+        assert torch.equal(a[0], b[0]) and torch.equal(a[1], b[1])
+
+    def test_too_few(self):
+        H, inl = ransac_homography(torch.zeros(3, 2), torch.zeros(3, 2))
+        assert bool(torch.isnan(H).all()) and not bool(inl.any())
+
+    def test_exception(self):
+        with pytest.raises(ValueError, match="same number"):
+            ransac_homography(torch.zeros(5, 2), torch.zeros(6, 2))
+
+
+class TestRefine:
+    def test_subpixel_from_rough_start(self, rng):
+        ref = _scene(rng)
+        H = _homography(0.7, -0.4, deg=0.8, s=1.004)
+        src = _frame(ref, H)
+        start = _homography(0.2, 0.1)
+        res = refine_homography(ref, 0.6 * src + 0.15, start, clip=(-1.0, 2.0))
+        assert res.accepted and res.converged
+        assert float(corner_error(res.H_ref_src, H, (112, 128))) < 0.01
+
+    def test_nonlinear_intensity_mapping(self, rng):
+        ref = _scene(rng)
+        H = _homography(-0.6, 0.3, deg=-0.5)
+        src = _crf(_frame(ref, H), 2.0)
+        res = refine_homography(ref, src, torch.eye(3, dtype=torch.float64))
+        assert float(corner_error(res.H_ref_src, H, (112, 128))) < 0.02
+
+
+class TestRegisterPair:
+    def test_known_homography_subpixel(self, rng):
+        ref = _scene(rng)
+        H = _homography(2.3, -1.6, deg=1.0, s=1.01)
+        src = _frame(ref, H)
+        out = register_pair(ref[0], src[0], generator=rng)
+        assert out.ok and out.status == "ok" and out.refined
+        assert out.n_inliers >= 12
+        assert float(corner_error(out.H_ref_src, H, (112, 128))) < 0.02
+
+    def test_noise_frame_fails(self, rng):
+        ref = _scene(rng)
+        noise = torch.rand(1, 1, 112, 128, generator=rng)
+        out = register_pair(ref, noise, generator=rng)
+        assert not out.ok and out.status.startswith("failed")
+        assert bool(torch.isnan(out.H_ref_src).all())
+
+    def test_check_homography(self):
+        assert check_homography(torch.eye(3), (100, 100)) is None
+        H = torch.eye(3, dtype=torch.float64)
+        H[0, 2] = 60.0
+        assert "shift" in check_homography(H, (100, 100))
+        assert check_homography(torch.full((3, 3), float("nan")), (10, 10)) == "no homography"
+
+
+class TestRegisterBurst:
+    def test_equal_exposure_burst(self, rng):
+        ref = _scene(rng)
+        Hs = [_homography(0.0, 0.0), _homography(0.6, -0.3), _homography(-0.4, 0.8, deg=0.5), _homography(1.2, 0.2)]
+        burst = torch.cat([_frame(ref, H) for H in Hs])
+        out = register_burst(burst, reference=0, generator=rng)
+        assert out.status[0] == "reference" and all(s == "ok" for s in out.status[1:])
+        assert bool(out.valid.all()) and out.H_ref_src.shape == (4, 3, 3)
+        torch.testing.assert_close(out.H_ref_src[0], torch.eye(3, dtype=torch.float64))
+        err = corner_error(out.H_ref_src[1:], torch.stack(Hs[1:]), (112, 128))
+        assert float(err.max()) < 0.02
+
+    def test_exposure_diverse_burst(self, rng):
+        scene = _scene(rng)
+        ratios = [0.25, 0.5, 1.0, 2.0, 4.0]
+        Hs = [_homography(0.3 * i - 0.6, 0.2 * i - 0.4, deg=0.2 * i) for i in range(5)]
+        burst = torch.cat([_crf(_frame(scene, H), r) for H, r in zip(Hs, ratios)])
+        out = register_burst(burst, generator=rng)
+        assert out.reference == 2  # the middle of the tonal range
+        assert bool(out.valid.all()), out.status
+        H_true = torch.stack([torch.linalg.inv(Hs[2]) @ H for H in Hs])
+        err = corner_error(out.H_ref_src, H_true, (112, 128))
+        assert float(err.max()) < 0.1, err
+        assert out.anchor[0] == 1 and out.anchor[4] == 3  # neighbours registered to neighbours
+
+    def test_noise_frame_reported_and_left_out(self, rng):
+        ref = _scene(rng)
+        burst = torch.cat([ref, _frame(ref, _homography(0.5, 0.5)), torch.rand(1, 1, 112, 128, generator=rng)])
+        out = register_burst(burst, reference=0, generator=rng)
+        assert out.valid.tolist() == [True, True, False]
+        assert out.status[2].startswith("failed")
+        assert bool(torch.isnan(out.H_ref_src[2]).all())
+
+    def test_batched_bursts(self, rng):
+        ref = _scene(rng, 96, 96)
+        b = torch.cat([ref, torch.roll(ref, (1, 1), (2, 3))])
+        out = register_burst(torch.stack([b, b.flip(0)]), reference=0, generator=rng)
+        assert out.H_ref_src.shape == (2, 2, 3, 3) and out.valid.shape == (2, 2)
+        assert out.reference == [0, 0]
+
+    def test_exception(self):
+        with pytest.raises(BurstError, match="at least 2"):
+            register_burst(torch.rand(1, 1, 32, 32))
+        with pytest.raises(BurstError, match="out of range"):
+            register_burst(torch.rand(2, 1, 32, 32), reference=5)
+        with pytest.raises(ShapeError):
+            register_burst(torch.rand(32, 32))
+
+
+@pytest.mark.cuda
+def test_cuda_register_pair():
+    g = torch.Generator().manual_seed(0)
+    ref = _scene(g).cuda()
+    H = _homography(1.0, -0.5)
+    src = _frame(ref, H.cuda())
+    out = register_pair(ref, src, generator=g)
+    assert out.ok and out.H_ref_src.device.type == "cuda"
+    assert float(corner_error(out.H_ref_src.cpu(), H, (112, 128))) < 0.05
