@@ -20,12 +20,11 @@ import time
 
 import numpy as np
 import torch
-import torch.nn.functional as F
 from kornia.filters import gaussian_blur2d
 from kornia.geometry.transform import warp_perspective
 
-from benchmarks._synth_common import EmorResponse, load_rgb, luma
 from benchmarks.common import data_root, save_json
+from benchmarks.features_common import EmorResponse, load_rgb, luma
 from srtorch.metrics import corner_error
 from srtorch.registration import register_burst, register_pair
 
@@ -105,10 +104,17 @@ def synthetic(root, names, crop: int, seed: int) -> dict:
                 ours.append(e)
                 worst_o = max(worst_o, e)
                 We = torch.from_numpy(ecc_homography(gray[r], gray[k]))
-                ee = float(corner_error(We, H_true, size_lr)) if bool(torch.isfinite(We).all()) else float("inf")
+                ee = (
+                    float(corner_error(We, H_true, size_lr))
+                    if bool(torch.isfinite(We).all())
+                    else float("inf")
+                )
                 ecc.append(ee)
                 worst_e = max(worst_e, ee)
-            print(f"  {label} {name}: ref {r} ours {np.mean(ours[-7:]):.4f} ecc {np.mean(ecc[-7:]):.4f}", flush=True)
+            print(
+                f"  {label} {name}: ref {r} ours {np.mean(ours[-7:]):.4f} ecc {np.mean(ecc[-7:]):.4f}",
+                flush=True,
+            )
         out[label] = {
             "ratios": [float(x) for x in ratios],
             "ours_mean_lr_px": float(np.mean(ours)),
@@ -175,6 +181,7 @@ def main() -> None:
     ap.add_argument("--crop", type=int, default=384, help="HR crop size (LR = crop / 2)")
     ap.add_argument("--seed", type=int, default=2009)
     ap.add_argument("--skip-graf", action="store_true")
+    ap.add_argument("--skip-synthetic", action="store_true")
     args = ap.parse_args()
     torch.set_num_threads(2)
     root = data_root()
@@ -182,10 +189,11 @@ def main() -> None:
     if not args.full:
         names = names[: args.images]
     payload = {"images": names, "crop_hr": args.crop, "factor": 2, "frames": 8}
-    payload["synthetic"] = synthetic(root, names, args.crop, args.seed)
+    if not args.skip_synthetic:
+        payload["synthetic"] = synthetic(root, names, args.crop, args.seed)
     if not args.skip_graf:
         payload["graf"] = graf(root)
-    print(save_json("registration_accuracy", payload))
+    print(save_json("registration_accuracy" + ("_graf" if args.skip_synthetic else ""), payload))
 
 
 if __name__ == "__main__":

@@ -16,7 +16,7 @@ with (a) the true homographies and (b) homographies estimated by
 cropped. Hyper-parameters are the solvers' defaults, tuned on a held-out
 non-Kodak image (``benchmarks/sr_tune.py``, Oxford ``graf`` img1).
 
-Run:  python -m benchmarks.sr_kodak            (subset: 4 photos, 192 px crops, x2 and x4)
+Run:  python -m benchmarks.sr_kodak            (subset: 6 photos, 256 px crops, x2 and x4)
       python -m benchmarks.sr_kodak --all      (all 24 photos)
       python -m benchmarks.sr_kodak --scaling  (time and peak memory vs frames and vs pixels)
 """
@@ -26,6 +26,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import os
 import resource
 import subprocess
 import sys
@@ -37,8 +38,11 @@ import torch
 
 from benchmarks.common import data_root, save_json
 
-SUBSET = ["kodim01", "kodim05", "kodim13", "kodim19"]
+SUBSET = ["kodim01", "kodim03", "kodim05", "kodim08", "kodim13", "kodim19"]
 NOISE = 0.01
+#: torch CPU threads. 1 by default: on the shared, oversubscribed 2-core machine two threads made
+#: every small convolution ~100x slower (OpenMP barrier waits), see benchmarks/results/sr.md.
+THREADS = int(os.environ.get("SRTORCH_BENCH_THREADS", "1"))
 
 
 def random_homographies(
@@ -66,7 +70,7 @@ def _about_centre(H: torch.Tensor, c: float) -> torch.Tensor:
     return T @ H @ Ti
 
 
-def make_burst_cv2(img: np.ndarray, F: int, n: int, crop: int, g: torch.Generator):
+def make_burst_cv2(img: np.ndarray, F: int, n: int, crop: int, g: torch.Generator, psf_lr: float = 1.0):
     """8-bit frames ``(1, n, 3, crop/F, crop/F)``, true ``H`` (LR px), ground truth ``(1, 3, crop, crop)``."""
     Himg, Wimg = img.shape[:2]
     m = 8 * F
@@ -77,7 +81,7 @@ def make_burst_cv2(img: np.ndarray, F: int, n: int, crop: int, g: torch.Generato
     H = torch.stack([_about_centre(Hi, (h - 1) / 2) for Hi in random_homographies(n, g)])
     S = np.diag([F, F, 1.0])
     Tm = np.array([[1, 0, m], [0, 1, m], [0, 0, 1.0]])
-    sigma = 1.0 * F
+    sigma = psf_lr * F
     k = 2 * math.ceil(3 * sigma) + 1
     frames = []
     for i in range(n):
@@ -141,13 +145,13 @@ def _metrics(est: torch.Tensor, gt: torch.Tensor, border: int) -> dict[str, floa
     return {"psnr": float(psnr(e, gt, border=border)[0]), "ssim": float(ssim(e, gt, border=border)[0])}
 
 
-def run_case(name, img, F, n, crop, methods, g, estimate=True):
+def run_case(name, img, F, n, crop, methods, g, estimate=True, psf_lr=1.0):
     from srtorch.operators import upsample_to_hr
     from srtorch.solvers import super_resolve
 
-    y, H, x = make_burst_cv2(img, F, n, crop, g)
+    y, H, x = make_burst_cv2(img, F, n, crop, g, psf_lr)
     border = 4 * F
-    out = {"image": name, "scale": F, "frames": n, "crop": crop, "results": {}}
+    out = {"image": name, "scale": F, "frames": n, "crop": crop, "psf_sigma_lr": psf_lr, "results": {}}
     mp = x.shape[-1] * x.shape[-2] / 1e6
     t = time.perf_counter()
     bic = upsample_to_hr(y[:, 0], F, "bicubic")
@@ -174,7 +178,7 @@ def run_case(name, img, F, n, crop, methods, g, estimate=True):
     out["ecc_corner_err_lr_px"] = _corner_err(H_ecc.float(), H, y.shape[-2:])
     for m in methods:
         t = time.perf_counter()
-        r = super_resolve(y, H, F, method=m)
+        r = super_resolve(y, H, F, method=m, psf=psf_lr)
         dt = time.perf_counter() - t
         out["results"][f"{m}/true"] = {
             **_metrics(r.x, x, border),
@@ -185,7 +189,7 @@ def run_case(name, img, F, n, crop, methods, g, estimate=True):
         if H_est is not None:
             Hf = torch.where(torch.isfinite(H_est), H_est, torch.eye(3).expand_as(H_est))
             t = time.perf_counter()
-            r = super_resolve(y, Hf, F, method=m, frame_mask=valid)
+            r = super_resolve(y, Hf, F, method=m, psf=psf_lr, frame_mask=valid)
             dt = time.perf_counter() - t
             out["results"][f"{m}/est"] = {
                 **_metrics(r.x, x, border),
@@ -251,7 +255,7 @@ def _measure(method, n, crop, F, iters=None, tile=None):
 
 
 def scaling(method: str, F: int) -> dict:
-    torch.set_num_threads(2)
+    torch.set_num_threads(THREADS)
     res = {"method": method, "scale": F, "vs_frames": [], "vs_pixels": []}
     for n in (2, 4, 8, 16):
         m = _measure(method, n, 256, F)
@@ -266,9 +270,9 @@ def scaling(method: str, F: int) -> dict:
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--all", action="store_true", help="all 24 photos (default: a 4-photo subset)")
+    ap.add_argument("--all", action="store_true", help="all 24 photos (default: a 6-photo subset)")
     ap.add_argument("--images", nargs="*", help="photo names (kodimNN)")
-    ap.add_argument("--crop", type=int, default=192, help="HR crop size (default 192)")
+    ap.add_argument("--crop", type=int, default=256, help="HR crop size (default 256)")
     ap.add_argument("--scales", type=int, nargs="*", default=[2, 4])
     ap.add_argument("--frames", type=int, default=8)
     ap.add_argument("--methods", nargs="*", default=None, help="srtorch methods (default: all)")
@@ -277,6 +281,9 @@ def main(argv=None) -> int:
     ap.add_argument("--scaling-method", default=None)
     ap.add_argument("--child", help=argparse.SUPPRESS)
     ap.add_argument("--name", default="sr_kodak", help="results/<name>.json")
+    ap.add_argument(
+        "--psf-sigma", type=float, default=1.0, help="PSF sigma in LR px (default 1, the issue's)"
+    )
     a = ap.parse_args(argv)
     if a.child:
         _child(*json.loads(a.child))
@@ -287,7 +294,7 @@ def main(argv=None) -> int:
         res = scaling(a.scaling_method or DEFAULT_METHOD, 2)
         print(save_json("sr_scaling", res))
         return 0
-    torch.set_num_threads(2)
+    torch.set_num_threads(THREADS)
     names = [f"kodim{i:02d}" for i in range(1, 25)] if a.all else (a.images or SUBSET)
     methods = a.methods or sorted(SOLVERS)
     g = torch.Generator().manual_seed(2009)
@@ -295,7 +302,9 @@ def main(argv=None) -> int:
     for nm in names:
         img = _load(nm)
         for F in a.scales:
-            c = run_case(nm, img, F, a.frames, a.crop, methods, g, estimate=not a.no_estimate)
+            c = run_case(
+                nm, img, F, a.frames, a.crop, methods, g, estimate=not a.no_estimate, psf_lr=a.psf_sigma
+            )
             cases.append(c)
             line = {k: round(v["psnr"], 2) for k, v in c["results"].items()}
             print(nm, F, json.dumps(line), flush=True)

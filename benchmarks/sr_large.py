@@ -20,7 +20,7 @@ import time
 import torch
 
 from benchmarks.common import save_json
-from benchmarks.sr_kodak import _about_centre, random_homographies
+from benchmarks.sr_kodak import THREADS, _about_centre, random_homographies
 
 
 def main(argv=None) -> int:
@@ -33,7 +33,7 @@ def main(argv=None) -> int:
     ap.add_argument("--frames", type=int, default=8)
     ap.add_argument("--tile", type=int, default=256)
     a = ap.parse_args(argv)
-    torch.set_num_threads(2)
+    torch.set_num_threads(THREADS)
     base = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
     g = torch.Generator().manual_seed(0)
     n, h = a.frames, a.lr

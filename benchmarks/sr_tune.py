@@ -20,7 +20,7 @@ import numpy as np
 import torch
 
 from benchmarks.common import data_root, save_json
-from benchmarks.sr_kodak import _metrics, make_burst_cv2
+from benchmarks.sr_kodak import THREADS, _metrics, make_burst_cv2
 
 GRID = {
     "cg": [{"max_iter": k} for k in (4, 8, 12, 20)],
@@ -42,7 +42,7 @@ def main(argv=None) -> int:
     ap.add_argument("--methods", nargs="*", default=None)
     ap.add_argument("--crop", type=int, default=256)
     a = ap.parse_args(argv)
-    torch.set_num_threads(2)
+    torch.set_num_threads(THREADS)
     p = data_root() / "oxford_graf" / "img1.png"
     im = cv2.imread(str(p), cv2.IMREAD_COLOR)
     if im is None:

@@ -16,7 +16,7 @@ Convention:
     with a CFA), ``h = ceil(H / F)``. ``H_ref_src`` maps frame pixels to reference
     pixels, ``frame(p) = ref(H p)``; returned in LR pixels and in HR pixels
     (``H_hr = S H_lr S^-1``, ``S = diag(F, F, 1)``, LR pixel ``i`` at HR pixel ``F i``).
-    Frame ``reference`` has the identity homography. Warped samples that fall
+    Frame ``reference`` has the identity homography (random homographies). Warped samples that fall
     outside the image are zero unless a ``margin`` is used (see
     :func:`synthesize_burst`).
 

@@ -32,6 +32,9 @@ def pytest_addoption(parser):
 
 
 def pytest_configure(config):
+    # Tests are many small ops: one thread avoids OpenMP spin-waiting (20-200x slow-downs seen on a
+    # loaded 2-core machine) and keeps reductions in one order. SRTORCH_TEST_THREADS overrides.
+    torch.set_num_threads(int(os.environ.get("SRTORCH_TEST_THREADS", "1")))
     torch.backends.cuda.matmul.allow_tf32 = False
     torch.backends.cudnn.allow_tf32 = False
 

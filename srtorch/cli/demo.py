@@ -27,7 +27,9 @@ DEMO_SCALE = 2
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Arguments of ``srtorch demo``."""
-    parser.add_argument("-o", "--output", metavar="DIR", help="output folder (default: a new srtorch-demo-<time>)")
+    parser.add_argument(
+        "-o", "--output", metavar="DIR", help="output folder (default: a new srtorch-demo-<time>)"
+    )
     parser.add_argument("--force", action="store_true", help="write into DIR even if it is not empty")
     parser.add_argument("--method", default=DEMO_METHOD, help=f"SR solver (default {DEMO_METHOD})")
     parser.add_argument("--frames", type=int, default=None, help="use only the first N frames (default all)")
@@ -57,7 +59,9 @@ def _label(img, text: str):
     out = img.copy()
     cv2.rectangle(out, (0, 0), (w, bar), (0, 0, 0), -1)
     scale = bar / 30.0
-    cv2.putText(out, text, (4, int(bar * 0.75)), cv2.FONT_HERSHEY_SIMPLEX, scale, (255, 255, 255), 1, cv2.LINE_AA)
+    cv2.putText(
+        out, text, (4, int(bar * 0.75)), cv2.FONT_HERSHEY_SIMPLEX, scale, (255, 255, 255), 1, cv2.LINE_AA
+    )
     return out
 
 
@@ -126,13 +130,17 @@ def run(args: argparse.Namespace) -> int:
         license_text = src.joinpath("LICENSE.md").read_bytes()
         burst = load_burst([str(Path(tmp) / nm) for nm in names], min_frames=2)
     if not quiet:
-        print(f"demo burst: {burst.n_frames} frames of {burst.size_hw[1]}x{burst.size_hw[0]}", file=sys.stderr)
+        print(
+            f"demo burst: {burst.n_frames} frames of {burst.size_hw[1]}x{burst.size_hw[0]}", file=sys.stderr
+        )
 
     bar = None
     if not quiet:
         from tqdm.auto import tqdm
 
-        bar = tqdm(desc=f"demo SR x{DEMO_SCALE} ({args.method})", leave=False, dynamic_ncols=True, file=sys.stderr)
+        bar = tqdm(
+            desc=f"demo SR x{DEMO_SCALE} ({args.method})", leave=False, dynamic_ncols=True, file=sys.stderr
+        )
 
     def on_iter(k, x, info):
         if bar is not None:

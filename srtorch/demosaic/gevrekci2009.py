@@ -29,6 +29,10 @@ import torch.nn.functional as F
 from srtorch.demosaic._common import check_mosaic, masks_for
 from srtorch.demosaic.gunturk2002 import green_update_Gunturk2002, initial_estimate, pocs_iterations
 
+#: cap of the bilateral exponent: weights below exp(-50) are negligible, and letting them
+#: underflow to subnormal floats makes CPU arithmetic many times slower.
+_MAX_EXP = 50.0
+
 __all__ = ["bilateral_colour_difference", "consistency_projection", "demosaic_Gevrekci2009"]
 
 
@@ -71,7 +75,9 @@ def bilateral_colour_difference(
     for dy in range(window):
         for dx in range(window):  # loop over the window taps, vectorised over pixels
             w_s = math.exp(-((dy - p) ** 2 + (dx - p) ** 2) * inv_s)
-            wgt = w_s * torch.exp(-((gp[..., dy : dy + h, dx : dx + w] - guide) ** 2) * inv_i)
+            wgt = w_s * torch.exp(
+                -(((gp[..., dy : dy + h, dx : dx + w] - guide) ** 2) * inv_i).clamp_max(_MAX_EXP)
+            )
             num = num + wgt * dp[..., dy : dy + h, dx : dx + w]
             den = den + wgt
     return num / den

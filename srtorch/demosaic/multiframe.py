@@ -37,7 +37,7 @@ import torch.nn.functional as F
 from srtorch.core.cfa import cfa_channel_index, check_cfa
 from srtorch.core.checks import BurstError, check_finite, check_shape
 from srtorch.demosaic._common import check_mosaic, masks_for
-from srtorch.demosaic.gevrekci2009 import demosaic_Gevrekci2009
+from srtorch.demosaic.gevrekci2009 import _MAX_EXP, demosaic_Gevrekci2009
 from srtorch.demosaic.gunturk2002 import detail_projection, observation_projection
 
 __all__ = ["demosaic_multiframe", "splat_residuals"]
@@ -119,11 +119,15 @@ def _consistency_multiframe(x, g_w, d_w, valid_w, *, t_c, sigma_s, sigma_i, wind
     for dy in range(window):
         for dx in range(window):
             ws = math.exp(-((dy - p) ** 2 + (dx - p) ** 2) * inv_s)
-            wgt = ws * torch.exp(-((gp[..., dy : dy + h, dx : dx + w] - g) ** 2) * inv_i)
+            wgt = ws * torch.exp(
+                -(((gp[..., dy : dy + h, dx : dx + w] - g) ** 2) * inv_i).clamp_max(_MAX_EXP)
+            )
             num = num + wgt * dp[..., dy : dy + h, dx : dx + w]
             den = den + wgt
     if g_w is not None:
-        wgt = torch.exp(-((g_w - g[:, None]) ** 2) * inv_i) * valid_w  # (B, N-1, 1, H, W)
+        wgt = (
+            torch.exp(-(((g_w - g[:, None]) ** 2) * inv_i).clamp_max(_MAX_EXP)) * valid_w
+        )  # (B, N-1, 1, H, W)
         num = num + (wgt * d_w).sum(1)
         den = den + wgt.sum(1)
     avg = num / den

@@ -49,7 +49,7 @@ def to_gray(image: torch.Tensor) -> torch.Tensor:
 
 
 def cornerness(image: torch.Tensor, method: str = "cift_area", mask=None, **options) -> torch.Tensor:
-    """Cornerness map ``(B, 1, H, W)`` of ``method`` (``"harris"``, ``"cift"``/``"cift_area"``, ``"cift_max"``).
+    """Cornerness map ``(B, 1, H, W)`` of ``method`` (a name in ``DETECTORS``).
 
     Example:
         >>> cornerness(torch.rand(1, 1, 16, 16), "harris").shape

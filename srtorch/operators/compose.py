@@ -64,11 +64,15 @@ class BurstOperator(Compose):
         return self.warp.n_frames
 
     def A(self, x: torch.Tensor) -> torch.Tensor:  # noqa: N802
-        y = self.warp.A(x)
-        if self.blur is None:
-            y = self.down.A(y)
+        psf = None if self.blur is None else self.blur.psf
+        if psf is not None and psf.ndim == 2:
+            # one kernel for all channels: blur the warp's (B, C, N, h, w) layout directly
+            y = blur_decimate(self.warp.A_channel_major(x), psf, self.scale, self.blur.border)
+            y = y.transpose(1, 2).contiguous()
+        elif psf is None:
+            y = self.down.A(self.warp.A(x))
         else:
-            y = blur_decimate(y, self.blur.psf, self.scale, self.blur.border)
+            y = blur_decimate(self.warp.A(x), psf, self.scale, self.blur.border)
         if self.mosaic is not None:
             y = self.mosaic.A(y)
         return y

@@ -83,13 +83,17 @@ class Warp(LinearOperator):
         return self.H_ref_src.shape[1]
 
     def A(self, x: torch.Tensor) -> torch.Tensor:  # noqa: N802
+        return self.A_channel_major(x).transpose(1, 2)
+
+    def A_channel_major(self, x: torch.Tensor) -> torch.Tensor:  # noqa: N802
+        """``A x`` in the contiguous layout ``(B, C, N, h, w)`` (``A(x)`` is its transpose view)."""
         check_shape(x, "B C H W", name="x", H=self.hr_size[0], W=self.hr_size[1])
         grid, ident = self.grid(x.dtype, x.device)
         if grid.shape[0] != x.shape[0]:
             if grid.shape[0] != 1:
                 raise ShapeError(f"x has {x.shape[0]} batch items but H_ref_src has {grid.shape[0]}")
             grid = grid.expand(x.shape[0], *grid.shape[1:])
-        return warp_with_grid(x, grid, self.n_frames, ident)
+        return warp_with_grid(x, grid, self.n_frames, ident, channel_major=True)
 
     def A_adjoint(self, y: torch.Tensor) -> torch.Tensor:  # noqa: N802
         check_shape(y, "B N C h w", name="y", N=self.n_frames, h=self.out_size[0], w=self.out_size[1])

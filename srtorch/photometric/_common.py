@@ -27,7 +27,9 @@ def prepare_burst(
         raise TypeError(f"{name} must be a floating tensor on [0, 1], got {burst.dtype}")
     B, N = burst.shape[:2]
     if N < min_frames:
-        raise BurstError(f"{name} has {N} frame(s); at least {min_frames} differently exposed frames are needed")
+        raise BurstError(
+            f"{name} has {N} frame(s); at least {min_frames} differently exposed frames are needed"
+        )
     check_finite(burst, name)
     if exposure_times is None:
         return burst, None

@@ -56,8 +56,10 @@ def affine_photometric_fit(
     Example:
         >>> src = torch.rand(1, 3, 8, 8) * 0.5 + 0.1
         >>> a, b = affine_photometric_fit(src, 1.5 * src + 0.05)
-        >>> torch.allclose(a, torch.full((1, 3), 1.5), atol=1e-4), torch.allclose(b, torch.full((1, 3), 0.05), atol=1e-4)
-        (True, True)
+        >>> torch.allclose(a, torch.full((1, 3), 1.5), atol=1e-4)
+        True
+        >>> torch.allclose(b, torch.full((1, 3), 0.05), atol=1e-4)
+        True
     """
     check_shape(z_src, "B C H W", name="z_src")
     if z_dst.shape != z_src.shape:
@@ -86,7 +88,8 @@ def affine_photometric_apply(z: torch.Tensor, alpha: torch.Tensor, beta: torch.T
     """``alpha z + beta`` per image and channel (``alpha, beta`` of shape ``(B, C)``), not clipped.
 
     Example:
-        >>> affine_photometric_apply(torch.ones(1, 2, 1, 1), torch.tensor([[2.0, 3.0]]), torch.zeros(1, 2)).flatten().tolist()
+        >>> z = torch.ones(1, 2, 1, 1)
+        >>> affine_photometric_apply(z, torch.tensor([[2.0, 3.0]]), torch.zeros(1, 2)).flatten().tolist()
         [2.0, 3.0]
     """
     check_shape(z, "B C H W", name="z")

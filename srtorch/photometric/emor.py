@@ -10,7 +10,7 @@ measured DoRF curves; the bases are orthonormal over the samples, ``f(0) = g(0) 
 and ``f(1) = g(1) = 1``).
 
 :func:`crf_EMoR2004` fits the inverse model to a bracket with known exposure times
-by Debevec & Malik's log-domain data term restricted to the basis (see there).
+(a non-parametric Debevec & Malik estimate projected onto the basis; see there).
 
 Convention:
     Files are found through ``path``, ``$SRTORCH_EMOR``, ``$SRTORCH_DATA/crf_emor``, or
@@ -28,7 +28,7 @@ from pathlib import Path
 
 import torch
 
-from srtorch.photometric._common import prepare_burst, prepare_valid, sample_pixels
+from srtorch.photometric._common import prepare_burst, prepare_valid
 from srtorch.photometric.lut import apply_lut
 from srtorch.photometric.response import CameraResponse
 from srtorch.photometric.weighting import certainty
@@ -187,9 +187,9 @@ def crf_EMoR2004(
     burst: torch.Tensor,
     exposure_times: torch.Tensor | Sequence[float],
     *,
-    n_basis: int = 8,
+    n_basis: int = 10,
     ridge: float = 1e-6,
-    iterations: int = 30,
+    smoothness: float = 10.0,
     samples: int = 4096,
     weight: str | Callable[[torch.Tensor], torch.Tensor] = "debevec",
     valid: torch.Tensor | None = None,
@@ -199,20 +199,22 @@ def crf_EMoR2004(
 ) -> CameraResponse:
     """Fit the inverse EMoR model ``g = g0 + sum_n c_n hinv_n`` per channel to a bracket.
 
-    The cost is Debevec & Malik's data term (1.13) with ``g`` restricted to the basis:
-    ``sum_ij {w(z_ij) [ln g(z_ij) - ln q_i - ln t_j]}^2``; the ``ln q_i`` are eliminated in
-    closed form (weighted means, 1.14: variable projection) and the coefficients
-    found by Gauss-Newton with step halving, batched over channels, plus ``ridge |c|^2``;
-    the table is then made non-decreasing. A bracket determines ``g`` only up to scale, so the basis is modified to
-    hold ``g(z_mid) = g0(z_mid)`` instead of ``g(1) = 1`` (scale free), and the result
-    is renormalised to ``g(1) = 1``.
+    Two linear steps: (1) the non-parametric log response of Debevec & Malik (1.13)
+    with a light smoothness ``lambda`` (:func:`~srtorch.photometric.debevec1997.crf_Debevec1997`);
+    (2) its weighted least-squares projection onto the first ``n_basis`` EMoR basis
+    functions, in relative terms (residual ``(g_EMoR(z) - g_D(z)) / g_D(z)``), each level
+    weighted by its certainty and by how many samples observed it, plus ``ridge |c|^2``.
+    A bracket determines ``g`` only up to scale, so the basis is modified to hold
+    ``g(z_mid) = g0(z_mid)`` (scale free) instead of ``g(1) = 1``; the result is
+    renormalised to ``g(1) = 1``. The EMoR prior fills levels the bracket did not
+    observe and removes the non-parametric estimate's wiggles.
 
     Args:
         burst: ``(B, N, C, H, W)`` (or ``(N, C, H, W)``) registered frames on [0, 1], any order.
         exposure_times: ``(N,)`` or ``(B, N)`` exposure times.
         n_basis: number of basis functions (1..25).
         ridge: Tikhonov weight on the coefficients.
-        iterations: maximum Gauss-Newton iterations.
+        smoothness: ``lambda`` of step (1).
         samples: pixel locations per burst.
         weight: certainty on the observations.
         valid: optional boolean mask broadcastable to the burst.
@@ -234,13 +236,16 @@ def crf_EMoR2004(
         ...     q = torch.exp(torch.rand(1, 1, 32, 32, generator=g) * 6 - 4)
         ...     from srtorch.photometric.response import simulate_exposures, crf_rmse_levels
         ...     t = [0.25, 1.0, 4.0, 16.0]
-        ...     crf = crf_EMoR2004(simulate_exposures(q, t, CameraResponse.gamma(2.2, 1)), t, model=m, generator=g)
+        ...     burst = simulate_exposures(q, t, CameraResponse.gamma(2.2, 1))
+        ...     crf = crf_EMoR2004(burst, t, model=m, generator=g)
         ...     ok = crf_rmse_levels(crf, CameraResponse.gamma(2.2, 1)) < 2.0          # gray levels
         ... else:
         ...     ok = True
         >>> ok
         True
     """
+    from srtorch.photometric.debevec1997 import crf_Debevec1997
+
     burst, t = prepare_burst(burst, exposure_times)
     v = prepare_valid(valid, burst)
     model = load_emor() if model is None else model
@@ -249,64 +254,34 @@ def crf_EMoR2004(
     B, N, C = burst.shape[:3]
     f64 = torch.float64
     dev = burst.device
-    z, ok, bidx = sample_pixels(burst, v, samples, generator, levels=levels)  # (P, N, C)
-    lt = torch.log(t.to(f64))[bidx][:, :, None]  # (P, N, 1)
+    deb = crf_Debevec1997(
+        burst,
+        t,
+        smoothness=smoothness,
+        samples=samples,
+        weight=weight,
+        valid=v,
+        levels=levels,
+        generator=generator,
+    )
+    gD = deb.inverse_lut.to(f64)  # (C, L)
+    # how often each level was observed (certainty-weighted), over the whole burst
+    zq = torch.round(burst.clamp(0, 1) * (levels - 1)).long().movedim(2, 0).reshape(C, -1)
+    wobs = certainty(burst, weight).to(f64)
+    if v is not None:
+        wobs = wobs * v.to(f64)
+    cnt = torch.zeros(C, levels, dtype=f64, device=dev).scatter_add_(1, zq, wobs.movedim(2, 0).reshape(C, -1))
     g0, hinv = model.inverse_basis(levels)
     g0 = g0.to(dev)
     Hn = hinv[:n_basis].to(dev)  # (n, L)
     zr = levels // 2
     Hn = Hn - g0[None] * (Hn[:, zr : zr + 1] / g0[zr])  # scale-free basis: g(z_mid) = g0(z_mid)
-    w = certainty(z, weight).to(f64) * ok.to(f64)  # (P, N, C)
-    if bool((w.sum((0, 1)) <= 0).any()):
-        raise ValueError("crf_EMoR2004: no usable (weighted) samples in some channel")
-    zz = z.to(f64).clamp(0, 1).permute(2, 0, 1).reshape(C, -1) * (levels - 1)  # (C, P N)
-    i0 = zz.floor().clamp(0, levels - 2).long()
-    fr = zz - i0
-    w = w.permute(2, 0, 1).reshape(C, -1, N)  # (C, P, N)
-    lt = lt[:, :, 0][None]  # (1, P, N)
-    floor = 1e-6 * float(g0[-1])
-    Hs = torch.gather(Hn.T[None].expand(C, -1, -1), 1, i0[..., None].expand(-1, -1, n_basis)) * (1 - fr)[..., None]
-    Hs = Hs + torch.gather(Hn.T[None].expand(C, -1, -1), 1, (i0 + 1)[..., None].expand(-1, -1, n_basis)) * fr[..., None]
-    Hs = Hs.view(C, -1, N, n_basis)  # basis at the samples
-    g0s = (g0[i0] * (1 - fr) + g0[i0 + 1] * fr).view(C, -1, N)
-    wn = w / w.sum(2, keepdim=True).clamp_min(1e-300)  # weights of the per-pixel mean over frames
-    wsum = w.pow(2).sum()
-    eye = torch.eye(n_basis, dtype=f64, device=dev)
-
-    def residual(c: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        gs = (g0s + (Hs * c[:, None, None, :]).sum(-1)).clamp_min(floor)  # (C, P, N)
-        r = torch.log(gs) - lt
-        r = r - (wn * r).sum(2, keepdim=True)  # ln q_i eliminated (1.14)
-        return w * r, gs
-
-    def cost(c: torch.Tensor) -> torch.Tensor:
-        return (residual(c)[0] ** 2).sum((1, 2)) / wsum + ridge * (c**2).sum(1)  # (C,)
-
-    # Gauss-Newton with step halving (variable projection: d r / d c = w (I - mean_j) H / g)
-    c = torch.zeros(C, n_basis, dtype=f64, device=dev)
-    cur = cost(c)
-    for _ in range(iterations):
-        r, gs = residual(c)
-        Jd = Hs / gs[..., None]
-        Jd = Jd - (wn[..., None] * Jd).sum(2, keepdim=True)
-        J = (w[..., None] * Jd).reshape(C, -1, n_basis)
-        A = J.transpose(1, 2) @ J / wsum + ridge * eye
-        rhs = -(J.transpose(1, 2) @ r.reshape(C, -1, 1)).squeeze(-1) / wsum - ridge * c
-        step = torch.linalg.solve(A, rhs[..., None]).squeeze(-1)
-        lam = torch.ones(C, 1, dtype=f64, device=dev)
-        for _ in range(20):  # halve per channel until the cost does not grow
-            new = c + lam * step
-            nc = cost(new)
-            worse = nc > cur
-            if not bool(worse.any()):
-                break
-            lam = torch.where(worse[:, None], lam * 0.5, lam)
-        better = nc <= cur
-        c = torch.where(better[:, None], new, c)
-        gain = (cur - torch.where(better, nc, cur)) / cur.clamp_min(1e-300)
-        cur = torch.where(better, nc, cur)
-        if bool((gain < 1e-10).all()):
-            break
+    target = gD * (g0[zr] / gD[:, zr : zr + 1])  # same pinning
+    wl = cnt / cnt.sum(1, keepdim=True) / target.clamp_min(1e-12) ** 2  # relative residuals
+    A = (Hn[None] * wl[:, None, :]) @ Hn.T[None]  # (C, n, n)
+    A = A + ridge * torch.eye(n_basis, dtype=f64, device=dev)
+    rhs = ((target - g0[None]) * wl) @ Hn.T  # (C, n)
+    c = torch.linalg.solve(A, rhs[..., None]).squeeze(-1)
     g = torch.cummax((g0[None] + c @ Hn).clamp_min(0), dim=1).values  # (C, L)
     g = g / g[:, -1:].clamp_min(1e-300)
     crf = CameraResponse(g.to(burst.dtype), t[0] if B == 1 else None, method="emor")

@@ -48,7 +48,7 @@ def hdr_merge(
         burst: ``(B, N, C, H, W)`` (or ``(N, C, H, W)``) registered frames on [0, 1], any order.
         exposure_times: ``(N,)`` or ``(B, N)`` exposure times, > 0.
         crf: the camera's response (``C`` channels), e.g. from :func:`estimate_crf`.
-        weight: certainty ``w(z)``: ``"hat"`` (dissertation, Fig. 22), ``"debevec"``,
+        weight: certainty ``w(z)``: ``"hat"`` (dissertation, Fig. 22), ``"debevec"``, ``"debevec_crf"``,
             ``"crf"`` (``g / g'``, Mitsunaga & Nayar / Mann), ``"uniform"`` or a callable.
         domain: ``"log"`` (Debevec) or ``"linear"`` averaging.
         valid: optional boolean mask broadcastable to the burst; masked

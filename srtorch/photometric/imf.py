@@ -28,7 +28,14 @@ import torch
 from srtorch.core.checks import ShapeError, check_finite, check_shape
 from srtorch.photometric.lut import apply_lut, invert_lut, isotonic_regression, make_strictly_increasing
 
-__all__ = ["apply_imf", "comparagram", "imf_from_comparagram", "imf_from_crf", "imf_from_histograms", "quantize"]
+__all__ = [
+    "apply_imf",
+    "comparagram",
+    "imf_from_comparagram",
+    "imf_from_crf",
+    "imf_from_histograms",
+    "quantize",
+]
 
 
 def quantize(z: torch.Tensor, levels: int = 256) -> torch.Tensor:
@@ -74,7 +81,8 @@ def comparagram(
     Example:
         >>> z = torch.rand(1, 1, 16, 16)
         >>> J = comparagram(z, z)
-        >>> bool(J.sum() == 256) and bool((J - torch.diag_embed(torch.diagonal(J, dim1=-2, dim2=-1))).sum() == 0)
+        >>> off_diagonal = J - torch.diag_embed(torch.diagonal(J, dim1=-2, dim2=-1))
+        >>> bool(J.sum() == 256) and bool(off_diagonal.sum() == 0)
         True
     """
     _check_pair(z_src, z_dst)
@@ -200,7 +208,8 @@ def apply_imf(z: torch.Tensor, lut: torch.Tensor) -> torch.Tensor:
     """Map intensities through an IMF table (:func:`~srtorch.photometric.lut.apply_lut`).
 
     Example:
-        >>> round(apply_imf(torch.full((1, 1, 1, 1), 0.5), torch.linspace(0, 1, 256).pow(2)[None, None]).item(), 4)
+        >>> lut = torch.linspace(0, 1, 256).pow(2)[None, None]
+        >>> round(apply_imf(torch.full((1, 1, 1, 1), 0.5), lut).item(), 4)
         0.25
     """
     return apply_lut(z, lut)

@@ -43,7 +43,9 @@ def mann_response(q: torch.Tensor, a: torch.Tensor | float, c: torch.Tensor | fl
     return (qa / (qa + 1)) ** c
 
 
-def mann_comparametric(z: torch.Tensor, k: torch.Tensor | float, a: torch.Tensor, c: torch.Tensor) -> torch.Tensor:
+def mann_comparametric(
+    z: torch.Tensor, k: torch.Tensor | float, a: torch.Tensor, c: torch.Tensor
+) -> torch.Tensor:
     """The comparametric function ``g(z) = f(k f^-1(z))`` of Mann's model (1.22).
 
     Example:
@@ -87,7 +89,8 @@ def crf_Mann2000(
     Example:
         >>> g = torch.Generator().manual_seed(0)
         >>> q = torch.exp(torch.rand(1, 1, 64, 64, generator=g) * 6 - 4)
-        >>> true = CameraResponse.from_response(torch.linspace(0, 60, 4096), mann_response(torch.linspace(0, 60, 4096), 1.2, 0.6)[None])
+        >>> E = torch.linspace(0, 60, 4096)
+        >>> true = CameraResponse.from_response(E, mann_response(E, 1.2, 0.6)[None])
         >>> from srtorch.photometric.response import simulate_exposures
         >>> t = [0.25, 1.0, 4.0]
         >>> crf = crf_Mann2000(simulate_exposures(q, t, true, levels=None), t)
@@ -120,7 +123,9 @@ def crf_Mann2000(
     theta = torch.zeros(C, 2, dtype=f64, device=dev)
     theta[:, 1] = torch.log(torch.tensor(0.5, dtype=f64))  # a = 1, c = 0.5: a gamma-2 camera
     theta.requires_grad_(True)
-    opt = torch.optim.LBFGS([theta], lr=1.0, max_iter=iterations, line_search_fn="strong_wolfe", tolerance_change=1e-14)
+    opt = torch.optim.LBFGS(
+        [theta], lr=1.0, max_iter=iterations, line_search_fn="strong_wolfe", tolerance_change=1e-14
+    )
     kk = k.view(-1, 1, 1, 1)
 
     def closure() -> torch.Tensor:

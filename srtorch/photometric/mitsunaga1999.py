@@ -32,7 +32,9 @@ from srtorch.photometric.response import CameraResponse
 __all__ = ["crf_Mitsunaga1999", "rough_exposure_times"]
 
 
-def rough_exposure_times(burst: torch.Tensor, gamma: float = 2.2, valid: torch.Tensor | None = None) -> torch.Tensor:
+def rough_exposure_times(
+    burst: torch.Tensor, gamma: float = 2.2, valid: torch.Tensor | None = None
+) -> torch.Tensor:
     """Rough relative exposure times of a bracket from mean brightness (no CRF needed).
 
     Each frame is compared with the next brighter one over the pixels unsaturated in
@@ -71,7 +73,9 @@ def rough_exposure_times(burst: torch.Tensor, gamma: float = 2.2, valid: torch.T
     den = (ls[:, 1:] * both).sum((2, 3, 4))
     R = torch.where((num > 0) & (den > 0), num / den.clamp_min(1e-30), torch.full_like(num, 0.5))
     # e_{j+1} = e_j / R_j, cumulative in the sorted order
-    log_e = torch.cat([torch.zeros(B, 1, dtype=lin.dtype, device=lin.device), torch.cumsum(-torch.log(R), 1)], 1)
+    log_e = torch.cat(
+        [torch.zeros(B, 1, dtype=lin.dtype, device=lin.device), torch.cumsum(-torch.log(R), 1)], 1
+    )
     log_e = log_e - log_e[:, N // 2 : N // 2 + 1]
     out = torch.empty_like(log_e)
     out.scatter_(1, order, log_e)

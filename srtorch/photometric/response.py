@@ -55,7 +55,9 @@ class CameraResponse(nn.Module):
         super().__init__()
         check_tensor(inverse_lut, "inverse_lut")
         if inverse_lut.dim() != 2 or inverse_lut.shape[-1] < 2:
-            raise ShapeError(f"inverse_lut must have shape (C, K) with K >= 2, got {tuple(inverse_lut.shape)}")
+            raise ShapeError(
+                f"inverse_lut must have shape (C, K) with K >= 2, got {tuple(inverse_lut.shape)}"
+            )
         check_finite(inverse_lut, "inverse_lut")
         lut = inverse_lut if inverse_lut.is_floating_point() else inverse_lut.float()
         self.register_buffer("inverse_lut", torch.cummax(lut.clamp_min(0), dim=-1).values)
@@ -121,7 +123,9 @@ class CameraResponse(nn.Module):
         return cls(lut, d.get("exposure_times"), d.get("method", ""))
 
     @classmethod
-    def from_response(cls, E: torch.Tensor, f: torch.Tensor, levels: int = 256, method: str = "") -> CameraResponse:
+    def from_response(
+        cls, E: torch.Tensor, f: torch.Tensor, levels: int = 256, method: str = ""
+    ) -> CameraResponse:
         """Tabulate ``g = f^-1`` from samples ``z = f(E)``: ``E`` ``(K0,)`` or ``(C, K0)``, ``f`` ``(C, K0)``.
 
         ``f`` must be non-decreasing (it is made strictly increasing here).
@@ -201,7 +205,7 @@ def crf_rmse_levels(
     """Scale-invariant CRF error in gray levels (0..255), averaged over channels.
 
     A bracket determines the inverse response only up to a factor (``s g`` with
-    ``q / s`` fits the same frames), so ``s`` is fitted first (mean of
+    ``q / s`` fits the same frames), so ``s`` is fitted first (median of
     ``ln g_true - ln g_est`` over the levels in ``(low, high)``); the error is the RMSE
     of ``255 (f_est(g_true(z) / s) - z)`` over those levels: how far, in gray levels,
     the estimated camera would render the exposures that the true camera renders as
@@ -218,8 +222,10 @@ def crf_rmse_levels(
     gt = true.inverse_lut.double().cpu()
     if ge.shape != gt.shape:
         raise ShapeError(f"CRFs differ in shape: {tuple(ge.shape)} vs {tuple(gt.shape)}")
-    tiny = 1e-300
-    log_s = (torch.log(gt[:, sel].clamp_min(tiny)) - torch.log(ge[:, sel].clamp_min(tiny))).mean(1, keepdim=True)
+    floor_e = ge[:, -1:] * 1e-12
+    floor_t = gt[:, -1:] * 1e-12
+    lr = torch.log(torch.maximum(gt[:, sel], floor_t)) - torch.log(torch.maximum(ge[:, sel], floor_e))
+    log_s = lr.median(1, keepdim=True).values
     E = gt[:, sel] / torch.exp(log_s)
     est64 = CameraResponse(ge)
     zhat = est64(E[:, :, None]).squeeze(-1)

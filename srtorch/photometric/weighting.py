@@ -129,9 +129,13 @@ def certainty(
     kind: str | Callable[[torch.Tensor], torch.Tensor] = "hat",
     inverse_lut: torch.Tensor | None = None,
 ) -> torch.Tensor:
-    """Front door: weights ``w(z)`` by name (``hat``, ``debevec``, ``uniform``, ``crf``) or callable.
+    """Front door: certainty ``w(z)`` by name or callable.
 
-    ``"crf"`` is :func:`certainty_crf_derivative` and needs ``inverse_lut``.
+    Names: ``hat``, ``debevec``, ``uniform``, ``crf``, ``debevec_crf``.
+
+    ``"crf"`` is :func:`certainty_crf_derivative` and needs ``inverse_lut``;
+    ``"debevec_crf"`` is Debevec's hat times it (the response slope, with the ends
+    of the range suppressed), also needing ``inverse_lut``.
 
     Example:
         >>> certainty(torch.tensor([0.5]), "debevec").tolist()
@@ -139,16 +143,17 @@ def certainty(
         >>> certainty(torch.tensor([0.5]), "gauss")
         Traceback (most recent call last):
         ...
-        ValueError: unknown certainty function 'gauss'; choose one of: crf, debevec, hat, uniform
+        ValueError: unknown certainty function 'gauss'; choose one of: crf, debevec, debevec_crf, hat, uniform
     """
     if callable(kind):
         return kind(z)
-    if kind == "crf":
+    if kind in ("crf", "debevec_crf"):
         if inverse_lut is None:
-            raise ValueError("certainty 'crf' needs the inverse response table (inverse_lut)")
-        return certainty_crf_derivative(z, inverse_lut)
+            raise ValueError(f"certainty {kind!r} needs the inverse response table (inverse_lut)")
+        w = certainty_crf_derivative(z, inverse_lut)
+        return w * certainty_hat_Debevec1997(z) if kind == "debevec_crf" else w
     if kind not in list(CERTAINTY_FUNCTIONS):  # Registry.__contains__ raises on a miss
         from srtorch.core.checks import check_choice
 
-        check_choice(kind, [*CERTAINTY_FUNCTIONS, "crf"], "certainty function")
+        check_choice(kind, [*CERTAINTY_FUNCTIONS, "crf", "debevec_crf"], "certainty function")
     return CERTAINTY_FUNCTIONS[kind](z)

@@ -202,21 +202,44 @@ def irradiance_domain_sr(
     q0 = merge_interpolated(frames, H_ref_src, scale, t, crf)
     x0 = (q0 / norm)[None]
     Hs = H_ref_src.to(dt)
-    out: dict[str, Any] = {"crf": crf, "x0_radiance": q0, "scale": norm, "robust_weights": None, "robust_dropped": []}
+    out: dict[str, Any] = {
+        "crf": crf,
+        "x0_radiance": q0,
+        "scale": norm,
+        "robust_weights": None,
+        "robust_dropped": [],
+    }
     if robust and N > 1:
         from srtorch.pipelines.robust import robust_super_resolve
 
         # residuals of dark frames are amplified in radiance: compare in the reference's intensities
         res, rw, rinfo = robust_super_resolve(
-            rn[None], Hs, scale, weights=W[None], reference=reference, method=method, psf=psf, x0=x0,
-            callback=callback, **(robust_options or {}), **sr_options,
+            rn[None],
+            Hs,
+            scale,
+            weights=W[None],
+            reference=reference,
+            method=method,
+            psf=psf,
+            x0=x0,
+            callback=callback,
+            **(robust_options or {}),
+            **sr_options,
         )
         out["robust_weights"], out["robust_dropped"] = rw[0], rinfo["dropped"][0]
         out["weights"] = W * rw[0]
     else:
         res = super_resolve(
-            rn[None], Hs, scale, psf=psf, method=method, weights=W[None], reference=reference, x0=x0,
-            callback=callback, **sr_options,
+            rn[None],
+            Hs,
+            scale,
+            psf=psf,
+            method=method,
+            weights=W[None],
+            reference=reference,
+            x0=x0,
+            callback=callback,
+            **sr_options,
         )
         out["weights"] = W
     q = (res.x[0] * norm).clamp_min(0)

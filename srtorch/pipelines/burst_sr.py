@@ -207,7 +207,10 @@ def register_frames(
         if tuple(H.shape) != (n, 3, 3):
             raise ShapeError(f"homographies must have shape ({n}, 3, 3), got {tuple(H.shape)}")
         valid = torch.isfinite(H).flatten(1).all(1)
-        status = ["reference" if i == reference else ("given" if valid[i] else "failed: non-finite") for i in range(n)]
+        status = [
+            "reference" if i == reference else ("given" if valid[i] else "failed: non-finite")
+            for i in range(n)
+        ]
         return H.to(frames.device), valid.to(frames.device), status
     from srtorch.registration import register_burst
 
@@ -278,7 +281,9 @@ def detect_exposure_differences(
     if H_ref_src is None:
         H_ref_src = torch.eye(3, dtype=torch.float64).repeat(n, 1, 1)
     ok = torch.isfinite(H_ref_src).flatten(1).all(1)
-    Hs = torch.where(ok.view(-1, 1, 1), H_ref_src, torch.eye(3, dtype=H_ref_src.dtype, device=H_ref_src.device))
+    Hs = torch.where(
+        ok.view(-1, 1, 1), H_ref_src, torch.eye(3, dtype=H_ref_src.dtype, device=H_ref_src.device)
+    )
     rw, m = overlap_with_reference(frames, Hs, reference)
     good = m & (rw > 0.02) & (rw < 0.98) & (frames > 0.02) & (frames < 0.98)
     g = good.to(frames.dtype)
@@ -303,6 +308,7 @@ def estimate_photometric(
     valid: torch.Tensor | None = None,
     levels: int = 256,
     min_count: float = 3.0,
+    imf_method: str = "histogram",
 ) -> PhotometricModel:
     """Estimate each frame's mapping into the reference's tonal range, on the registered overlap.
 
@@ -344,9 +350,15 @@ def estimate_photometric(
         alpha, beta = affine_photometric_fit(frames, rw, mask=mm)
         alpha[reference], beta[reference] = 1.0, 0.0
         return PhotometricModel("affine", alpha=alpha, beta=beta, reference=reference)
-    from srtorch.photometric.imf import imf_from_comparagram
+    check_choice(imf_method, ("histogram", "comparagram"), "IMF method")
+    if imf_method == "histogram":
+        from srtorch.photometric.imf import imf_from_histograms
 
-    luts = imf_from_comparagram(frames, rw, mask=m, levels=levels, min_count=min_count)
+        luts = imf_from_histograms(frames, rw, mask=m, levels=levels)
+    else:
+        from srtorch.photometric.imf import imf_from_comparagram
+
+        luts = imf_from_comparagram(frames, rw, mask=m, levels=levels, min_count=min_count)
     luts[reference] = torch.linspace(0, 1, levels, dtype=luts.dtype, device=luts.device)
     return PhotometricModel("imf", luts=luts, reference=reference)
 
@@ -414,8 +426,10 @@ def intensity_domain_sr(
     from srtorch.solvers import super_resolve
 
     check_shape(frames, "N C h w", name="frames")
-    pm = photometric if isinstance(photometric, PhotometricModel) else estimate_photometric(
-        frames, H_ref_src, reference, photometric
+    pm = (
+        photometric
+        if isinstance(photometric, PhotometricModel)
+        else estimate_photometric(frames, H_ref_src, reference, photometric)
     )
     mapped = pm.apply(frames)
     W = certainty_weights(frames, weights) if isinstance(weights, str) else weights.to(frames.dtype)
@@ -440,8 +454,15 @@ def intensity_domain_sr(
         extras["weights"] = W * rw[0]
     else:
         res = super_resolve(
-            mapped[None], Hs, scale, psf=psf, method=method, weights=W[None], reference=reference,
-            callback=callback, **sr_options,
+            mapped[None],
+            Hs,
+            scale,
+            psf=psf,
+            method=method,
+            weights=W[None],
+            reference=reference,
+            callback=callback,
+            **sr_options,
         )
         extras["weights"] = W
     return res, extras
@@ -458,7 +479,9 @@ def _as_frames(burst: Any) -> tuple[torch.Tensor, list[float | None] | None, lis
     if isinstance(burst, torch.Tensor):
         x = burst[0] if burst.dim() == 5 and burst.shape[0] == 1 else burst
         if x.dim() != 4:
-            raise ShapeError(f"burst must be a Burst or a (N, C, h, w) tensor, got shape {tuple(burst.shape)}")
+            raise ShapeError(
+                f"burst must be a Burst or a (N, C, h, w) tensor, got shape {tuple(burst.shape)}"
+            )
         return x, None, [""] * x.shape[0]
     raise TypeError(f"burst must be an srtorch.io.Burst or a tensor, got {type(burst).__name__}")
 
@@ -568,19 +591,30 @@ def enhance_burst(
         from srtorch.pipelines.burst_hdr import irradiance_domain_sr
 
         if tv is None:
-            raise BurstError(
-                "hdr=True needs the exposure time of every frame (EXIF, or exposure_s=...)"
-            )
+            raise BurstError("hdr=True needs the exposure time of every frame (EXIF, or exposure_s=...)")
         t1 = time.perf_counter()
         out = irradiance_domain_sr(
-            fv, Hv, F, tv, crf=crf, reference=ref_new, method=method, weights=weights, psf=psf,
-            robust=robust and len(used) > 1, robust_options=robust_options, callback=callback, **sr_options,
+            fv,
+            Hv,
+            F,
+            tv,
+            crf=crf,
+            reference=ref_new,
+            method=method,
+            weights=weights,
+            psf=psf,
+            robust=robust and len(used) > 1,
+            robust_options=robust_options,
+            callback=callback,
+            **sr_options,
         )
         timings["sr_hdr"] = time.perf_counter() - t1
         timings["total"] = time.perf_counter() - t0
         res = out["sr"]
         for i in out.get("robust_dropped", []):
-            dropped.append({"index": used[i], "path": paths[used[i]], "reason": "rejected: disagrees with the model"})
+            dropped.append(
+                {"index": used[i], "path": paths[used[i]], "reason": "rejected: disagrees with the model"}
+            )
         return EnhanceResult(
             image=out["tonemapped"],
             radiance=out["radiance"],
@@ -614,14 +648,26 @@ def enhance_burst(
     timings["photometric"] = time.perf_counter() - t1
     t2 = time.perf_counter()
     res, ex = intensity_domain_sr(
-        fv, Hv, F, reference=ref_new, photometric=pm, weights=weights, method=method, psf=psf,
-        robust=robust and len(used) > 1, robust_options=robust_options, callback=callback, **sr_options,
+        fv,
+        Hv,
+        F,
+        reference=ref_new,
+        photometric=pm,
+        weights=weights,
+        method=method,
+        psf=psf,
+        robust=robust and len(used) > 1,
+        robust_options=robust_options,
+        callback=callback,
+        **sr_options,
     )
     timings["sr"] = time.perf_counter() - t2
     timings["total"] = time.perf_counter() - t0
     rdrop = [] if ex["robust_info"] is None else ex["robust_info"]["dropped"][0]
     for i in rdrop:
-        dropped.append({"index": used[i], "path": paths[used[i]], "reason": "rejected: disagrees with the model"})
+        dropped.append(
+            {"index": used[i], "path": paths[used[i]], "reason": "rejected: disagrees with the model"}
+        )
     return EnhanceResult(
         image=res.x[0].clamp(0, 1),
         radiance=None,

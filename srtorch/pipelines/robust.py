@@ -12,8 +12,8 @@ of the photometrically mapped frames:
    that the first estimate is not already ghosted;
 2. then ``iterations`` rounds of: solve, residuals, new weights
    (:func:`residual_weights`): a per-pixel residual magnitude (max over channels,
-   3x3 local mean), divided by a robust per-frame noise scale
-   ``σ_i = max(1.4826 MAD, σ_min)``; weight 1 below ``k_low σ_i``, 0 above
+   3x3 local mean), divided by a robust noise scale pooled over the non-reference
+   frames, ``σ = max(1.4826 median, σ_min)``; weight 1 below ``k_low σ_i``, 0 above
    ``k_high σ_i``, linear between; outliers are dilated by one LR pixel (the PSF
    fringe). The reference frame always keeps weight 1: the result shows the scene
    as the reference saw it.
@@ -47,16 +47,18 @@ def _magnitude(r: torch.Tensor, valid: torch.Tensor | None) -> torch.Tensor:
     return Fnn.avg_pool2d(e.reshape(B * N, 1, h, w), 3, 1, 1, count_include_pad=False).reshape(B, N, 1, h, w)
 
 
-def _scale(e: torch.Tensor, valid: torch.Tensor | None, sigma_min: float) -> torch.Tensor:
-    """Robust per-frame scale ``(B, N, 1, 1, 1)``: 1.4826 x the median of ``e`` over valid pixels."""
+def _scale(e: torch.Tensor, valid: torch.Tensor | None, sigma_min: float, reference: int) -> torch.Tensor:
+    """Robust scale ``(B, 1, 1, 1, 1)``: 1.4826 x the median of ``e`` over the valid pixels of all
+    frames but the reference, pooled (so that one wholly misregistered frame stands out)."""
     B, N = e.shape[:2]
-    flat = e.reshape(B, N, -1)
+    keep = [i for i in range(N) if i != reference] or [reference]
+    flat = e[:, keep].reshape(B, -1)
     if valid is not None:
-        m = valid.expand_as(e).reshape(B, N, -1) > 0
+        m = valid.expand_as(e)[:, keep].reshape(B, -1) > 0
         flat = torch.where(m, flat, torch.full_like(flat, float("nan")))
     med = torch.nanmedian(flat, dim=-1).values
     med = torch.nan_to_num(med, nan=sigma_min)
-    return (1.4826 * med).clamp_min(sigma_min).reshape(B, N, 1, 1, 1)
+    return (1.4826 * med).clamp_min(sigma_min).reshape(B, 1, 1, 1, 1)
 
 
 def _ramp(e: torch.Tensor, s: torch.Tensor, k_low: float, k_high: float, dilate: int) -> torch.Tensor:
@@ -97,7 +99,7 @@ def residual_weights(
     check_shape(residuals, "B N C h w", name="residuals")
     v = None if valid is None else (valid > 0).to(residuals.dtype).amax(2, keepdim=True)
     e = _magnitude(residuals, v)
-    s = _scale(e, v, sigma_min)
+    s = _scale(e, v, sigma_min, reference)
     wgt = _ramp(e, s, k_low, k_high, dilate)
     wgt[:, reference] = 1.0
     return wgt
@@ -112,6 +114,8 @@ def reference_difference_weights(
     k_high: float = 8.0,
     sigma_min: float = 0.02,
     dilate: int = 1,
+    certainty: torch.Tensor | None = None,
+    relative: bool = False,
 ) -> torch.Tensor:
     """Initial outlier weights: each mapped frame against the reference warped into it.
 
@@ -123,6 +127,10 @@ def reference_difference_weights(
         mapped: ``(B, N, C, h, w)`` frames in the reference's tonal range.
         H_ref_src: ``(B, N, 3, 3)`` / ``(N, 3, 3)`` LR homographies.
         reference: the reference frame (weight 1).
+        certainty: optional ``(B, N, C|1, h, w)`` certainty of the raw frames: where the
+            frame's or the (warped) reference's is below 0.5 (saturated, black) the
+            difference is no evidence of disagreement and counts as 0.
+        relative: divide the difference by ``|reference| + 0.1`` (radiance maps).
 
     Returns:
         ``(B, N, 1, h, w)`` weights in [0, 1].
@@ -148,6 +156,12 @@ def reference_difference_weights(
     ones = warp_homography(torch.ones_like(ref[:, :1]), Hs)
     valid = (ones > 0.999).to(mapped.dtype)
     r = (sm - ref_w) * valid
+    if relative:
+        r = r / (ref_w.abs() + 0.1)
+    if certainty is not None:
+        c = certainty.to(mapped.dtype).expand(B, N, -1, h, w)
+        c_ref = warp_homography(c[:, reference], Hs)
+        r = r * ((c > 0.5) & (c_ref > 0.5)).to(r.dtype)
     return residual_weights(
         r, valid=valid, reference=reference, k_low=k_low, k_high=k_high, sigma_min=sigma_min, dilate=dilate
     )
@@ -168,6 +182,7 @@ def robust_super_resolve(
     sigma_min: float = 0.01,
     max_outlier_fraction: float = 0.5,
     initial: bool = True,
+    relative: bool = False,
     x0: torch.Tensor | None = None,
     callback: Any = None,
     **sr_options: Any,
@@ -186,6 +201,8 @@ def robust_super_resolve(
         k_low, k_high, sigma_min: see :func:`residual_weights`.
         max_outlier_fraction: a frame with more rejected (weight < 0.5) pixels is dropped.
         initial: start from :func:`reference_difference_weights` (else from all ones).
+        relative: residuals relative to the prediction, ``r / (|H_i x| + 0.1)`` (for
+            radiance, whose errors grow with the value).
         x0: initial estimate of the first solve.
         callback: per-iteration callback of the solver.
 
@@ -207,13 +224,17 @@ def robust_super_resolve(
     Hs = H_ref_src if H_ref_src.dim() == 4 else H_ref_src[None].expand(B, N, 3, 3)
     base = torch.ones_like(frames[:, :, :1]) if weights is None else weights.to(frames.dtype)
     rw = (
-        reference_difference_weights(frames, Hs, reference=reference)
+        reference_difference_weights(frames, Hs, reference=reference, certainty=base, relative=relative)
         if initial
         else torch.ones_like(frames[:, :, :1])
     )
     info: dict[str, Any] = {"outlier_fraction": [], "dropped": [[] for _ in range(B)]}
     F = int(scale)
-    k = gaussian_psf(float(psf) * F, dtype=frames.dtype, device=frames.device) if isinstance(psf, (int, float)) else psf
+    k = (
+        gaussian_psf(float(psf) * F, dtype=frames.dtype, device=frames.device)
+        if isinstance(psf, (int, float))
+        else psf
+    )
     op = make_operator(Hs, F, k, (F * h, F * w), dtype=frames.dtype, device=frames.device)
     margin = 1.0 if k is None else float(max(k.shape[-2] // 2, k.shape[-1] // 2)) + 1.0
     cov = coverage_mask(Hs, (h, w), (F * h, F * w), F, margin).to(frames.dtype)
@@ -239,7 +260,10 @@ def robust_super_resolve(
         if rnd == iterations:
             break
         with torch.no_grad():
-            r = (frames - op.A(res.x)) * cov
+            pred = op.A(res.x)
+            r = (frames - pred) * cov
+            if relative:
+                r = r / (pred.abs() + 0.1)
         rw_new = residual_weights(
             r, valid=cov * (base > 0), reference=reference, k_low=k_low, k_high=k_high, sigma_min=sigma_min
         )

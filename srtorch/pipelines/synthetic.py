@@ -24,7 +24,13 @@ import torch
 
 from srtorch.core.checks import check_finite, check_shape
 
-__all__ = ["SyntheticPhotometricBurst", "random_homographies", "synthetic_photometric_burst"]
+__all__ = [
+    "SyntheticPhotometricBurst",
+    "knee_response",
+    "textured_scene",
+    "random_homographies",
+    "synthetic_photometric_burst",
+]
 
 
 @dataclass
@@ -51,6 +57,42 @@ class SyntheticPhotometricBurst:
     crf: object
     reference: int
     moving_mask: torch.Tensor
+
+
+def knee_response(channels: int = 3, knee: float = 0.3, gamma: float = 1.6, levels: int = 256, **kw):
+    """A film-like camera response with a shoulder: ``f(E) = ((1 + k) E / (E + k))^(1 / gamma)``.
+
+    Not a power law, so the intensity mapping between two exposures is not affine
+    (a gamma camera's is: ``z_j = r^(1/gamma) z_i``). ``E`` on [0, 1] (``f(1) = 1``).
+
+    Example:
+        >>> crf = knee_response(1)
+        >>> round(float(crf(torch.full((1, 1, 1), 1.0))), 3), round(float(crf(torch.full((1, 1, 1), 0.1))), 3)
+        (1.0, 0.475)
+    """
+    from srtorch.photometric.response import CameraResponse
+
+    E = torch.linspace(0, 1, 4096, **kw)
+    z = ((1 + knee) * E / (E + knee)).pow(1.0 / gamma)
+    return CameraResponse.from_response(E, z.expand(channels, -1).contiguous(), levels=levels, method="knee")
+
+
+def textured_scene(
+    generator: torch.Generator | None = None, channels: int = 3, size: int = 64
+) -> torch.Tensor:
+    """A small test scene ``(C, size, size)`` on [0, 1]: smooth colour blobs plus mid-frequency texture.
+
+    Example:
+        >>> textured_scene(torch.Generator().manual_seed(0), 3, 32).shape
+        torch.Size([3, 32, 32])
+    """
+    import torch.nn.functional as Fn
+
+    x = torch.rand(1, channels, size // 4, size // 4, generator=generator)
+    x = Fn.interpolate(x, size=(size, size), mode="bicubic", align_corners=True)
+    fine = torch.rand(1, channels, size // 2, size // 2, generator=generator)
+    x = x + 0.3 * Fn.interpolate(fine, size=(size, size), mode="bilinear", align_corners=True)
+    return x[0].clamp(0, 1)
 
 
 def random_homographies(

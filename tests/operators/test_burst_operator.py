@@ -95,3 +95,13 @@ def test_burst_cuda(rng):
     x = torch.rand(1, 3, 16, 20, dtype=torch.float64, generator=rng)
     torch.testing.assert_close(op_g.A(x.to(dev)).cpu(), op_c.to(torch.float64).A(x))
     check_adjoint(op_g.to(torch.float64), (1, 3, 16, 20), device=dev)
+
+
+def test_per_channel_psf_path(rng):
+    H = random_test_homographies(3, (5, 6), batch=2, generator=rng)
+    k = torch.rand(3, 5, 3, dtype=torch.float64, generator=rng)
+    op = burst_operator(H, 2, k, (9, 12))
+    ref = Compose(Downsample(2, (9, 12)), Blur(k), Warp(scale_homography(H, 2), (9, 12)))
+    x = torch.rand(2, 3, 9, 12, dtype=torch.float64, generator=rng)
+    torch.testing.assert_close(op.A(x), ref.A(x))
+    check_adjoint(op, (2, 3, 9, 12), generator=rng)

@@ -128,3 +128,12 @@ class TestIdentityFrames:
         x = (0.1 * xx + 0.05 * yy**2).double()[None, None]
         warp_homography(x, H).sum().backward()
         assert float(H.grad[0, 0, 2].abs()) > 0  # d/dtx of sum(x(p + t)) is the x-gradient
+
+
+def test_float32_H_with_float64_image_keeps_precision(rng):
+    H = _H(torch.float32)
+    x = torch.rand(1, 2, 30, 40, dtype=torch.float64, generator=rng)
+    a = Warp(H, (30, 40)).A(x)
+    b = Warp(H.double(), (30, 40)).A(x)
+    assert a.dtype == torch.float64
+    torch.testing.assert_close(a, b, rtol=0, atol=1e-13)

@@ -9,7 +9,9 @@ from srtorch.photometric import CameraResponse, simulate_exposures
 TIMES = [1 / 64, 1 / 16, 1 / 4, 1.0, 4.0]
 
 
-def radiance_map(generator: torch.Generator, size=(48, 40), channels: int = 3, span: float = 9.0) -> torch.Tensor:
+def radiance_map(
+    generator: torch.Generator, size=(48, 40), channels: int = 3, span: float = 9.0
+) -> torch.Tensor:
     """``(1, C, H, W)`` log-uniform radiance over ``exp(span)`` with a smooth ramp (any order of pixels)."""
     h, w = size
     u = torch.rand(1, 1, h, w, generator=generator)

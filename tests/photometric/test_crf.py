@@ -36,7 +36,12 @@ class TestEstimators:
         if method == "emor":
             _emor_or_skip()
         _, z = gamma_bracket
-        crf = estimate_crf(z, TIMES, method=method, **({} if method == "mann" else {"generator": torch.Generator().manual_seed(0)}))
+        crf = estimate_crf(
+            z,
+            TIMES,
+            method=method,
+            **({} if method == "mann" else {"generator": torch.Generator().manual_seed(0)}),
+        )
         assert crf.inverse_lut.shape == (3, 256)
         assert bool((crf.inverse_lut.diff() >= 0).all())
         tol = {"debevec": 1.0, "mitsunaga": 1.0, "mann": 2.0, "emor": 1.0}[method]
@@ -47,7 +52,9 @@ class TestEstimators:
         model = _emor_or_skip()
         g = torch.Generator().manual_seed(11)
         true = sample_emor_crfs(1, channels=1, model=model, generator=g)[0]
-        _, z = bracket(g, true, noise=0.5 / 255, channels=None) if False else bracket(g, true, noise=0.5 / 255)
+        _, z = (
+            bracket(g, true, noise=0.5 / 255, channels=None) if False else bracket(g, true, noise=0.5 / 255)
+        )
         crf = estimate_crf(z, TIMES, method=method, generator=torch.Generator().manual_seed(0))
         assert crf_rmse_levels(crf, true) < 1.5
 
@@ -79,7 +86,12 @@ class TestEstimators:
         _, z = gamma_bracket
         perm = torch.tensor([3, 0, 4, 1, 2])
         a = estimate_crf(z, TIMES, method="mitsunaga", generator=torch.Generator().manual_seed(0))
-        b = estimate_crf(z[:, perm], torch.tensor(TIMES)[perm], method="mitsunaga", generator=torch.Generator().manual_seed(0))
+        b = estimate_crf(
+            z[:, perm],
+            torch.tensor(TIMES)[perm],
+            method="mitsunaga",
+            generator=torch.Generator().manual_seed(0),
+        )
         assert crf_rmse_levels(a, b) < 0.3
 
     def test_exceptions(self, gamma_bracket):
@@ -129,7 +141,9 @@ class TestResponse:
         model = _emor_or_skip()
         crfs = sample_emor_crfs(5, model=model, generator=torch.Generator().manual_seed(0))
         for c in crfs:
-            assert bool((c.inverse_lut.diff() >= 0).all()) and float(c.inverse_lut[0, -1]) == pytest.approx(1.0, abs=1e-3)
+            assert bool((c.inverse_lut.diff() >= 0).all()) and float(c.inverse_lut[0, -1]) == pytest.approx(
+                1.0, abs=1e-3
+            )
 
     def test_emor_parser(self, tmp_path, data_dir):
         from srtorch.photometric import parse_emor_file

@@ -32,7 +32,9 @@ def _homography(tx, ty, deg=0.0, s=1.0, size=(112, 128)):
     h, w = size
     c = torch.tensor([[1, 0, -(w - 1) / 2], [0, 1, -(h - 1) / 2], [0, 0, 1]], dtype=torch.float64)
     t = math.radians(deg)
-    R = torch.tensor([[s * math.cos(t), -s * math.sin(t), 0], [s * math.sin(t), s * math.cos(t), 0], [0, 0, 1]])
+    R = torch.tensor(
+        [[s * math.cos(t), -s * math.sin(t), 0], [s * math.sin(t), s * math.cos(t), 0], [0, 0, 1]]
+    )
     T = torch.tensor([[1, 0, (w - 1) / 2 + tx], [0, 1, (h - 1) / 2 + ty], [0, 0, 1]], dtype=torch.float64)
     return T @ R.double() @ c
 
@@ -141,7 +143,12 @@ class TestRegisterPair:
 class TestRegisterBurst:
     def test_equal_exposure_burst(self, rng):
         ref = _scene(rng)
-        Hs = [_homography(0.0, 0.0), _homography(0.6, -0.3), _homography(-0.4, 0.8, deg=0.5), _homography(1.2, 0.2)]
+        Hs = [
+            _homography(0.0, 0.0),
+            _homography(0.6, -0.3),
+            _homography(-0.4, 0.8, deg=0.5),
+            _homography(1.2, 0.2),
+        ]
         burst = torch.cat([_frame(ref, H) for H in Hs])
         out = register_burst(burst, reference=0, generator=rng)
         assert out.status[0] == "reference" and all(s == "ok" for s in out.status[1:])
@@ -165,7 +172,9 @@ class TestRegisterBurst:
 
     def test_noise_frame_reported_and_left_out(self, rng):
         ref = _scene(rng)
-        burst = torch.cat([ref, _frame(ref, _homography(0.5, 0.5)), torch.rand(1, 1, 112, 128, generator=rng)])
+        burst = torch.cat(
+            [ref, _frame(ref, _homography(0.5, 0.5)), torch.rand(1, 1, 112, 128, generator=rng)]
+        )
         out = register_burst(burst, reference=0, generator=rng)
         assert out.valid.tolist() == [True, True, False]
         assert out.status[2].startswith("failed")

@@ -154,6 +154,16 @@ def _unpad(
     return _fold_axis(z, z.ndim - 1, W, left, right, mode)
 
 
+def _padded_conv(
+    x: torch.Tensor, wts: torch.Tensor, pads: tuple[int, int, int, int], border: str, stride: int
+) -> torch.Tensor:
+    """Grouped convolution of the padded ``x``; symmetric zero padding is left to the convolution."""
+    top, bottom, left, right = pads
+    if border == "zero" and top == bottom and left == right:
+        return F.conv2d(x, wts, stride=stride, padding=(top, left), groups=x.shape[1])
+    return F.conv2d(_pad(x, pads, border), wts, stride=stride, groups=x.shape[1])
+
+
 def _check(x: torch.Tensor, psf: torch.Tensor, border: str, name: str) -> int:
     check_tensor(x, name)
     check_tensor(psf, "psf")
@@ -202,8 +212,7 @@ def blur(x: torch.Tensor, psf: torch.Tensor, border: BorderMode = "zero") -> tor
     L = math.prod(lead)
     wts = _weights(psf, C, L, x.dtype, x.device)
     pads = _pads(psf)
-    xp = _pad(x.reshape(1, L * C, H, W), pads, border)
-    y = F.conv2d(xp, wts, groups=L * C)
+    y = _padded_conv(x.reshape(1, L * C, H, W), wts, pads, border, 1)
     return y.reshape(*lead, C, H, W)
 
 
@@ -255,8 +264,7 @@ def blur_decimate(
     H, W = x.shape[-2:]
     L = math.prod(lead)
     wts = _weights(psf, C, L, x.dtype, x.device)
-    xp = _pad(x.reshape(1, L * C, H, W), _pads(psf), border)
-    y = F.conv2d(xp, wts, stride=factor, groups=L * C)
+    y = _padded_conv(x.reshape(1, L * C, H, W), wts, _pads(psf), border, factor)
     return y.reshape(*lead, C, *y.shape[-2:])
 
 

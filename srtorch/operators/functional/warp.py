@@ -96,7 +96,7 @@ def homography_grid(
         in_size: ``(H, W)`` of the reference image sampled from (each at least 2).
         out_size: ``(h, w)`` of each warped frame.
         dtype: dtype of the grid (default: that of ``H_ref_src``). Coordinates are
-            computed in at least float32.
+            computed in the wider of the two, and at least float32.
 
     Returns:
         ``(B, N * h, w, 2)`` normalised coordinates (``align_corners=True``).
@@ -113,6 +113,8 @@ def homography_grid(
         raise ShapeError(f"the warped image must be at least 2x2 pixels, got {Hh}x{Wh}")
     B, N = H_ref_src.shape[:2]
     cdt = linalg_dtype(H_ref_src)
+    if dtype is not None and dtype.is_floating_point:  # e.g. float32 H for a float64 image
+        cdt = torch.promote_types(cdt, dtype)
     dev = H_ref_src.device
     # fold the normalisation x -> 2 x / (W - 1) - 1 into the homography (one matmul, one division)
     Nrm = torch.tensor(
@@ -199,19 +201,36 @@ def identity_frames(
 
 
 def warp_with_grid(
-    x: torch.Tensor, grid: torch.Tensor, n_frames: int, identity: torch.Tensor | None = None
+    x: torch.Tensor,
+    grid: torch.Tensor,
+    n_frames: int,
+    identity: torch.Tensor | None = None,
+    *,
+    channel_major: bool = False,
 ) -> torch.Tensor:
     """:func:`warp_homography` with a precomputed :func:`homography_grid` ``(B, N h, w, 2)``.
 
     ``identity`` is an optional ``(B, N)`` mask of :func:`identity_frames` copied exactly.
+    ``channel_major=True`` returns the contiguous ``(B, C, N, h, w)`` layout instead of
+    the ``(B, N, C, h, w)`` view (saves a copy when the next step does not care).
     """
     B, C = x.shape[:2]
     h, w = grid.shape[1] // n_frames, grid.shape[2]
     out = F.grid_sample(x, grid.to(x.dtype), mode="bilinear", padding_mode="zeros", align_corners=True)
-    out = out.reshape(B, C, n_frames, h, w).transpose(1, 2)
+    out = out.reshape(B, C, n_frames, h, w)
     if identity is not None:
-        out = torch.where(identity.expand(B, n_frames)[:, :, None, None, None], x[:, None], out)
-    return out
+        for b, k in _pairs(identity, B, n_frames):  # usually one frame: the reference
+            out[b, :, k] = x[b]
+    return out if channel_major else out.transpose(1, 2)
+
+
+def _pairs(identity: torch.Tensor, B: int, N: int) -> list[tuple[slice | int, int]]:
+    """``(batch index or slice, frame)`` of the identity frames (one slice when shared by the batch)."""
+    m = identity.expand(B, N)
+    shared = bool((m == m[:1]).all())
+    if shared:
+        return [(slice(None), int(k)) for k in torch.nonzero(m[0]).flatten().tolist()]
+    return [(int(b), int(k)) for b, k in torch.nonzero(m).tolist()]
 
 
 def warp_homography_adjoint(
@@ -261,12 +280,17 @@ def warp_adjoint_with_grid(
     grid = grid.to(y.dtype)
     if grid.shape[0] != B:
         grid = grid.expand(B, *grid.shape[1:])
-    copied = None
-    if identity is not None:
-        m = identity.expand(B, N)[:, :, None, None, None]
-        copied = torch.where(m, y, torch.zeros((), dtype=y.dtype, device=y.device)).sum(1)
-        y = torch.where(m, torch.zeros((), dtype=y.dtype, device=y.device), y)
-    g_out = y.transpose(1, 2).reshape(B, C, N * h, w)
+    pairs = _pairs(identity, B, N) if identity is not None else []
+    if pairs:  # a private copy: the identity frames are zeroed in it, then added directly
+        g5 = y.transpose(1, 2).clone(memory_format=torch.contiguous_format)  # (B, C, N, h, w)
+        copied = y.new_zeros(B, C, Hh, Wh)
+        for b, k in pairs:
+            copied[b] = copied[b] + y[b, k]
+            g5[b, :, k] = 0
+        g_out = g5.reshape(B, C, N * h, w)
+    else:
+        copied = None
+        g_out = y.transpose(1, 2).reshape(B, C, N * h, w)
     # a real (not expanded) zero tensor: the double-backward formula misbehaves on stride-0 inputs
     shape_ref = y.new_zeros(B, C, Hh, Wh)
     # grid_sample's input gradient is the transpose of its bilinear interpolation

@@ -1,6 +1,6 @@
 """Helpers shared by the features/registration benchmarks: EMoR camera response, Kodak loading.
 
-(Underscore module: not a benchmark itself.)
+(Not a benchmark itself: ``python -m benchmarks.features_common`` does nothing.)
 """
 
 from __future__ import annotations
@@ -36,7 +36,9 @@ class EmorResponse:
     def __init__(self, root: Path) -> None:
         text = (root / "crf_emor" / "emor.txt").read_text()
         blocks = re.split(r"\n?\s*([A-Za-z0-9()]+)\s*=\s*\n", "\n" + text)
-        vals = {blocks[i]: np.array(blocks[i + 1].split(), dtype=np.float64) for i in range(1, len(blocks) - 1, 2)}
+        vals = {
+            blocks[i]: np.array(blocks[i + 1].split(), dtype=np.float64) for i in range(1, len(blocks) - 1, 2)
+        }
         self.E = torch.tensor(vals["E"])
         self.f = torch.tensor(vals["f0"])
 

@@ -1,0 +1,237 @@
+"""Demosaicking benchmark on Kodak-24: CPSNR and time per megapixel, peers side by side.
+
+Protocol (reproduces the issue's peer figures: bilinear 30.24, OpenCV VNG 35.24,
+Malvar 35.78, Menon 39.27 dB): RGGB mosaic of each 8-bit image (as floats in [0, 1]);
+every output clipped to [0, 1] and rounded to 8 bits; CPSNR = 10 log10(255^2 / MSE) with
+the MSE over the three channels jointly, 10-pixel border excluded; the table gives the mean
+over images of the per-image CPSNR. OpenCV gets the 8-bit mosaic (it needs integers).
+Time: wall time of each call (single image, no batching) summed over the images divided by
+the megapixels; one warm-up call first.
+
+Multi-frame part: for each Kodak image, a centre crop (``--mf-crop``) is turned into an
+8-frame Bayer burst with :func:`srtorch.synth.synthesize_burst` (scale 1, no blur, random
+sub-pixel shifts up to 2 px and rotations up to 0.5 degrees, noise sigma 0.01, 8-bit
+quantisation, seeded per image, true homographies given to the method); CPSNR against the
+noise-free reference frame, same protocol.
+
+Run: ``python -m benchmarks.demosaic_kodak`` (all 24 images; ``--images 6`` for a subset,
+``--no-mf`` to skip the multi-frame part, ``--threads`` to change the torch/OpenCV threads).
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+
+import numpy as np
+import torch
+
+from benchmarks.common import data_root, run_metadata, save_json, sync
+
+BORDER = 10
+
+
+def cpsnr8(out_hwc: np.ndarray, ref_u8: np.ndarray, border: int = BORDER) -> float:
+    """CPSNR of a float [0, 1] output (clipped, rounded to 8 bits) against an 8-bit reference."""
+    o = np.round(np.clip(out_hwc, 0, 1) * 255.0)
+    r = ref_u8.astype(np.float64)
+    d = (o - r)[border:-border, border:-border]
+    return float(10 * np.log10(255.0**2 / np.mean(d**2)))
+
+
+def _timed(fn, *args, device=None, **kwargs):
+    sync(device)
+    t0 = time.perf_counter()
+    out = fn(*args, **kwargs)
+    sync(device)
+    return out, time.perf_counter() - t0
+
+
+def main(argv=None) -> dict:
+    import cv2
+
+    from srtorch.demosaic import demosaic, mosaic
+
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--images", type=int, default=24, help="number of Kodak images (default all 24)")
+    ap.add_argument("--threads", type=int, default=1, help="torch and OpenCV threads (default 1)")
+    ap.add_argument("--device", default="cpu")
+    ap.add_argument("--no-mf", action="store_true", help="skip the multi-frame part")
+    ap.add_argument("--mf-crop", type=int, default=256, help="crop size of the multi-frame bursts")
+    ap.add_argument("--mf-images", type=int, default=24)
+    args = ap.parse_args(argv)
+    torch.set_num_threads(args.threads)
+    cv2.setNumThreads(args.threads)
+    torch.set_grad_enabled(False)
+    dev = torch.device(args.device)
+
+    import colour_demosaicing as cd
+
+    files = sorted((data_root() / "kodak24").glob("kodim*.png"))[: args.images]
+    ours = {
+        "srtorch bilinear": ("bilinear", {}),
+        "srtorch malvar2004": ("malvar2004", {}),
+        "srtorch hamilton_adams": ("hamilton_adams", {}),
+        "srtorch menon2007": ("menon2007", {}),
+        "srtorch gunturk2002 (paper setting: bilinear init, green update)": (
+            "gunturk2002",
+            {"init": "bilinear", "green_update": True},
+        ),
+        "srtorch gunturk2002 (menon2007 init)": ("gunturk2002", {}),
+        "srtorch gevrekci2009 (paper setting: bilinear init, green update)": (
+            "gevrekci2009",
+            {"init": "bilinear", "green_update": True},
+        ),
+        "srtorch gevrekci2009 (menon2007 init, default)": ("gevrekci2009", {}),
+    }
+    peers_f = {
+        "colour-demosaicing bilinear": cd.demosaicing_CFA_Bayer_bilinear,
+        "colour-demosaicing Malvar2004": cd.demosaicing_CFA_Bayer_Malvar2004,
+        "colour-demosaicing Menon2007": cd.demosaicing_CFA_Bayer_Menon2007,
+    }
+    peers_cv = {
+        "OpenCV bilinear": cv2.COLOR_BayerBG2BGR,  # srtorch RGGB = OpenCV BayerBG
+        "OpenCV VNG": cv2.COLOR_BayerBG2BGR_VNG,
+        "OpenCV EA": cv2.COLOR_BayerBG2BGR_EA,
+    }
+    names = list(ours) + list(peers_f) + list(peers_cv)
+    psnr = {k: [] for k in names}
+    secs = {k: 0.0 for k in names}
+    mp = 0.0
+    # warm-up (torch kernels, first-call overheads)
+    zw = torch.rand(1, 1, 64, 64, device=dev)
+    for m, o in ours.values():
+        demosaic(zw, "RGGB", method=m, **o)
+    for i, f in enumerate(files):
+        rgb8 = cv2.imread(str(f))[:, :, ::-1].copy()
+        h, w = rgb8.shape[:2]
+        mp += h * w / 1e6
+        x = torch.from_numpy(rgb8 / 255.0).permute(2, 0, 1)[None].float().to(dev)
+        z = mosaic(x, "RGGB")
+        for k, (m, o) in ours.items():
+            out, t = _timed(demosaic, z, "RGGB", method=m, device=dev, **o)
+            psnr[k].append(cpsnr8(out[0].permute(1, 2, 0).double().cpu().numpy(), rgb8))
+            secs[k] += t
+        cfa = z[0, 0].double().cpu().numpy()
+        for k, fn in peers_f.items():
+            out, t = _timed(fn, cfa, "RGGB")
+            psnr[k].append(cpsnr8(out, rgb8))
+            secs[k] += t
+        cfa8 = np.round(cfa * 255).astype(np.uint8)
+        for k, code in peers_cv.items():
+            out, t = _timed(cv2.cvtColor, cfa8, code)
+            psnr[k].append(cpsnr8(out[:, :, ::-1] / 255.0, rgb8))
+            secs[k] += t
+        print(f"[{i + 1}/{len(files)}] {f.name}", flush=True)
+    menon_s = secs["colour-demosaicing Menon2007"] / mp
+    single = {
+        k: {
+            "cpsnr_db": float(np.mean(psnr[k])),
+            "s_per_mp": secs[k] / mp,
+            "speed_vs_colour_menon": menon_s / (secs[k] / mp),
+            "per_image": psnr[k],
+        }
+        for k in names
+    }
+    print(
+        f"\nSingle-frame, Kodak-{len(files)} RGGB, CPSNR (8-bit, {BORDER}-px border), threads={args.threads}"
+    )
+    print("| method | CPSNR dB | s/MP | speed vs colour Menon2007 |\n|---|---:|---:|---:|")
+    for k in names:
+        r = single[k]
+        print(f"| {k} | {r['cpsnr_db']:.2f} | {r['s_per_mp']:.3f} | {r['speed_vs_colour_menon']:.2f}x |")
+
+    multi = {}
+    if not args.no_mf:
+        multi = _multiframe(files[: args.mf_images], args.mf_crop, dev)
+    payload = {
+        "protocol": {
+            "pattern": "RGGB",
+            "border": BORDER,
+            "rounding": "clip to [0,1], round to 8 bit",
+            "mse": "3 channels jointly",
+            "mean": "per-image CPSNR averaged",
+            "threads": args.threads,
+            "device": str(dev),
+        },
+        "images": [f.name for f in files],
+        "single_frame": single,
+        "multi_frame": multi,
+    }
+    path = save_json("demosaic_kodak", payload)
+    print(f"\nwrote {path}")
+    return payload
+
+
+def _multiframe(files, crop: int, dev) -> dict:
+    import cv2
+
+    from srtorch.demosaic import demosaic, demosaic_multiframe
+    from srtorch.synth import synthesize_burst
+
+    cfgs = {
+        "single-frame menon2007 (reference frame)": None,
+        "single-frame gevrekci2009 (reference frame)": None,
+        "multi-frame POCS, no consistency set": {"consistency": False},
+        "multi-frame POCS + multi-frame consistency (default)": {},
+    }
+    res = {k: [] for k in cfgs}
+    secs = {k: 0.0 for k in cfgs}
+    mp = 0.0
+    for i, f in enumerate(files):
+        rgb8 = cv2.imread(str(f))[:, :, ::-1].copy()
+        h, w = rgb8.shape[:2]
+        y0, x0 = (h - crop) // 2, (w - crop) // 2
+        x = torch.from_numpy(rgb8[y0 : y0 + crop + 16, x0 : x0 + crop + 16] / 255.0).permute(2, 0, 1).float()
+        sb = synthesize_burst(
+            x,
+            8,
+            1,
+            psf=None,
+            cfa="RGGB",
+            noise_sigma=0.01,
+            max_shift=2.0,
+            max_rotation_deg=0.5,
+            max_scale=0.0,
+            max_perspective=0.0,
+            margin=8,
+            generator=torch.Generator().manual_seed(1000 + i),
+        )
+        gt = sb.hr[0].permute(1, 2, 0).double().numpy()
+        gt8 = np.round(gt * 255).astype(np.uint8)
+        z, H = sb.frames.to(dev), sb.H_ref_src.to(dev)
+        mp += z.shape[-1] * z.shape[-2] / 1e6
+        for k, c in cfgs.items():
+            if c is None:
+                m = "menon2007" if "menon" in k else "gevrekci2009"
+                out, t = _timed(demosaic, z[:, sb.reference], "RGGB", method=m, device=dev)
+            else:
+                out, t = _timed(demosaic_multiframe, z, H, "RGGB", device=dev, **c)
+            res[k].append(cpsnr8(out[0].permute(1, 2, 0).double().cpu().numpy(), gt8))
+            secs[k] += t
+        print(f"[mf {i + 1}/{len(files)}] {f.name}", flush=True)
+    out = {
+        k: {"cpsnr_db": float(np.mean(v)), "s_per_mp_burst": secs[k] / mp, "per_image": v}
+        for k, v in res.items()
+    }
+    print(
+        f"\nMulti-frame, 8-frame synthetic Bayer bursts, {len(files)} Kodak crops ({crop}x{crop}), sigma 0.01"
+    )
+    print("| method | CPSNR dB | s/MP (reference frame size) |\n|---|---:|---:|")
+    for k, r in out.items():
+        print(f"| {k} | {r['cpsnr_db']:.2f} | {r['s_per_mp_burst']:.3f} |")
+    out["setup"] = {
+        "frames": 8,
+        "crop": crop,
+        "noise_sigma": 0.01,
+        "bits": 8,
+        "max_shift_px": 2.0,
+        "max_rotation_deg": 0.5,
+        "generator": "srtorch.synth.synthesize_burst(scale=1, psf=None, cfa='RGGB', margin=8)",
+    }
+    return out
+
+
+if __name__ == "__main__":
+    print(run_metadata())
+    main()

@@ -1,0 +1,333 @@
+"""SR under photometric diversity and joint SR + HDR on synthetic exposure-diverse Kodak bursts (SPEC §5).
+
+For each photo (a centre crop of ``--crop`` HR pixels) and factor F: the photo is
+linearised through the mean EMoR camera response (``../shared/data/crf_emor``)
+and scaled by ``--brightness`` (so the reference saturates in the highlights),
+then photographed by 8 frames with exposures ×1, ×1/4, ×1/2, ×1/√2, ×√2, ×2, ×4, ×1
+(reference = the first), random sub-pixel similarities (shift ≤ 2 LR px,
+rotation ≤ 1°), Gaussian PSF σ = 1.3 HR px (the dissertation's variance 1.7),
+decimation, the EMoR response with saturation, noise σ = 0.5/255 and 8-bit
+quantisation. Compared, against the HR ground truth in the reference's tonal
+range ``f(t_ref q)`` (PSNR / SSIM, 8 px border dropped):
+
+(a) bicubic of the reference; (b) SR ignoring photometry (raw frames, unit
+weights); (c) SR with the affine photometric model (unit weights); (d) the
+intensity-domain SR with IMFs and unit weights; (e) the same with the hat
+certainty (Table 3); all steepest descent with exact line search (``sd``,
+``--iters`` iterations) from the interpolated reference, no robust weights.
+(f) irradiance-domain SR + HDR with the true CRF (compared in radiance after the
+optimal scale: relative RMSE, and in the pixels saturated in the reference: the
+median relative error and the correlation, beside the reference's bicubic
+radiance ``f⁻¹(z)/t``, which is capped there).
+Homographies: true, and estimated by ``register_burst`` (``est``).
+
+The Fig. 28 check: in the pixels where some frame saturates in some channel, the
+chroma (max − min over RGB) of (d) and (e) relative to the ground truth's.
+
+Also the real Memorial bracket (``../shared/data/hdr_memorial``, registered; a
+crop, frames 0064-0069, 4 s ... 1/8 s): CRF by Debevec-Malik, joint SR + HDR ×2
+with identity and with estimated homographies; a crop comparison figure.
+
+Run:  python -m benchmarks.photometric_sr_kodak          (subset: 3 photos, 192 px, x2 and x4)
+      python -m benchmarks.photometric_sr_kodak --all    (all 24 photos)
+Writes benchmarks/results/photometric_sr.json and docs/img/photometric_sr_*.png.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from benchmarks.common import ROOT, data_root, run_metadata, save_json
+
+EXPOSURES = [1.0, 0.25, 0.5, 2**-0.5, 2**0.5, 2.0, 4.0, 1.0]
+PSF_HR = 1.3
+NOISE = 0.5 / 255
+SUBSET = ["kodim03", "kodim08", "kodim19"]
+IMG = ROOT / "docs" / "img"
+
+
+def emor_crf(root: Path):
+    from benchmarks._synth_common import EmorResponse
+    from srtorch.photometric.response import CameraResponse
+
+    em = EmorResponse(root)
+    f = em.f.float()[None].expand(3, -1).contiguous()
+    return CameraResponse.from_response(em.E.float(), f, method="emor_f0")
+
+
+def u8(t: torch.Tensor) -> np.ndarray:
+    return (t.clamp(0, 1).permute(1, 2, 0).cpu().numpy() * 255 + 0.5).astype(np.uint8)
+
+
+def labelled(img: np.ndarray, text: str) -> np.ndarray:
+    import cv2
+
+    out = img.copy()
+    h, w = out.shape[:2]
+    bar = max(14, h // 12)
+    cv2.rectangle(out, (0, 0), (w, bar), (0, 0, 0), -1)
+    cv2.putText(out, text, (3, int(bar * 0.75)), cv2.FONT_HERSHEY_SIMPLEX, bar / 34, (255, 255, 255), 1, cv2.LINE_AA)
+    return out
+
+
+def save_row(path: Path, tiles: list[tuple[torch.Tensor, str]], zoom: int = 2) -> None:
+    import cv2
+
+    ims = []
+    for t, lab in tiles:
+        a = u8(t)
+        a = cv2.resize(a, (a.shape[1] * zoom, a.shape[0] * zoom), interpolation=cv2.INTER_NEAREST)
+        ims.append(labelled(a, lab))
+        ims.append(np.full((a.shape[0], 4, 3), 255, np.uint8))
+    path.parent.mkdir(parents=True, exist_ok=True)
+    cv2.imwrite(str(path), np.concatenate(ims[:-1], 1)[..., ::-1])
+
+
+def metrics(est: torch.Tensor, gt: torch.Tensor, border: int) -> dict[str, float]:
+    from srtorch.metrics import psnr, ssim
+
+    e = est.clamp(0, 1)[None]
+    g = gt[None]
+    return {"psnr": float(psnr(e, g, border=border)[0]), "ssim": float(ssim(e, g, border=border)[0])}
+
+
+def chroma(x: torch.Tensor) -> torch.Tensor:
+    return x.amax(0) - x.amin(0)
+
+
+def run_case(name: str, img: torch.Tensor, F: int, crf, args, g: torch.Generator) -> dict:
+    from srtorch.operators import upsample_to_hr
+    from srtorch.pipelines.burst_hdr import irradiance_domain_sr
+    from srtorch.pipelines.burst_sr import intensity_domain_sr, register_frames
+    from srtorch.pipelines.synthetic import synthetic_photometric_burst
+
+    q = crf.inverse(img) * args.brightness
+    sb = synthetic_photometric_burst(
+        q, F, EXPOSURES, crf, psf_sigma=PSF_HR / F, noise_std=NOISE, max_shift=2.0, generator=g
+    )
+    truth, border = sb.truth, 8
+    psf = PSF_HR / F
+    out: dict = {"image": name, "scale": F, "ref_saturated_fraction": float((sb.frames[0] >= 0.999).float().mean())}
+    bic = upsample_to_hr(sb.frames[:1], F)[0]
+    out["bicubic"] = metrics(bic, truth, border)
+    Hs = {"true": sb.H_ref_src.float()}
+    if not args.no_estimate:
+        t0 = time.perf_counter()
+        H, valid, status = register_frames(
+            sb.frames, 0, generator=torch.Generator().manual_seed(0), top_n=300, refine_iterations=15
+        )
+        out["registration"] = {"status": status, "time_s": time.perf_counter() - t0}
+        Hs["est"] = torch.where(valid.view(-1, 1, 1), H, sb.H_ref_src).float()
+        out["registration"]["used_true_for_failed"] = int((~valid).sum())
+    cases = {
+        "b_none": ("none", "unit"),
+        "c_affine": ("affine", "unit"),
+        "d_imf_unit": ("imf", "unit"),
+        "e_imf_hat": ("imf", "hat"),
+    }
+    sat_any = (sb.frames >= 0.999).any(0)  # (C, h, w) saturated in some frame
+    sat_hr = upsample_to_hr(sat_any.float()[None], F)[0].amax(0) > 0.5
+    sat_hr[:border], sat_hr[-border:], sat_hr[:, :border], sat_hr[:, -border:] = False, False, False, False
+    keep: dict[str, torch.Tensor] = {}
+    for hk, H in Hs.items():
+        for key, (ph, w) in cases.items():
+            t0 = time.perf_counter()
+            res, _ = intensity_domain_sr(
+                sb.frames, H, F, photometric=ph, weights=w, method="sd", psf=psf, max_iter=args.iters
+            )
+            x = res.x[0].clamp(0, 1)
+            m = metrics(x, truth, border)
+            m["time_s"] = time.perf_counter() - t0
+            if key in ("d_imf_unit", "e_imf_hat") and bool(sat_hr.any()):
+                m["chroma_ratio_in_saturated"] = float(chroma(x)[sat_hr].mean() / chroma(truth)[sat_hr].mean())
+                m["psnr_in_saturated"] = float(
+                    -10 * torch.log10(((x - truth) ** 2)[:, sat_hr].mean().clamp_min(1e-12))
+                )
+            out[f"{key}/{hk}"] = m
+            if hk == "true":
+                keep[key] = x
+        t0 = time.perf_counter()
+        hdr = irradiance_domain_sr(
+            sb.frames, H, F, EXPOSURES, crf=crf, reference=0, method="sd", psf=psf, max_iter=args.iters
+        )
+        qe, qt = hdr["radiance"], sb.radiance
+        b = border
+        qi, ti = qe[:, b:-b, b:-b], qt[:, b:-b, b:-b]
+        s = float((qi * ti).sum() / (qi * qi).sum())
+        rel_rmse = float(((s * qi - ti) ** 2).mean().sqrt() / ti.pow(2).mean().sqrt())
+        sat_ref = upsample_to_hr(sb.frames[:1], F)[0] >= 0.999
+        sat_ref[:, :b], sat_ref[:, -b:], sat_ref[:, :, :b], sat_ref[:, :, -b:] = False, False, False, False
+        f = {"time_s": time.perf_counter() - t0, "optimal_scale": s, "rel_rmse": rel_rmse}
+        if bool(sat_ref.any()):
+            qs, ts = s * qe[sat_ref], qt[sat_ref]
+            rb = (crf.inverse(bic.clamp(0, 1)) / EXPOSURES[0])[sat_ref]
+            x0 = hdr["x0_radiance"][sat_ref]
+            f["saturated_in_ref"] = {
+                "fraction": float(sat_ref.float().mean()),
+                "median_rel_err": float(((qs - ts).abs() / ts).median()),
+                "corr": float(np.corrcoef(qs.numpy(), ts.numpy())[0, 1]),
+                "hdr_merge_x0_median_rel_err": float(((x0 - ts).abs() / ts).median()),
+                "bicubic_ref_median_rel_err": float(((rb - ts).abs() / ts).median()),
+            }
+        out[f"f_sr_hdr/{hk}"] = f
+        if hk == "true":
+            keep["f"] = hdr["tonemapped"]
+            keep["f_radiance"] = qe
+    keep["truth"], keep["bicubic"] = truth, bic.clamp(0, 1)
+    out["_images"] = keep
+    out["_sat"] = sat_hr
+    return out
+
+
+def memorial(root: Path, args) -> dict:
+    from srtorch.io import load_burst, read_exposure_table
+    from srtorch.operators import upsample_to_hr
+    from srtorch.photometric.tonemap import tonemap_gamma
+    from srtorch.pipelines.burst_hdr import estimate_crf_registered, irradiance_domain_sr
+    from srtorch.pipelines.burst_sr import register_frames
+
+    d = root / "hdr_memorial"
+    table = read_exposure_table(d / "image_list.txt")
+    names = [f"memorial{k:04d}.png" for k in range(64, 70)]
+    burst = load_burst([str(d / n) for n in names], exposure_s=table, sort=False)
+    y0, x0, s = 150, 150, 160  # LR crop: the upper windows and the vault
+    fr = burst.frames[:, :, y0 : y0 + s, x0 : x0 + s].contiguous()
+    t = [float(v) for v in burst.exposure_s]
+    ref = 2  # 1 s
+    n = fr.shape[0]
+    I = torch.eye(3, dtype=torch.float64).repeat(n, 1, 1)
+    t0 = time.perf_counter()
+    crf = estimate_crf_registered(fr, I, t, generator=torch.Generator().manual_seed(0))
+    out: dict = {"frames": names, "crop_lr": [y0, x0, s], "exposures_s": t, "reference": names[ref]}
+    out["crf_time_s"] = time.perf_counter() - t0
+    res = {}
+    Hs = {"identity": I}
+    t0 = time.perf_counter()
+    H, valid, status = register_frames(fr, ref, generator=torch.Generator().manual_seed(0), top_n=300, refine_iterations=15)
+    out["registration"] = {"status": status, "time_s": time.perf_counter() - t0,
+                           "max_shift_px": float(H[valid][:, :2, 2].abs().max())}
+    Hs["est"] = torch.where(valid.view(-1, 1, 1), H, I)
+    for k, Hk in Hs.items():
+        t0 = time.perf_counter()
+        o = irradiance_domain_sr(fr, Hk.float(), 2, t, crf=crf, reference=ref, method="sd", psf=0.65, max_iter=args.iters)
+        res[k] = o
+        out[f"sr_hdr/{k}"] = {"time_s": time.perf_counter() - t0, "cost": o["sr"].history["cost"][:1] + o["sr"].history["cost"][-1:]}
+    # comparison: tone-mapped bicubic of the LR merge vs SR+HDR
+    from srtorch.photometric.hdr_merge import hdr_merge
+
+    lr_merge = hdr_merge(fr[None], t, crf, weight="hat")[0]
+    up = upsample_to_hr(lr_merge[None], 2)[0].clamp_min(0)
+    q = res["identity"]["radiance"]
+    sc = torch.quantile(q.mean(0).flatten(), 0.99)
+    tm = lambda r: (r / sc).clamp_min(0).pow(0.5).clamp(0, 1)  # noqa: E731
+    ref_bic = upsample_to_hr(fr[ref : ref + 1], 2)[0].clamp(0, 1)
+    cy, cx, cs = 40, 60, 120
+    crop = lambda x: x[:, cy : cy + cs, cx : cx + cs]  # noqa: E731
+    save_row(
+        IMG / "photometric_sr_memorial.png",
+        [
+            (crop(ref_bic), "1 s frame, bicubic"),
+            (crop(tm(up)), "HDR merge, bicubic"),
+            (crop(tm(q)), "SR+HDR x2 (sd)"),
+            (crop(tm(res["est"]["radiance"])), "SR+HDR x2, est. H"),
+        ],
+        zoom=2,
+    )
+    full = [(ref_bic, "1 s frame, bicubic x2"), (tonemap_gamma(q[None], 0.5)[0], "SR+HDR x2, gamma 0.5")]
+    save_row(IMG / "photometric_sr_memorial_full.png", full, zoom=1)
+    # sharpness proxy: mean gradient magnitude of the tone-mapped images (no ground truth)
+    def grad(x):
+        return float((x[:, 1:, :] - x[:, :-1, :]).abs().mean() + (x[:, :, 1:] - x[:, :, :-1]).abs().mean())
+
+    out["mean_gradient_tonemapped"] = {"hdr_merge_bicubic": grad(tm(up)), "sr_hdr_identity": grad(tm(q)),
+                                       "sr_hdr_est": grad(tm(res["est"]["radiance"]))}
+    sat = (fr[ref] >= 0.999).float().mean()
+    out["ref_saturated_fraction"] = float(sat)
+    return out
+
+
+def main(argv=None) -> None:
+    from benchmarks._synth_common import load_rgb
+
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--all", action="store_true", help="all 24 Kodak photos")
+    p.add_argument("--images", nargs="*", default=SUBSET)
+    p.add_argument("--crop", type=int, default=192)
+    p.add_argument("--scales", type=int, nargs="*", default=[2, 4])
+    p.add_argument("--iters", type=int, default=20)
+    p.add_argument("--brightness", type=float, default=1.3)
+    p.add_argument("--no-estimate", action="store_true")
+    p.add_argument("--no-memorial", action="store_true")
+    p.add_argument("--name", default="photometric_sr")
+    args = p.parse_args(argv)
+    root = data_root()
+    crf = emor_crf(root)
+    names = [f"kodim{k:02d}" for k in range(1, 25)] if args.all else args.images
+    t_start = time.perf_counter()
+    cases = []
+    for nm in names:
+        full = load_rgb(root / "kodak24" / f"{nm}.png")
+        H, W = full.shape[-2:]
+        c = args.crop
+        img = full[:, (H - c) // 2 : (H - c) // 2 + c, (W - c) // 2 : (W - c) // 2 + c].contiguous()
+        for F in args.scales:
+            g = torch.Generator().manual_seed(1000 * F + int(nm[-2:]))
+            r = run_case(nm, img, F, crf, args, g)
+            ims, sat = r.pop("_images"), r.pop("_sat")
+            cases.append(r)
+            print(nm, F, {k: (round(v["psnr"], 2) if isinstance(v, dict) and "psnr" in v else None) for k, v in r.items()}, flush=True)
+            if nm == names[0] and F == 2:
+                save_row(
+                    IMG / "photometric_sr_fig28.png",
+                    [(ims["truth"], "ground truth"), (ims["d_imf_unit"], "IMF, unit weights"),
+                     (ims["e_imf_hat"], "IMF, hat weights"), (ims["b_none"], "ignoring photometry")],
+                    zoom=2,
+                )
+                save_row(
+                    IMG / "photometric_sr_kodak_x2.png",
+                    [(ims["bicubic"], "bicubic"), (ims["c_affine"], "affine"), (ims["e_imf_hat"], "IMF + hat"),
+                     (ims["f"], "SR+HDR (gamma 0.5)")],
+                    zoom=2,
+                )
+    summary: dict = {}
+    for F in args.scales:
+        rows = [c for c in cases if c["scale"] == F]
+        keys = [k for k in rows[0] if isinstance(rows[0][k], dict) and "psnr" in rows[0][k]]
+        sF = {}
+        for k in keys:
+            sF[k] = {m: float(np.mean([r[k][m] for r in rows])) for m in ("psnr", "ssim")}
+            sF[k]["gain_db_vs_bicubic"] = sF[k]["psnr"] - float(np.mean([r["bicubic"]["psnr"] for r in rows]))
+            for extra in ("chroma_ratio_in_saturated", "psnr_in_saturated", "time_s"):
+                vals = [r[k][extra] for r in rows if extra in r[k]]
+                if vals:
+                    sF[k][extra] = float(np.mean(vals))
+        for hk in ("true", "est"):
+            fk = f"f_sr_hdr/{hk}"
+            if fk in rows[0]:
+                sat_rows = [r[fk]["saturated_in_ref"] for r in rows if "saturated_in_ref" in r[fk]]
+                sF[fk] = {"rel_rmse": float(np.mean([r[fk]["rel_rmse"] for r in rows]))}
+                if sat_rows:
+                    for m in sat_rows[0]:
+                        sF[fk][m] = float(np.mean([s[m] for s in sat_rows]))
+        summary[str(F)] = sF
+    out = {"meta": run_metadata(), "args": vars(args), "images": names, "summary": summary, "cases": cases}
+    if not args.no_memorial:
+        out["memorial"] = memorial(root, args)
+        print("memorial", {k: v for k, v in out["memorial"].items() if k != "frames"}, flush=True)
+    out["total_time_s"] = time.perf_counter() - t_start
+    save_json(args.name, out)
+    for F, sF in summary.items():
+        print(f"x{F}")
+        for k, v in sF.items():
+            print(f"  {k:22s} " + " ".join(f"{m}={val:.3f}" for m, val in v.items()))
+    print(f"total {out['total_time_s']:.0f} s")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,132 @@
+"""``srtorch demosaic``: turn a Bayer mosaic (grey image or raw file) into an RGB image.
+
+INPUT is a single-channel 8/16-bit mosaic image (PNG, TIFF...), whose CFA layout is given
+with ``--pattern``, or a raw camera file (DNG, NEF, CR2...), whose pattern, black and
+white levels come from the file. The output keeps the input's precision: 16-bit for a
+16-bit image or a raw file, 8-bit for an 8-bit image (``--bits`` overrides; EXR output
+stores floats). Raw files give *linear camera RGB* (black/white-normalised, no white
+balance or colour matrix). The input file is never overwritten.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+from pathlib import Path
+
+HELP = "demosaic a Bayer mosaic image or raw file into RGB"
+
+
+def _option(text: str) -> tuple[str, object]:
+    if "=" not in text:
+        raise argparse.ArgumentTypeError(f"--set expects NAME=VALUE, got {text!r}")
+    k, v = text.split("=", 1)
+    val: object
+    if v.lower() in ("true", "false"):
+        val = v.lower() == "true"
+    else:
+        try:
+            val = int(v)
+        except ValueError:
+            try:
+                val = float(v)
+            except ValueError:
+                val = v
+    return k.strip(), val
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    from srtorch.core.cfa import CFA_PATTERNS
+    from srtorch.demosaic import DEFAULT_METHOD, DEMOSAIC_METHODS
+
+    parser.add_argument("input", metavar="INPUT", help="single-channel mosaic image or raw camera file")
+    parser.add_argument("-o", "--output", required=True, help="output image (.png, .tif, .exr ...)")
+    parser.add_argument(
+        "--pattern",
+        type=str.upper,
+        choices=CFA_PATTERNS,
+        help="CFA layout named by the top-left 2x2 block (required for an image; raw files carry it)",
+    )
+    parser.add_argument(
+        "--method",
+        default=DEFAULT_METHOD,
+        choices=sorted(DEMOSAIC_METHODS),
+        help=f"demosaicking method (default: {DEFAULT_METHOD}, the best single-frame method on Kodak-24)",
+    )
+    parser.add_argument(
+        "--set",
+        dest="options",
+        action="append",
+        type=_option,
+        default=[],
+        metavar="NAME=VALUE",
+        help="method option, e.g. --set n_iter=4 --set t_d=0.02 (thresholds on the 0..1 scale)",
+    )
+    parser.add_argument(
+        "--bits", type=int, choices=(8, 16), help="integer output depth (default: as the input)"
+    )
+    parser.add_argument("--device", default="cpu", help="torch device, e.g. cpu or cuda (default cpu)")
+    parser.add_argument("--overwrite", action="store_true", help="replace OUTPUT if it exists")
+
+
+def _read(path: str, pattern: str | None):
+    """Return ``(mosaic (1,1,H,W), pattern, bits)``."""
+    from srtorch.core.checks import SrtorchError
+    from srtorch.io import RAW_EXTENSIONS, read_image_with_info, read_raw
+
+    if Path(path).suffix.lower() in RAW_EXTENSIONS:
+        raw = read_raw(path)
+        if pattern is not None and pattern != raw.cfa:
+            raise SrtorchError(
+                f"--pattern {pattern} contradicts the raw file's CFA {raw.cfa}; leave --pattern out"
+            )
+        return raw.mosaic[None], raw.cfa, 16
+    img, info = read_image_with_info(path)
+    if img.shape[0] != 1:
+        if img.shape[0] in (3, 4) and bool((img[:3] == img[:1]).all()):
+            img = img[:1]  # a grey mosaic stored as RGB(A)
+        else:
+            raise SrtorchError(
+                f"{path} has {img.shape[0]} colour channels; a Bayer mosaic is a single-channel (grey) image"
+            )
+    if pattern is None:
+        raise SrtorchError(f"--pattern is required for a mosaic image ({path}); e.g. --pattern RGGB")
+    bits = 16 if info.bit_depth > 8 or info.is_float else 8
+    return img[None], pattern, bits
+
+
+def run(args: argparse.Namespace) -> int:
+    import torch
+
+    from srtorch.core.checks import SrtorchError
+    from srtorch.demosaic import demosaic
+    from srtorch.io import write_image
+
+    src, out = os.path.abspath(args.input), os.path.abspath(args.output)
+    if not os.path.exists(src):
+        raise FileNotFoundError(f"no such file: {args.input}")
+    if os.path.exists(out) and os.path.samefile(src, out):
+        raise SrtorchError("OUTPUT is the INPUT file; refusing to overwrite the input")
+    if os.path.exists(out) and not args.overwrite:
+        raise SrtorchError(f"{args.output} exists; pass --overwrite to replace it")
+    if args.device.startswith("cuda") and not torch.cuda.is_available():
+        raise SrtorchError("--device cuda given but no CUDA device is available")
+    z, pattern, in_bits = _read(args.input, args.pattern)
+    options = dict(args.options)
+    with torch.no_grad():
+        rgb = demosaic(z.to(args.device), pattern, method=args.method, **options)[0].cpu()
+    ext = Path(out).suffix.lower()
+    bits = None if ext in (".exr", ".hdr") else (args.bits or in_bits)
+    write_image(out, rgb if bits is None else rgb.clamp(0, 1), bits=bits, protect=[src])
+    if not args.quiet:
+        h, w = rgb.shape[-2:]
+        depth = "float" if bits is None else f"{bits}-bit"
+        print(f"demosaicked {args.input} ({pattern}, {w}x{h}) with {args.method} -> {args.output} ({depth})")
+    return 0
+
+
+if __name__ == "__main__":  # pragma: no cover
+    from srtorch.cli import main
+
+    sys.exit(main(["demosaic", *sys.argv[1:]]))

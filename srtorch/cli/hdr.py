@@ -1,0 +1,190 @@
+"""``srtorch hdr``: merge a bracket of differently exposed frames into a radiance map (EXR).
+
+Reads the frames (registered, any order), takes the exposure times from
+``--exposures``, else from EXIF, else estimates their ratios (Mitsunaga & Nayar),
+estimates the camera response with ``--method``, merges with certainty weights and
+writes the radiance as float EXR. ``--crf-json`` stores ``inverse_response``: per
+channel, 256 values ``g(z)``, ``z = 0..255``, with ``radiance * exposure_time = g(z)``
+in the units of the EXR (and the ``exposure_times`` used, in the order given), so
+that a frame can be predicted as ``g^-1(radiance * t)``.
+"""
+
+from __future__ import annotations
+
+import argparse
+from fractions import Fraction
+
+HELP = "merge a bracket of exposures into an HDR radiance map (EXR), with the camera response"
+
+METHODS = ("debevec", "mitsunaga", "mann", "emor")
+WEIGHTS = ("hat", "debevec", "crf", "debevec_crf", "uniform")
+
+
+def _times(text: str) -> list[float]:
+    out = []
+    for part in text.replace(" ", "").split(","):
+        if not part:
+            continue
+        try:
+            v = float(Fraction(part))
+        except (ValueError, ZeroDivisionError):
+            raise ValueError(f"--exposures: {part!r} is not a number or fraction such as 1/30") from None
+        if not v > 0:
+            raise ValueError(f"--exposures: exposure times must be > 0, got {part}")
+        out.append(v)
+    return out
+
+
+def _color(text: str) -> tuple[int, int, int]:
+    try:
+        vals = tuple(int(v) for v in text.split(","))
+    except ValueError:
+        raise ValueError(f"--mask-color: expected R,G,B integers 0..255, got {text!r}") from None
+    if len(vals) != 3 or not all(0 <= v <= 255 for v in vals):
+        raise ValueError(f"--mask-color: expected R,G,B integers 0..255, got {text!r}")
+    return vals  # type: ignore[return-value]
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument(
+        "frames", nargs="+", metavar="FRAME", help="registered frames of one scene (any order)"
+    )
+    parser.add_argument("-o", "--output", required=True, metavar="OUT.exr", help="radiance map (float EXR)")
+    parser.add_argument(
+        "--exposures",
+        metavar="T1,T2,...",
+        help="exposure times in seconds, in the order of FRAME (1/30 allowed)",
+    )
+    parser.add_argument(
+        "--method", choices=METHODS, default="debevec", help="CRF estimator (default: debevec)"
+    )
+    parser.add_argument(
+        "--weight",
+        choices=WEIGHTS,
+        default="debevec_crf",
+        help="merge certainty (default: debevec_crf = Debevec's hat times the response slope g/g')",
+    )
+    parser.add_argument(
+        "--crf-json", metavar="CRF.json", help="write the inverse response g(z) and times here"
+    )
+    parser.add_argument("--tonemap", metavar="OUT.png", help="also write a tone-mapped 8-bit image")
+    parser.add_argument(
+        "--tonemap-method",
+        choices=("gamma", "reinhard"),
+        default="gamma",
+        help="gamma 0.5 (dissertation) or Reinhard",
+    )
+    parser.add_argument("--plot", metavar="CRF.png", help="plot the recovered response curves")
+    parser.add_argument("--smoothness", type=float, default=None, help="Debevec smoothness lambda")
+    parser.add_argument("--samples", type=int, default=None, help="pixel samples for the CRF fit")
+    parser.add_argument(
+        "--mask-color",
+        metavar="R,G,B",
+        help="ignore pixels of exactly this 8-bit colour (e.g. 0,0,255 borders)",
+    )
+    parser.add_argument("--seed", type=int, default=0, help="seed of the pixel sampling")
+    parser.add_argument("--device", default="cpu", help="torch device (cpu, cuda)")
+
+
+def run(args: argparse.Namespace) -> int:
+    import torch
+
+    from srtorch.io import load_burst, write_image
+    from srtorch.photometric import estimate_crf, hdr_merge, tonemap_gamma, tonemap_reinhard
+
+    from ._common import write_json_atomic
+
+    if len(args.frames) < 2:
+        raise ValueError("hdr needs at least 2 differently exposed frames")
+    if not str(args.output).lower().endswith(".exr"):
+        raise ValueError(f"-o must name an .exr file, got {args.output}")
+    times = _times(args.exposures) if args.exposures else None
+    if times is not None and len(times) != len(args.frames):
+        raise ValueError(f"--exposures has {len(times)} values for {len(args.frames)} frames")
+    burst = load_burst(args.frames, exposure_s=times, sort=False, min_frames=2)
+    dev = torch.device(args.device)
+    frames = burst.frames.to(dev)  # (N, C, H, W)
+    if frames.shape[1] not in (1, 3):
+        frames = frames[:, :3]
+    exp = burst.exposure_s
+    if any(t is None for t in exp):
+        source = "estimated (Mitsunaga-Nayar ratios, median frame = 1)"
+        t = None
+    else:
+        source = "given" if times is not None else "EXIF"
+        t = torch.tensor(exp, dtype=frames.dtype, device=dev)
+    valid = None
+    if args.mask_color:
+        col = torch.tensor(_color(args.mask_color), dtype=frames.dtype, device=dev).view(1, 3, 1, 1) / 255
+        if frames.shape[1] != 3:
+            raise ValueError("--mask-color needs RGB frames")
+        valid = ~(((frames - col).abs() < 0.5 / 255).all(1, keepdim=True))
+    opts: dict = {"generator": torch.Generator().manual_seed(args.seed)} if args.method != "mann" else {}
+    if args.smoothness is not None:
+        if args.method not in ("debevec", "emor"):
+            raise ValueError("--smoothness applies to --method debevec or emor")
+        opts["smoothness"] = args.smoothness
+    if args.samples is not None:
+        if args.method == "mann":
+            raise ValueError("--samples does not apply to --method mann (it uses all pixels)")
+        opts["samples"] = args.samples
+    if valid is not None:
+        opts["valid"] = valid
+    if not args.quiet:
+        print(f"srtorch hdr: {len(args.frames)} frames, exposures {source}, CRF method {args.method}")
+    crf = estimate_crf(frames, t, method=args.method, **opts)
+    t_used = crf.exposure_times if crf.exposure_times is not None else t
+    radiance = hdr_merge(frames, t_used, crf, weight=args.weight, valid=valid)[0]
+    if not bool(torch.isfinite(radiance).all()):
+        print("srtorch hdr: error: the merge produced non-finite values")
+        return 1
+    write_image(args.output, radiance.float().cpu(), bits=None, float_type="float")
+    if args.crf_json:
+        d = crf.to_dict()
+        d.update(
+            {
+                "frames": list(burst.paths),
+                "exposure_times": [float(x) for x in t_used.tolist()],
+                "exposure_source": source,
+                "radiance_file": str(args.output),
+                "merge_weight": args.weight,
+                "convention": (
+                    "radiance * exposure_time = inverse_response[c][z], z = 0..255, same units as the EXR"
+                ),
+            }
+        )
+        write_json_atomic(args.crf_json, d)
+    if args.tonemap:
+        rb = radiance[None].float()
+        tm = tonemap_gamma(rb, 0.5) if args.tonemap_method == "gamma" else tonemap_reinhard(rb)
+        write_image(args.tonemap, tm[0].cpu(), bits=8)
+    if args.plot:
+        _plot(crf, args.plot)
+    if not args.quiet:
+        print(
+            f"srtorch hdr: wrote {args.output} "
+            f"(radiance {float(radiance.min()):.4g}..{float(radiance.max()):.4g})"
+        )
+    return 0
+
+
+def _plot(crf, path: str) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    import torch
+
+    g = crf.inverse_lut.detach().double().cpu()
+    z = torch.arange(g.shape[1])
+    colors = ["tab:red", "tab:green", "tab:blue"] if g.shape[0] == 3 else ["k"] * g.shape[0]
+    fig, ax = plt.subplots(figsize=(5, 4), dpi=100)
+    for c in range(g.shape[0]):
+        ax.plot(torch.log(g[c].clamp_min(g[c, -1] * 1e-8)), z, color=colors[c], lw=1.2)
+    ax.set_xlabel("ln exposure  ln(radiance * t)")
+    ax.set_ylabel("pixel value z")
+    ax.set_title(f"camera response ({crf.method})")
+    ax.grid(alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(path)
+    plt.close(fig)

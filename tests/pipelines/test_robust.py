@@ -1,0 +1,75 @@
+"""Robust weights against moving objects and misregistration: ground truth and properties."""
+
+from __future__ import annotations
+
+import pytest
+import torch
+
+from srtorch.pipelines.burst_sr import enhance_burst
+from srtorch.pipelines.robust import reference_difference_weights, residual_weights, robust_super_resolve
+from srtorch.pipelines.synthetic import knee_response, synthetic_photometric_burst, textured_scene
+
+PSF = 0.65
+
+
+@pytest.fixture(scope="module")
+def moving_burst():
+    g = torch.Generator().manual_seed(5)
+    crf = knee_response(3)
+    q = crf.inverse(textured_scene(g)) * 0.9
+    obj = {"size": 12, "value": [0.9, 0.05, 0.05], "path": [(6, 8), (44, 40)]}
+    return synthetic_photometric_burst(
+        q, 2, [1.0, 0.5, 2.0, 1.0, 0.7, 1.4], crf, psf_sigma=PSF, moving_object=obj, generator=g
+    )
+
+
+def _rmse(x, truth, mask):
+    d = (x.clamp(0, 1) - truth) ** 2
+    return float((d * mask).sum() / (mask.sum() * x.shape[0])) ** 0.5
+
+
+def test_robust_weights_remove_ghosts(moving_burst):
+    sb = moving_burst
+    kw = dict(homographies=sb.H_ref_src, psf=PSF, max_iter=10)
+    plain = enhance_burst(sb.frames, 2, robust=False, **kw)
+    robust = enhance_burst(sb.frames, 2, robust=True, **kw)
+    m = sb.moving_mask.to(sb.truth.dtype)
+    e_plain, e_rob = _rmse(plain.image, sb.truth, m), _rmse(robust.image, sb.truth, m)
+    assert e_rob < 0.6 * e_plain, (e_plain, e_rob)
+    # the static part does not suffer
+    s = 1 - m
+    s[:, :4], s[:, -4:], s[:, :, :4], s[:, :, -4:] = 0, 0, 0, 0
+    assert _rmse(robust.image, sb.truth, s) < _rmse(plain.image, sb.truth, s) + 0.005
+    # the object's places in the other frames got low weight; the reference keeps 1
+    rw = robust.robust_weights
+    assert float(rw[0].min()) == 1.0
+    assert float(rw[1:].mean()) > 0.8 and float(rw[1:].min()) == 0.0
+
+
+def test_residual_weights_properties():
+    g = torch.Generator().manual_seed(0)
+    r = 0.003 * torch.randn(1, 4, 3, 20, 20, generator=g)
+    w = residual_weights(r)
+    assert float(w.min()) == 1.0  # noise alone rejects nothing (sigma floor)
+    r[:, 2, :, 5:10, 5:10] += 0.4
+    w = residual_weights(r)
+    assert float(w[0, 2, 0, 7, 7]) == 0.0 and float(w[0, 2, 0, 15, 15]) == 1.0
+    assert float(w[0, 0].min()) == 1.0
+    assert w.shape == (1, 4, 1, 20, 20) and float(w.max()) <= 1.0
+
+
+def test_misregistered_frame_dropped():
+    g = torch.Generator().manual_seed(6)
+    crf = knee_response(1)
+    sb = synthetic_photometric_burst(crf.inverse(textured_scene(g, 1)), 2, [1.0] * 4, crf, psf_sigma=PSF, generator=g)
+    H = sb.H_ref_src.clone()
+    H[2, 0, 2] += 3.0  # 3 LR pixels off
+    res, rw, info = robust_super_resolve(sb.frames[None], H.float(), 2, psf=PSF, max_iter=5)
+    assert info["dropped"] == [[2]]
+    assert float(rw[0, 2].max()) == 0.0
+
+
+def test_reference_difference_weights_shape():
+    y = torch.rand(2, 3, 3, 12, 12)
+    w = reference_difference_weights(y, torch.eye(3).repeat(3, 1, 1), reference=1)
+    assert w.shape == (2, 3, 1, 12, 12) and float(w[:, 1].min()) == 1.0
