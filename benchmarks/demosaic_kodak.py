@@ -59,6 +59,10 @@ def main(argv=None) -> dict:
     ap.add_argument("--no-mf", action="store_true", help="skip the multi-frame part")
     ap.add_argument("--mf-crop", type=int, default=256, help="crop size of the multi-frame bursts")
     ap.add_argument("--mf-images", type=int, default=24)
+    ap.add_argument("--no-sf", action="store_true", help="skip the single-frame part")
+    ap.add_argument(
+        "--name", default="demosaic_kodak", help="results file name (benchmarks/results/NAME.json)"
+    )
     args = ap.parse_args(argv)
     torch.set_num_threads(args.threads)
     cv2.setNumThreads(args.threads)
@@ -73,16 +77,19 @@ def main(argv=None) -> dict:
         "srtorch malvar2004": ("malvar2004", {}),
         "srtorch hamilton_adams": ("hamilton_adams", {}),
         "srtorch menon2007": ("menon2007", {}),
+        "srtorch zhang2005 (DLMMSE green, colour-difference R/B)": ("zhang2005", {}),
         "srtorch gunturk2002 (paper setting: bilinear init, green update)": (
             "gunturk2002",
             {"init": "bilinear", "green_update": True},
         ),
-        "srtorch gunturk2002 (menon2007 init)": ("gunturk2002", {}),
         "srtorch gevrekci2009 (paper setting: bilinear init, green update)": (
             "gevrekci2009",
             {"init": "bilinear", "green_update": True},
         ),
-        "srtorch gevrekci2009 (menon2007 init, default)": ("gevrekci2009", {}),
+        "srtorch gunturk2002 (menon2007 init)": ("gunturk2002", {"init": "menon2007"}),
+        "srtorch gevrekci2009 (menon2007 init)": ("gevrekci2009", {"init": "menon2007"}),
+        "srtorch gunturk2002 (zhang2005 init, default)": ("gunturk2002", {}),
+        "srtorch gevrekci2009 (zhang2005 init, default)": ("gevrekci2009", {}),
     }
     peers_f = {
         "colour-demosaicing bilinear": cd.demosaicing_CFA_Bayer_bilinear,
@@ -102,7 +109,7 @@ def main(argv=None) -> dict:
     zw = torch.rand(1, 1, 64, 64, device=dev)
     for m, o in ours.values():
         demosaic(zw, "RGGB", method=m, **o)
-    for i, f in enumerate(files):
+    for i, f in enumerate([] if args.no_sf else files):
         rgb8 = cv2.imread(str(f))[:, :, ::-1].copy()
         h, w = rgb8.shape[:2]
         mp += h * w / 1e6
@@ -123,6 +130,7 @@ def main(argv=None) -> dict:
             psnr[k].append(cpsnr8(out[:, :, ::-1] / 255.0, rgb8))
             secs[k] += t
         print(f"[{i + 1}/{len(files)}] {f.name}", flush=True)
+    mp = mp or float("nan")
     menon_s = secs["colour-demosaicing Menon2007"] / mp
     single = {
         k: {
@@ -132,12 +140,13 @@ def main(argv=None) -> dict:
             "per_image": psnr[k],
         }
         for k in names
+        if psnr[k]
     }
     print(
         f"\nSingle-frame, Kodak-{len(files)} RGGB, CPSNR (8-bit, {BORDER}-px border), threads={args.threads}"
     )
     print("| method | CPSNR dB | s/MP | speed vs colour Menon2007 |\n|---|---:|---:|---:|")
-    for k in names:
+    for k in single:
         r = single[k]
         print(f"| {k} | {r['cpsnr_db']:.2f} | {r['s_per_mp']:.3f} | {r['speed_vs_colour_menon']:.2f}x |")
 
@@ -158,7 +167,7 @@ def main(argv=None) -> dict:
         "single_frame": single,
         "multi_frame": multi,
     }
-    path = save_json("demosaic_kodak", payload)
+    path = save_json(args.name, payload)
     print(f"\nwrote {path}")
     return payload
 

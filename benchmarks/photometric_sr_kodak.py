@@ -2,7 +2,7 @@
 
 For each photo (a centre crop of ``--crop`` HR pixels) and factor F: the photo is
 linearised through the mean EMoR camera response (``../shared/data/crf_emor``)
-and scaled by ``--brightness`` (so the reference saturates in the highlights),
+and scaled by ``--brightness`` (default 2; so the reference saturates in the highlights),
 then photographed by 8 frames with exposures ×1, ×1/4, ×1/2, ×1/√2, ×√2, ×2, ×4, ×1
 (reference = the first), random sub-pixel similarities (shift ≤ 2 LR px,
 rotation ≤ 1°), Gaussian PSF σ = 1.3 HR px (the dissertation's variance 1.7),
@@ -14,12 +14,13 @@ range ``f(t_ref q)`` (PSNR / SSIM, 8 px border dropped):
 weights); (c) SR with the affine photometric model (unit weights); (d) the
 intensity-domain SR with IMFs and unit weights; (e) the same with the hat
 certainty (Table 3); all steepest descent with exact line search (``sd``,
-``--iters`` iterations) from the interpolated reference, no robust weights.
+``--iters`` iterations, default 15) from the interpolated reference, no robust weights.
 (f) irradiance-domain SR + HDR with the true CRF (compared in radiance after the
 optimal scale: relative RMSE, and in the pixels saturated in the reference: the
 median relative error and the correlation, beside the reference's bicubic
 radiance ``f⁻¹(z)/t``, which is capped there).
-Homographies: true, and estimated by ``register_burst`` (``est``).
+Homographies: true, and estimated by ``register_burst`` (``est``; failed frames left
+out; (b), (e), (f) only).
 
 The Fig. 28 check: in the pixels where some frame saturates in some channel, the
 chroma (max − min over RGB) of (d) and (e) relative to the ground truth's.
@@ -36,7 +37,6 @@ Writes benchmarks/results/photometric_sr.json and docs/img/photometric_sr_*.png.
 from __future__ import annotations
 
 import argparse
-import math
 import time
 from pathlib import Path
 
@@ -53,12 +53,26 @@ IMG = ROOT / "docs" / "img"
 
 
 def emor_crf(root: Path):
-    from benchmarks._synth_common import EmorResponse
+    """The mean EMoR response f0 (Grossberg & Nayar 2004) as a 3-channel CameraResponse."""
     from srtorch.photometric.response import CameraResponse
 
-    em = EmorResponse(root)
-    f = em.f.float()[None].expand(3, -1).contiguous()
-    return CameraResponse.from_response(em.E.float(), f, method="emor_f0")
+    blocks: dict[str, list[float]] = {}
+    key = None
+    for line in (root / "crf_emor" / "emor.txt").read_text().splitlines():
+        if "=" in line:
+            key = line.split("=")[0].strip()
+            blocks[key] = []
+        elif key is not None and line.strip():
+            blocks[key] += [float(v) for v in line.split()]
+    E = torch.tensor(blocks["E"], dtype=torch.float32)
+    f = torch.tensor(blocks["f0"], dtype=torch.float32)[None].expand(3, -1).contiguous()
+    return CameraResponse.from_response(E, f, method="emor_f0")
+
+
+def load_rgb(path: Path) -> torch.Tensor:
+    from srtorch.io import read_image
+
+    return read_image(path)[:3]
 
 
 def u8(t: torch.Tensor) -> np.ndarray:
@@ -72,7 +86,9 @@ def labelled(img: np.ndarray, text: str) -> np.ndarray:
     h, w = out.shape[:2]
     bar = max(14, h // 12)
     cv2.rectangle(out, (0, 0), (w, bar), (0, 0, 0), -1)
-    cv2.putText(out, text, (3, int(bar * 0.75)), cv2.FONT_HERSHEY_SIMPLEX, bar / 34, (255, 255, 255), 1, cv2.LINE_AA)
+    cv2.putText(
+        out, text, (3, int(bar * 0.75)), cv2.FONT_HERSHEY_SIMPLEX, bar / 34, (255, 255, 255), 1, cv2.LINE_AA
+    )
     return out
 
 
@@ -113,18 +129,23 @@ def run_case(name: str, img: torch.Tensor, F: int, crf, args, g: torch.Generator
     )
     truth, border = sb.truth, 8
     psf = PSF_HR / F
-    out: dict = {"image": name, "scale": F, "ref_saturated_fraction": float((sb.frames[0] >= 0.999).float().mean())}
+    out: dict = {
+        "image": name,
+        "scale": F,
+        "ref_saturated_fraction": float((sb.frames[0] >= 0.999).float().mean()),
+    }
     bic = upsample_to_hr(sb.frames[:1], F)[0]
     out["bicubic"] = metrics(bic, truth, border)
-    Hs = {"true": sb.H_ref_src.float()}
+    Hs = {"true": (sb.H_ref_src.float(), list(range(len(EXPOSURES))))}
     if not args.no_estimate:
         t0 = time.perf_counter()
         H, valid, status = register_frames(
             sb.frames, 0, generator=torch.Generator().manual_seed(0), top_n=300, refine_iterations=15
         )
-        out["registration"] = {"status": status, "time_s": time.perf_counter() - t0}
-        Hs["est"] = torch.where(valid.view(-1, 1, 1), H, sb.H_ref_src).float()
-        out["registration"]["used_true_for_failed"] = int((~valid).sum())
+        idx = [i for i in range(len(EXPOSURES)) if bool(valid[i])]
+        out["registration"] = {"status": status, "time_s": time.perf_counter() - t0, "frames_used": len(idx)}
+        if len(idx) > 1:  # failed frames are left out, as the pipeline does
+            Hs["est"] = (H[idx].float(), idx)
     cases = {
         "b_none": ("none", "unit"),
         "c_affine": ("affine", "unit"),
@@ -135,17 +156,23 @@ def run_case(name: str, img: torch.Tensor, F: int, crf, args, g: torch.Generator
     sat_hr = upsample_to_hr(sat_any.float()[None], F)[0].amax(0) > 0.5
     sat_hr[:border], sat_hr[-border:], sat_hr[:, :border], sat_hr[:, -border:] = False, False, False, False
     keep: dict[str, torch.Tensor] = {}
-    for hk, H in Hs.items():
+    for hk, (H, idx) in Hs.items():
+        frames = sb.frames[idx]
+        texp = [EXPOSURES[i] for i in idx]
         for key, (ph, w) in cases.items():
+            if hk == "est" and key in ("c_affine", "d_imf_unit"):
+                continue  # estimated homographies: the key comparisons only (time)
             t0 = time.perf_counter()
             res, _ = intensity_domain_sr(
-                sb.frames, H, F, photometric=ph, weights=w, method="sd", psf=psf, max_iter=args.iters
+                frames, H, F, photometric=ph, weights=w, method="sd", psf=psf, max_iter=args.iters
             )
             x = res.x[0].clamp(0, 1)
             m = metrics(x, truth, border)
             m["time_s"] = time.perf_counter() - t0
             if key in ("d_imf_unit", "e_imf_hat") and bool(sat_hr.any()):
-                m["chroma_ratio_in_saturated"] = float(chroma(x)[sat_hr].mean() / chroma(truth)[sat_hr].mean())
+                m["chroma_ratio_in_saturated"] = float(
+                    chroma(x)[sat_hr].mean() / chroma(truth)[sat_hr].mean()
+                )
                 m["psnr_in_saturated"] = float(
                     -10 * torch.log10(((x - truth) ** 2)[:, sat_hr].mean().clamp_min(1e-12))
                 )
@@ -154,7 +181,7 @@ def run_case(name: str, img: torch.Tensor, F: int, crf, args, g: torch.Generator
                 keep[key] = x
         t0 = time.perf_counter()
         hdr = irradiance_domain_sr(
-            sb.frames, H, F, EXPOSURES, crf=crf, reference=0, method="sd", psf=psf, max_iter=args.iters
+            frames, H, F, texp, crf=crf, reference=0, method="sd", psf=psf, max_iter=args.iters
         )
         qe, qt = hdr["radiance"], sb.radiance
         b = border
@@ -209,15 +236,25 @@ def memorial(root: Path, args) -> dict:
     res = {}
     Hs = {"identity": I}
     t0 = time.perf_counter()
-    H, valid, status = register_frames(fr, ref, generator=torch.Generator().manual_seed(0), top_n=300, refine_iterations=15)
-    out["registration"] = {"status": status, "time_s": time.perf_counter() - t0,
-                           "max_shift_px": float(H[valid][:, :2, 2].abs().max())}
+    H, valid, status = register_frames(
+        fr, ref, generator=torch.Generator().manual_seed(0), top_n=300, refine_iterations=15
+    )
+    out["registration"] = {
+        "status": status,
+        "time_s": time.perf_counter() - t0,
+        "max_shift_px": float(H[valid][:, :2, 2].abs().max()),
+    }
     Hs["est"] = torch.where(valid.view(-1, 1, 1), H, I)
     for k, Hk in Hs.items():
         t0 = time.perf_counter()
-        o = irradiance_domain_sr(fr, Hk.float(), 2, t, crf=crf, reference=ref, method="sd", psf=0.65, max_iter=args.iters)
+        o = irradiance_domain_sr(
+            fr, Hk.float(), 2, t, crf=crf, reference=ref, method="sd", psf=0.65, max_iter=args.iters
+        )
         res[k] = o
-        out[f"sr_hdr/{k}"] = {"time_s": time.perf_counter() - t0, "cost": o["sr"].history["cost"][:1] + o["sr"].history["cost"][-1:]}
+        out[f"sr_hdr/{k}"] = {
+            "time_s": time.perf_counter() - t0,
+            "cost": o["sr"].history["cost"][:1] + o["sr"].history["cost"][-1:],
+        }
     # comparison: tone-mapped bicubic of the LR merge vs SR+HDR
     from srtorch.photometric.hdr_merge import hdr_merge
 
@@ -241,27 +278,29 @@ def memorial(root: Path, args) -> dict:
     )
     full = [(ref_bic, "1 s frame, bicubic x2"), (tonemap_gamma(q[None], 0.5)[0], "SR+HDR x2, gamma 0.5")]
     save_row(IMG / "photometric_sr_memorial_full.png", full, zoom=1)
+
     # sharpness proxy: mean gradient magnitude of the tone-mapped images (no ground truth)
     def grad(x):
         return float((x[:, 1:, :] - x[:, :-1, :]).abs().mean() + (x[:, :, 1:] - x[:, :, :-1]).abs().mean())
 
-    out["mean_gradient_tonemapped"] = {"hdr_merge_bicubic": grad(tm(up)), "sr_hdr_identity": grad(tm(q)),
-                                       "sr_hdr_est": grad(tm(res["est"]["radiance"]))}
+    out["mean_gradient_tonemapped"] = {
+        "hdr_merge_bicubic": grad(tm(up)),
+        "sr_hdr_identity": grad(tm(q)),
+        "sr_hdr_est": grad(tm(res["est"]["radiance"])),
+    }
     sat = (fr[ref] >= 0.999).float().mean()
     out["ref_saturated_fraction"] = float(sat)
     return out
 
 
 def main(argv=None) -> None:
-    from benchmarks._synth_common import load_rgb
-
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--all", action="store_true", help="all 24 Kodak photos")
     p.add_argument("--images", nargs="*", default=SUBSET)
     p.add_argument("--crop", type=int, default=192)
     p.add_argument("--scales", type=int, nargs="*", default=[2, 4])
-    p.add_argument("--iters", type=int, default=20)
-    p.add_argument("--brightness", type=float, default=1.3)
+    p.add_argument("--iters", type=int, default=15)
+    p.add_argument("--brightness", type=float, default=2.0)
     p.add_argument("--no-estimate", action="store_true")
     p.add_argument("--no-memorial", action="store_true")
     p.add_argument("--name", default="photometric_sr")
@@ -279,39 +318,58 @@ def main(argv=None) -> None:
         for F in args.scales:
             g = torch.Generator().manual_seed(1000 * F + int(nm[-2:]))
             r = run_case(nm, img, F, crf, args, g)
-            ims, sat = r.pop("_images"), r.pop("_sat")
+            ims, _sat = r.pop("_images"), r.pop("_sat")
             cases.append(r)
-            print(nm, F, {k: (round(v["psnr"], 2) if isinstance(v, dict) and "psnr" in v else None) for k, v in r.items()}, flush=True)
+            print(
+                nm,
+                F,
+                {
+                    k: (round(v["psnr"], 2) if isinstance(v, dict) and "psnr" in v else None)
+                    for k, v in r.items()
+                },
+                flush=True,
+            )
             if nm == names[0] and F == 2:
                 save_row(
                     IMG / "photometric_sr_fig28.png",
-                    [(ims["truth"], "ground truth"), (ims["d_imf_unit"], "IMF, unit weights"),
-                     (ims["e_imf_hat"], "IMF, hat weights"), (ims["b_none"], "ignoring photometry")],
+                    [
+                        (ims["truth"], "ground truth"),
+                        (ims["d_imf_unit"], "IMF, unit weights"),
+                        (ims["e_imf_hat"], "IMF, hat weights"),
+                        (ims["b_none"], "ignoring photometry"),
+                    ],
                     zoom=2,
                 )
                 save_row(
                     IMG / "photometric_sr_kodak_x2.png",
-                    [(ims["bicubic"], "bicubic"), (ims["c_affine"], "affine"), (ims["e_imf_hat"], "IMF + hat"),
-                     (ims["f"], "SR+HDR (gamma 0.5)")],
+                    [
+                        (ims["bicubic"], "bicubic"),
+                        (ims["c_affine"], "affine"),
+                        (ims["e_imf_hat"], "IMF + hat"),
+                        (ims["f"], "SR+HDR (gamma 0.5)"),
+                    ],
                     zoom=2,
                 )
     summary: dict = {}
     for F in args.scales:
         rows = [c for c in cases if c["scale"] == F]
-        keys = [k for k in rows[0] if isinstance(rows[0][k], dict) and "psnr" in rows[0][k]]
+        keys = sorted({k for r in rows for k in r if isinstance(r[k], dict) and "psnr" in r[k]})
         sF = {}
         for k in keys:
-            sF[k] = {m: float(np.mean([r[k][m] for r in rows])) for m in ("psnr", "ssim")}
-            sF[k]["gain_db_vs_bicubic"] = sF[k]["psnr"] - float(np.mean([r["bicubic"]["psnr"] for r in rows]))
+            rk = [r for r in rows if k in r]
+            sF[k] = {m: float(np.mean([r[k][m] for r in rk])) for m in ("psnr", "ssim")}
+            sF[k]["gain_db_vs_bicubic"] = sF[k]["psnr"] - float(np.mean([r["bicubic"]["psnr"] for r in rk]))
+            sF[k]["n"] = len(rk)
             for extra in ("chroma_ratio_in_saturated", "psnr_in_saturated", "time_s"):
-                vals = [r[k][extra] for r in rows if extra in r[k]]
+                vals = [r[k][extra] for r in rk if extra in r[k]]
                 if vals:
                     sF[k][extra] = float(np.mean(vals))
         for hk in ("true", "est"):
             fk = f"f_sr_hdr/{hk}"
-            if fk in rows[0]:
-                sat_rows = [r[fk]["saturated_in_ref"] for r in rows if "saturated_in_ref" in r[fk]]
-                sF[fk] = {"rel_rmse": float(np.mean([r[fk]["rel_rmse"] for r in rows]))}
+            fr = [r for r in rows if fk in r]
+            if fr:
+                sat_rows = [r[fk]["saturated_in_ref"] for r in fr if "saturated_in_ref" in r[fk]]
+                sF[fk] = {"rel_rmse": float(np.mean([r[fk]["rel_rmse"] for r in fr])), "n": len(fr)}
                 if sat_rows:
                     for m in sat_rows[0]:
                         sF[fk][m] = float(np.mean([s[m] for s in sat_rows]))

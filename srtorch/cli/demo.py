@@ -3,7 +3,7 @@
 The burst in ``srtorch/data/demo_burst`` (7 real hand-held phone frames, 256x192
 PNG crops of the HR+ burst photography dataset, CC BY-SA 4.0) is registered,
 checked for exposure differences, robustly weighted and super-resolved by 2 with
-:func:`srtorch.pipelines.enhance_burst`. Written into ``DIR``: ``result.png``,
+:func:`srtorch.pipelines.burst_sr.enhance_burst`. Written into ``DIR``: ``result.png``,
 ``bicubic.png`` (the reference frame interpolated), ``comparison.png`` (side by
 side, labelled, with a 2x zoomed crop), ``report.json`` and a copy of the
 burst's ``LICENSE.md`` (the derivative images keep the licence). Without ``-o``
@@ -20,9 +20,12 @@ from pathlib import Path
 
 HELP = "run the best pipeline on the shipped demo burst (x2 SR) and write a comparison"
 
-#: solver and settings of the demo (fast: ~10-20 s on 2 CPU cores)
+#: solver and settings of the demo (kept fast: about 20 s of CPU time on 2 cores)
 DEMO_METHOD = "map_huber"
 DEMO_SCALE = 2
+DEMO_REGISTRATION = {"top_n": 300, "refine_iterations": 15}
+DEMO_ROBUST = {"iterations": 1}
+DEMO_SOLVER_OPTIONS: dict = {}
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -146,7 +149,6 @@ def run(args: argparse.Namespace) -> int:
         if bar is not None:
             bar.update(1)
 
-    torch.manual_seed(0)
     res = enhance_burst(
         burst,
         DEMO_SCALE,
@@ -155,9 +157,11 @@ def run(args: argparse.Namespace) -> int:
         photometric="auto",
         weights="hat",
         robust=True,
-        robust_options={"iterations": 1},
+        robust_options=DEMO_ROBUST,
+        registration_options=DEMO_REGISTRATION,
         callback=on_iter,
         generator=torch.Generator().manual_seed(0),
+        **DEMO_SOLVER_OPTIONS,
     )
     if bar is not None:
         bar.close()

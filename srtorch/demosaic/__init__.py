@@ -7,6 +7,7 @@ Methods (``method=``):
 * ``"hamilton_adams"`` - edge-directed green (Hamilton and Adams 1997), colour-difference R/B.
 * ``"menon2007"`` - directional filtering with a-posteriori decision (Menon et al. 2007).
 * ``"gunturk2002"`` - alternating projections onto the detail and observation sets.
+* ``"zhang2005"`` - directional LMMSE green (Zhang and Wu 2005), colour-difference R/B.
 * ``"gevrekci2009"`` - POCS with the colour-consistency set of the dissertation (default).
 
 Multi-frame POCS demosaicking of a Bayer burst: :func:`demosaic_multiframe`.
@@ -35,6 +36,7 @@ from srtorch.demosaic.hamilton_adams import demosaic_Hamilton_Adams
 from srtorch.demosaic.malvar2004 import demosaic_Malvar2004
 from srtorch.demosaic.menon2007 import demosaic_Menon2007
 from srtorch.demosaic.multiframe import demosaic_multiframe
+from srtorch.demosaic.zhang2005 import demosaic_Zhang2005
 
 __all__ = [
     "DEFAULT_METHOD",
@@ -49,6 +51,7 @@ __all__ = [
     "demosaic_Menon2007",
     "demosaic_bilinear",
     "demosaic_multiframe",
+    "demosaic_Zhang2005",
     "detail_projection",
     "mosaic",
 ]
@@ -61,6 +64,7 @@ DEMOSAIC_METHODS.add("hamilton_adams", demosaic_Hamilton_Adams)
 DEMOSAIC_METHODS.add("menon2007", demosaic_Menon2007)
 DEMOSAIC_METHODS.add("gunturk2002", demosaic_Gunturk2002)
 DEMOSAIC_METHODS.add("gevrekci2009", demosaic_Gevrekci2009)
+DEMOSAIC_METHODS.add("zhang2005", demosaic_Zhang2005)
 
 #: the best single-frame method on the Kodak-24 benchmark (benchmarks/results/demosaic.md).
 DEFAULT_METHOD = "gevrekci2009"

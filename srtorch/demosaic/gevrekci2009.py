@@ -128,7 +128,7 @@ def demosaic_Gevrekci2009(
     sigma_s: float = 1.41,
     sigma_i: float = 1.41 / 255,
     window: int = 5,
-    init: str = "menon2007",
+    init: str = "zhang2005",
     green_update: bool = False,
 ) -> torch.Tensor:
     """Single-frame POCS demosaicking with detail, colour-consistency and observation sets.
@@ -151,7 +151,9 @@ def demosaic_Gevrekci2009(
         sigma_s: bilateral spatial sigma in pixels (1.41).
         sigma_i: bilateral intensity sigma, 0..1 scale (1.41 / 255).
         window: bilateral window (5).
-        init: initial estimate (``"menon2007"``, ``"hamilton_adams"`` or ``"bilinear"``).
+        init: initial estimate, one of ``INITS`` of :mod:`srtorch.demosaic.gunturk2002`
+            (default ``"zhang2005"``: chosen on a tuning set disjoint from Kodak, see
+            benchmarks/results/demosaic.md).
         green_update: apply the green update of Gunturk et al. first.
 
     Returns:

@@ -48,7 +48,7 @@ __all__ = [
 ]
 
 #: initial estimates accepted by the POCS methods (see :func:`initial_estimate`).
-INITS = ("bilinear", "hamilton_adams", "menon2007", "menon2007_green")
+INITS = ("bilinear", "hamilton_adams", "menon2007", "menon2007_green", "zhang2005")
 
 _H0 = torch.tensor([1.0, 2.0, 1.0], dtype=torch.float64) / 4
 _H1 = torch.tensor([1.0, -2.0, 1.0], dtype=torch.float64) / 4
@@ -162,7 +162,7 @@ def green_update_Gunturk2002(
     return torch.where(mg, mosaic, updated)
 
 
-def initial_estimate(mosaic: torch.Tensor, pattern: str, init: str = "menon2007") -> torch.Tensor:
+def initial_estimate(mosaic: torch.Tensor, pattern: str, init: str = "zhang2005") -> torch.Tensor:
     """Initial full-colour estimate of the POCS methods (no input checks: internal).
 
     ``init``:
@@ -170,14 +170,17 @@ def initial_estimate(mosaic: torch.Tensor, pattern: str, init: str = "menon2007"
     * ``"bilinear"``: edge-directed (Hamilton-Adams) green, bilinear R and B - the paper's setting;
     * ``"hamilton_adams"``: edge-directed green, colour-difference R and B;
     * ``"menon2007_green"``: directional green with a-posteriori decision, colour-difference R and B;
-    * ``"menon2007"``: the full method of Menon et al. (2007), refining step included.
+    * ``"menon2007"``: the full method of Menon et al. (2007), refining step included;
+    * ``"zhang2005"``: directional LMMSE green (Zhang and Wu 2005), colour-difference R and B.
     """
     from srtorch.core.checks import check_choice
-    from srtorch.demosaic import bilinear, hamilton_adams, menon2007
+    from srtorch.demosaic import bilinear, hamilton_adams, menon2007, zhang2005
 
     check_choice(init, INITS, "POCS init")
     if init == "menon2007":
         return menon2007._menon(mosaic, pattern, True)
+    if init == "zhang2005":
+        return colour_difference_rb(mosaic, zhang2005._green(mosaic, pattern), pattern)
     if init == "menon2007_green":
         return colour_difference_rb(mosaic, menon2007._green(mosaic, pattern)[0], pattern)
     g = hamilton_adams._green(mosaic, pattern)
@@ -230,7 +233,7 @@ def demosaic_Gunturk2002(
     n_iter: int = 3,
     t_d: float = 5 / 255,
     t_o: float = 0.0,
-    init: str = "menon2007",
+    init: str = "zhang2005",
     green_update: bool = False,
 ) -> torch.Tensor:
     """Demosaic by alternating projections onto the detail and observation sets.
@@ -246,8 +249,8 @@ def demosaic_Gunturk2002(
         n_iter: iterations (dissertation: 3 or 4).
         t_d: detail threshold ``T_d`` (dissertation 5 / 255).
         t_o: observation threshold ``T_o`` (dissertation 0).
-        init: initial estimate, see :func:`initial_estimate` (the paper: ``"bilinear"`` with
-            ``green_update=True``).
+        init: initial estimate, see :func:`initial_estimate` (default ``"zhang2005"``, chosen
+            on a tuning set disjoint from Kodak; the paper: ``"bilinear"`` with ``green_update=True``).
         green_update: apply the paper's green update before the iterations.
 
     Returns:

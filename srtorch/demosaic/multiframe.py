@@ -151,7 +151,7 @@ def demosaic_multiframe(
     window: int = 5,
     w_min: float = 0.25,
     consistency: bool = True,
-    init: str = "menon2007",
+    init: str = "zhang2005",
 ) -> torch.Tensor:
     """Multi-frame POCS demosaicking: detail, colour-consistency and multi-frame observation sets.
 

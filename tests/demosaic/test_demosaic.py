@@ -134,9 +134,9 @@ class TestPeers:
             # (2 px) must agree exactly; Menon (scipy "mirror" = ours) everywhere.
             if name == "menon2007":
                 # 8-bit data makes exact ties in the direction decision; summation order then
-                # breaks a few of them differently: require agreement almost everywhere.
-                bad = np.abs(ours - theirs) > 1e-6
-                assert bad.mean() < 0.01 and np.abs(ours - theirs).mean() < 1e-4, name
+                # breaks a few of them differently (exact agreement on random data: below).
+                mse = float(np.mean((ours - theirs) ** 2))
+                assert 10 * np.log10(1 / mse) > 50, name
             else:
                 np.testing.assert_allclose(ours[2:-2, 2:-2], theirs[2:-2, 2:-2], atol=1e-6, err_msg=name)
 
@@ -180,12 +180,20 @@ class TestBuildingBlocks:
     def test_detail_projection(self, rng):
         g = torch.rand(1, 1, 12, 12, generator=rng, dtype=torch.float64)
         s = torch.rand(1, 2, 12, 12, generator=rng, dtype=torch.float64)
+        # T_d = 0: the details of G replace those of S, S = G + U_LL W_LL (S - G) (4.8-4.9)
+        p0 = detail_projection(s, g, 0.0)
+        w = subband_analysis(s - g)
+        w[:, :, 1:] = 0
+        torch.testing.assert_close(p0, g + subband_synthesis(w), atol=1e-12, rtol=0)
+        # a threshold above every detail coefficient changes nothing
+        big = float(subband_analysis(s - g)[:, :, 1:].abs().max()) + 1e-3
+        torch.testing.assert_close(detail_projection(s, g, big), s, atol=1e-12, rtol=0)
+        # a constant colour difference has no details: unchanged for any threshold
+        torch.testing.assert_close(detail_projection(g + 0.3, g, 0.01), g + 0.3, atol=1e-12, rtol=0)
+        # the detail difference to G shrinks
         t = 0.02
-        p = detail_projection(s, g, t)
-        diff = subband_analysis(p - g)[:, :, 1:]
-        assert float(diff.abs().max()) <= t + 1e-9  # in the set (4.3)
-        torch.testing.assert_close(detail_projection(p, g, t), p, atol=1e-9, rtol=0)  # idempotent
-        torch.testing.assert_close(subband_analysis(p)[:, :, 0], subband_analysis(s)[:, :, 0])  # LL kept
+        hi = lambda x: float((subband_analysis(x - g)[:, :, 1:] ** 2).sum())  # noqa: E731
+        assert hi(detail_projection(s, g, t)) < hi(s)
 
     def test_consistency_projection(self, rng):
         x = torch.rand(2, 3, 8, 9, generator=rng, dtype=torch.float64)

@@ -183,7 +183,7 @@ class TestRegisterBurst:
     def test_batched_bursts(self, rng):
         ref = _scene(rng, 96, 96)
         b = torch.cat([ref, torch.roll(ref, (1, 1), (2, 3))])
-        out = register_burst(torch.stack([b, b.flip(0)]), reference=0, generator=rng)
+        out = register_burst(torch.stack([b, b.flip(0)]), reference=0, detector="harris", generator=rng)
         assert out.H_ref_src.shape == (2, 2, 3, 3) and out.valid.shape == (2, 2)
         assert out.reference == [0, 0]
 

@@ -1,0 +1,111 @@
+"""Tests of multi-frame POCS demosaicking (srtorch.demosaic.demosaic_multiframe)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+
+from srtorch.core.checks import BurstError, ShapeError
+from srtorch.demosaic import demosaic, demosaic_multiframe, mosaic
+
+
+def make_bayer_burst(rgb, shifts, pattern="RGGB", sigma=0.01, generator=None):
+    """Own small generator: frame(p) = ref(H_ref_src p) for translations, then mosaic + noise.
+
+    ``rgb`` (1, 3, H, W); ``shifts`` list of (tx, ty). Returns (burst (1, N, 1, H, W), H (1, N, 3, 3)).
+    """
+    from kornia.geometry.transform import warp_perspective
+
+    n = len(shifts)
+    H = torch.eye(3, dtype=rgb.dtype).repeat(n, 1, 1)
+    H[:, 0, 2] = torch.tensor([s[0] for s in shifts], dtype=rgb.dtype)
+    H[:, 1, 2] = torch.tensor([s[1] for s in shifts], dtype=rgb.dtype)
+    frames = warp_perspective(
+        rgb.expand(n, -1, -1, -1), torch.linalg.inv(H), rgb.shape[-2:], align_corners=True
+    )
+    z = mosaic(frames, pattern)
+    if sigma:
+        z = z + sigma * torch.randn(z.shape, generator=generator, dtype=z.dtype)
+    return z[None], H[None]
+
+
+def _crop(data_dir, size=48):
+    import cv2
+
+    im = cv2.imread(str(data_dir / "kodak24" / "kodim08.png"))[:, :, ::-1]
+    im = np.ascontiguousarray(im[100 : 100 + size, 300 : 300 + size])
+    return torch.from_numpy(im / 255.0).permute(2, 0, 1)[None].float()
+
+
+def _psnr(a, b, border=6):
+    mse = ((a.clamp(0, 1) - b)[..., border:-border, border:-border] ** 2).mean()
+    return float(10 * torch.log10(1 / mse))
+
+
+SHIFTS = [(0.0, 0.0), (0.5, 0.25), (-0.7, 0.4), (1.3, -0.6), (0.2, -1.1), (-1.4, -0.3)]
+
+
+class TestDemosaicMultiframe:
+    def test_smoke(self, rng):
+        rgb = torch.rand(1, 3, 10, 11, generator=rng)
+        burst, H = make_bayer_burst(rgb, SHIFTS[:3], generator=rng)
+        out = demosaic_multiframe(burst.expand(2, -1, -1, -1, -1), H.expand(2, -1, -1, -1), "RGGB")
+        assert out.shape == (2, 3, 10, 11) and out.dtype == torch.float32
+
+    @pytest.mark.parametrize("pattern", ["RGGB", "GBRG"])
+    def test_constant_colour_exact(self, pattern):
+        colour = torch.tensor([0.2, 0.6, 0.4], dtype=torch.float64).view(1, 3, 1, 1)
+        rgb = colour.expand(1, 3, 9, 12)
+        burst, H = make_bayer_burst(rgb, SHIFTS[:4], pattern, sigma=0.0)
+        # the warped frames are constant only inside: replace the zero-filled borders
+        burst = mosaic(rgb, pattern)[:, None].expand(1, 4, 1, 9, 12)
+        out = demosaic_multiframe(burst, H, pattern)
+        torch.testing.assert_close(out, rgb, atol=1e-9, rtol=0)
+
+    def test_beats_single_frame(self, data_dir):
+        gen = torch.Generator().manual_seed(7)
+        rgb = _crop(data_dir)
+        burst, H = make_bayer_burst(rgb, SHIFTS, sigma=0.01, generator=gen)
+        single = demosaic(burst[:, 0], "RGGB", method="gevrekci2009")
+        multi = demosaic_multiframe(burst, H, "RGGB")
+        no_cc = demosaic_multiframe(burst, H, "RGGB", consistency=False)
+        p_single, p_multi, p_nocc = _psnr(single, rgb), _psnr(multi, rgb), _psnr(no_cc, rgb)
+        assert p_multi > p_single + 2.0, (p_single, p_multi)
+        assert p_multi >= p_nocc - 0.05, (p_nocc, p_multi)
+
+    def test_exception(self, rng):
+        rgb = torch.rand(1, 3, 8, 8, generator=rng)
+        burst, H = make_bayer_burst(rgb, SHIFTS[:2], generator=rng)
+        with pytest.raises(BurstError, match="at least 2 frames"):
+            demosaic_multiframe(burst[:, :1], H[:, :1])
+        with pytest.raises(ShapeError, match="H_ref_src must have N = 2"):
+            demosaic_multiframe(burst, H[:, :1].expand(1, 3, 3, 3))
+        with pytest.raises(BurstError, match="out of range"):
+            demosaic_multiframe(burst, H, ref=5)
+        with pytest.raises(ShapeError, match="burst must have shape"):
+            demosaic_multiframe(burst[:, :, 0], H)
+        with pytest.raises(ValueError, match="unknown CFA"):
+            demosaic_multiframe(burst, H, "RBGG")
+
+    def test_gradcheck(self, rng):
+        rgb = torch.rand(1, 3, 6, 6, generator=rng, dtype=torch.float64)
+        burst, H = make_bayer_burst(rgb, SHIFTS[:2], sigma=0.0)
+        burst = burst.clone().requires_grad_(True)
+        assert torch.autograd.gradcheck(
+            lambda b: demosaic_multiframe(b, H, "RGGB", n_iter=1),
+            (burst,),
+            eps=1e-7,
+            atol=1e-5,
+            fast_mode=True,
+        )
+
+
+@pytest.mark.cuda
+def test_multiframe_cuda(rng):
+    rgb = torch.rand(1, 3, 16, 18, generator=rng, dtype=torch.float64)
+    burst, H = make_bayer_burst(rgb, SHIFTS[:4], generator=rng)
+    ref = demosaic_multiframe(burst, H, "RGGB")
+    out = demosaic_multiframe(burst.cuda(), H.cuda(), "RGGB")
+    assert out.is_cuda
+    torch.testing.assert_close(out.cpu(), ref, atol=1e-7, rtol=0)
