@@ -8,7 +8,8 @@ frame j with 5 < z < 250, excluding the pure-blue (0, 0, 255) registration borde
 
 Peers, side by side in the same process: OpenCV CalibrateDebevec + MergeDebevec and
 CalibrateRobertson + MergeRobertson (defaults), predicted with their own response
-curve. srtorch is run with each CRF method and several merge weights.
+curve. srtorch is run with each CRF method (merge weights debevec and debevec_crf;
+the Debevec CRF also with the dissertation's hat and the plain CRF-slope weight).
 
 Run: ``python -m benchmarks.hdr_memorial [--frames 4,5,...] [--methods debevec,...]``.
 """
@@ -73,7 +74,7 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--frames", default="4,5,6,7,8,9,10,11", help="held-out frame indices (0..15)")
     ap.add_argument("--methods", default="debevec,mitsunaga,mann,emor")
-    ap.add_argument("--weights", default=",".join(WEIGHTS), help="merge weights tried for each method")
+    ap.add_argument("--weights", default=",".join(WEIGHTS), help="merge weights tried with debevec")
     ap.add_argument("--no-robertson", action="store_true")
     args = ap.parse_args()
     names, times, bgr, rgb, blue = load_memorial()
@@ -101,7 +102,7 @@ def main() -> None:
             crf: CameraResponse = estimate_crf(burst[keep], times[keep], method=m, valid=valid[keep], **opts)
             t_used = crf.exposure_times if crf.exposure_times is not None else torch.tensor(times[keep])
             t_cal = time.perf_counter() - t0
-            for w in weights:
+            for w in weights if m == "debevec" else ("debevec", "debevec_crf"):
                 t1 = time.perf_counter()
                 rad = hdr_merge(burst[keep], t_used, crf, weight=w, valid=valid[keep])
                 # frame j's time in the CRF's units (Mitsunaga refines the times: rescale from a neighbour)

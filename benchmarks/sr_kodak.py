@@ -229,17 +229,21 @@ def _child(method: str, n: int, crop: int, F: int, iters: int | None, tile: int 
     """Measure one run in a fresh process: wall time and peak RSS growth (ru_maxrss)."""
     from srtorch.solvers import super_resolve
 
+    torch.set_num_threads(THREADS)
     g = torch.Generator().manual_seed(0)
     h = crop // F
     y = torch.rand(1, n, 3, h, h, generator=g)
     H = torch.stack([_about_centre(Hi, (h - 1) / 2) for Hi in random_homographies(n, g)]).float()
-    base = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+    r0 = resource.getrusage(resource.RUSAGE_SELF)
     t = time.perf_counter()
     kw = {} if iters is None else {"max_iter": iters}
     super_resolve(y, H, F, method=method, tile=tile, **kw)
     dt = time.perf_counter() - t
-    peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
-    print(json.dumps({"time_s": dt, "peak_rss_mib": peak / 1024, "delta_rss_mib": (peak - base) / 1024}))
+    r1 = resource.getrusage(resource.RUSAGE_SELF)
+    cpu = (r1.ru_utime - r0.ru_utime) + (r1.ru_stime - r0.ru_stime)
+    out = {"time_s": dt, "cpu_s": cpu, "peak_rss_mib": r1.ru_maxrss / 1024}
+    out["delta_rss_mib"] = (r1.ru_maxrss - r0.ru_maxrss) / 1024
+    print(json.dumps(out))
 
 
 def _measure(method, n, crop, F, iters=None, tile=None):

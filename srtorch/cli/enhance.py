@@ -20,18 +20,21 @@ from pathlib import Path
 
 HELP = "super-resolve a burst of frames into one larger, sharper image"
 
+#: the names of ``srtorch.solvers.SOLVERS`` and its default, spelled out so that
+#: ``srtorch --help`` does not import torch (a test keeps them in sync)
+METHODS = ("btv", "cg", "ibp", "map_gmrf", "map_huber", "map_tikhonov", "pocs", "sd")
+DEFAULT_METHOD = "map_gmrf"
+
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Fill the ``enhance`` parser."""
-    from srtorch.solvers import DEFAULT_METHOD, SOLVERS
-
     parser.add_argument("frames", nargs="+", metavar="FRAME", help="input frames (order kept), or one folder")
     parser.add_argument("--scale", "-s", type=int, required=True, help="integer magnification F >= 1")
     parser.add_argument("-o", "--output", required=True, help="output image (.png, .tif, .exr ...)")
     parser.add_argument(
         "--method",
         default=DEFAULT_METHOD,
-        help=f"solver, one of: {', '.join(sorted(SOLVERS))} (default {DEFAULT_METHOD})",
+        help=f"solver, one of: {', '.join(METHODS)} (default {DEFAULT_METHOD})",
     )
     parser.add_argument("--reference", type=int, default=0, help="index of the reference frame (default 0)")
     parser.add_argument(

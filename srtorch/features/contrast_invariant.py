@@ -17,7 +17,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import torch
-import torch.nn.functional as F
 from torch import nn
 
 from srtorch.core.checks import check_choice, check_shape, check_tensor
@@ -165,8 +164,6 @@ def cift_response(
     mask: torch.Tensor | None = None,
     signature_norm: str = "none",
     presmooth: float = 0.0,
-    tile: int | None = 48,
-    skip_tol: float = 10.0,
 ) -> CIFTResponse:
     r"""CIFT-Harris contrast signature and cornerness ``R_area``, ``R_max`` in one batched pass.
 
@@ -194,15 +191,6 @@ def cift_response(
         mask: optional mask for the normalisation statistics (and ``per_centre`` maxima).
         signature_norm: ``"none"`` or ``"per_centre"``.
         presmooth: Gaussian sigma applied to the normalised image before stretching (0 = off).
-        tile: tile size of the sparse evaluation (``None``/0: every centre on the whole image).
-            A (tile, centre) pair whose intensities (tile plus a halo of ``window // 2 + 1``
-            pixels) all lie more than ``skip_tol / gamma`` from the centre has a stretched image
-            that is flat to ``exp(-skip_tol)``; its Harris response (``~ exp(-4 skip_tol)``
-            relative) is set to 0 and not computed. The active pairs are computed together in
-            one batched Harris pass. Results equal the dense evaluation except within
-            ``window // 2`` pixels of the image edge (replicate padding of the stretched image
-            instead of kornia's reflect padding of the products), which ``nms(border=3)`` excludes.
-        skip_tol: see ``tile``.
 
     Returns:
         :class:`CIFTResponse`.
@@ -236,12 +224,9 @@ def cift_response(
 
         ks = 2 * int(round(3 * presmooth)) + 1
         xn = gaussian_blur2d(xn, (ks, ks), (presmooth, presmooth))
-    if tile and tile > 0:
-        sig = _signature_tiled(xn, centres, gamma, k, sigma, window, tile, skip_tol)
-    else:
-        stretched = contrast_stretch(xn, centres, gamma)  # (B, M, H, W)
-        sig = harris_response(stretched.reshape(b * m_count, 1, h, w), k=k, sigma=sigma, window=window)
-        sig = sig.reshape(b, m_count, h, w)
+    stretched = contrast_stretch(xn, centres, gamma)  # (B, M, H, W)
+    sig = harris_response(stretched.reshape(b * m_count, 1, h, w), k=k, sigma=sigma, window=window)
+    sig = sig.reshape(b, m_count, h, w)
     if signature_norm == "per_centre":
         mm = prepare_mask(mask, b, h, w, x.device)
         sv = sig if mm is None else sig.masked_fill(~mm, 0.0)
@@ -257,41 +242,6 @@ def cift_response(
         return t.reshape(*lead, *t.shape[1:])
 
     return CIFTResponse(back(sig), back(r_area), back(r_max), centres, back(xn))
-
-
-def _signature_tiled(
-    xn: torch.Tensor,
-    centres: torch.Tensor,
-    gamma: float,
-    k: float,
-    sigma: float,
-    window: int,
-    tile: int,
-    skip_tol: float,
-) -> torch.Tensor:
-    """Harris responses of the stretched images only where a centre is active (see ``cift_response``)."""
-    b, _, h, w = xn.shape
-    m_count = centres.numel()
-    halo = window // 2 + 1
-    nty, ntx = -(-h // tile), -(-w // tile)
-    hp, wp = nty * tile, ntx * tile
-    xp = F.pad(xn, (halo, halo + wp - w, halo, halo + hp - h), mode="replicate")
-    t = tile + 2 * halo
-    tiles = xp.unfold(2, t, tile).unfold(3, t, tile)  # (B, 1, nty, ntx, t, t)
-    tiles = tiles.reshape(b * nty * ntx, t, t)
-    lo = tiles.amin(dim=(-1, -2))
-    hi = tiles.amax(dim=(-1, -2))
-    delta = skip_tol / gamma
-    c = centres.view(1, -1)
-    active = (c >= lo[:, None] - delta) & (c <= hi[:, None] + delta)  # (T, M)
-    ti, ci = torch.nonzero(active, as_tuple=True)
-    sig = xn.new_zeros(b * nty * ntx, m_count, tile, tile)
-    if ti.numel():
-        st = torch.sigmoid(gamma * (tiles[ti] - centres[ci].view(-1, 1, 1)))
-        r = harris_response(st[:, None], k=k, sigma=sigma, window=window)[:, 0, halo:-halo, halo:-halo]
-        sig = sig.index_put((ti, ci), r)
-    sig = sig.view(b, nty, ntx, m_count, tile, tile).permute(0, 3, 1, 4, 2, 5).reshape(b, m_count, hp, wp)
-    return sig[..., :h, :w]
 
 
 def illumination_normalize(
@@ -361,7 +311,6 @@ class CIFT(nn.Module):
         normalization: str = "minmax",
         signature_norm: str = "none",
         presmooth: float = 0.0,
-        tile: int | None = 48,
     ) -> None:
         super().__init__()
         check_choice(normalization, NORMALIZATIONS, "normalization")
@@ -369,7 +318,6 @@ class CIFT(nn.Module):
         self.register_buffer("centres", default_centres(num_centres))
         self.gamma, self.k, self.sigma, self.window = gamma, k, sigma, window
         self.normalization, self.signature_norm, self.presmooth = normalization, signature_norm, presmooth
-        self.tile = tile
 
     def forward(self, image: torch.Tensor, mask: torch.Tensor | None = None) -> CIFTResponse:
         return cift_response(
@@ -383,5 +331,4 @@ class CIFT(nn.Module):
             mask=mask,
             signature_norm=self.signature_norm,
             presmooth=self.presmooth,
-            tile=self.tile,
         )

@@ -277,12 +277,18 @@ def crf_EMoR2004(
     zr = levels // 2
     Hn = Hn - g0[None] * (Hn[:, zr : zr + 1] / g0[zr])  # scale-free basis: g(z_mid) = g0(z_mid)
     target = gD * (g0[zr] / gD[:, zr : zr + 1])  # same pinning
-    wl = cnt / cnt.sum(1, keepdim=True) / target.clamp_min(1e-12) ** 2  # relative residuals
+    # relative residuals, floored at g0(5/255) so that the noisy bottom levels cannot dominate
+    floor = g0[round(5 * (levels - 1) / 255)].clamp_min(1e-6)
+    wl = cnt / cnt.sum(1, keepdim=True) / torch.maximum(target, floor) ** 2
     A = (Hn[None] * wl[:, None, :]) @ Hn.T[None]  # (C, n, n)
     A = A + ridge * torch.eye(n_basis, dtype=f64, device=dev)
     rhs = ((target - g0[None]) * wl) @ Hn.T  # (C, n)
     c = torch.linalg.solve(A, rhs[..., None]).squeeze(-1)
-    g = torch.cummax((g0[None] + c @ Hn).clamp_min(0), dim=1).values  # (C, L)
+    g = g0[None] + c @ Hn  # (C, L)
+    # where the basis curve is not positive (bottom levels), keep the non-parametric estimate
+    lo = (g <= floor) & (torch.arange(levels, device=dev) < zr)[None]
+    g = torch.where(lo, torch.minimum(target, floor), g)
+    g = torch.cummax(g.clamp_min(0), dim=1).values
     g = g / g[:, -1:].clamp_min(1e-300)
     crf = CameraResponse(g.to(burst.dtype), t[0] if B == 1 else None, method="emor")
     crf.coeffs = c.to(burst.dtype)

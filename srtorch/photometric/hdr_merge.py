@@ -9,7 +9,7 @@ average, either of the logarithms (Debevec & Malik 1997, eq. 1.14) or of the val
 
 ``q = sum_j w(z_j) g(z_j) / t_j / sum_j w(z_j)``  (``domain="linear"``)
 
-Pixels with zero total weight (saturated or black in every frame) take the estimate
+Observations at levels where ``g = 0`` get weight 0. Pixels with zero total weight (saturated or black in every frame) take the estimate
 of the shortest exposure when bright, of the longest when dark, so the map is
 never NaN. The result does not depend on the order of the frames.
 
@@ -27,6 +27,7 @@ import torch
 
 from srtorch.core.checks import ShapeError, check_choice, check_shape
 from srtorch.photometric._common import prepare_burst, prepare_valid
+from srtorch.photometric.lut import apply_lut
 from srtorch.photometric.response import CameraResponse
 from srtorch.photometric.weighting import certainty
 
@@ -76,6 +77,9 @@ def hdr_merge(
     w = certainty(burst, weight, crf.inverse_lut)
     if v is not None:
         w = w * v.to(w.dtype)
+    # levels where the inverse response is 0 (a fit clamped at the bottom) carry no information
+    pos = (crf.inverse_lut > crf.inverse_lut[:, -1:] * 1e-6).to(w.dtype)
+    w = w * apply_lut(burst, pos).eq(1).to(w.dtype)
     tt = t[:, :, None, None, None]
     if domain == "log":
         est = crf.log_inverse(burst) - torch.log(tt)

@@ -18,6 +18,11 @@ The self-calibration has the u-ambiguity (``g^u`` with ``R^u`` fits equally well
 srtorch fixes it by keeping the product of the ratios, i.e. the span
 ``t_max / t_min`` of the given (rough) times, so only the intermediate ratios move.
 Only pixel pairs inside ``(5, 250) / 255`` in both frames count.
+
+Known limitation: the cost (1.18) measures absolute errors of ``g`` with only
+``g(1) = 1`` fixed, so it is also small for a ``g`` that is nearly 0 over the data
+and rises steeply near 1; on long real brackets (Memorial, 15 frames of ratio 2)
+the fit falls into that solution. Prefer ``debevec`` there.
 """
 
 from __future__ import annotations
@@ -91,7 +96,7 @@ def crf_Mitsunaga1999(
     exposure_times: torch.Tensor | Sequence[float] | None = None,
     *,
     order: int = 6,
-    refine_ratios: bool = True,
+    refine_ratios: bool | None = None,
     iterations: int = 100,
     tol: float = 1e-5,
     samples: int = 8192,
@@ -106,8 +111,11 @@ def crf_Mitsunaga1999(
         exposure_times: ``(N,)`` or ``(B, N)`` rough (or exact) exposure times; ``None``:
             estimated by :func:`rough_exposure_times`.
         order: polynomial order ``K``.
-        refine_ratios: re-estimate the exposure ratios (the method's point); with
-            ``False`` the given times are exact and only ``c`` is fitted.
+        refine_ratios: re-estimate the exposure ratios from the rough values (the
+            method's point); ``False``: the given times are exact and only ``c`` is
+            fitted. Default (``None``): refine only when ``exposure_times`` is ``None``
+            (the linear cost drifts along the u-ambiguity when the data leave it free,
+            so given times are trusted unless asked otherwise).
         iterations: maximum alternations; stop when ratios change less than ``tol``
             (relative).
         samples: pixel locations per burst.
@@ -126,13 +134,16 @@ def crf_Mitsunaga1999(
         >>> from srtorch.photometric.response import simulate_exposures
         >>> t = torch.tensor([0.25, 1.0, 4.0, 16.0])
         >>> rough = t * torch.tensor([1.0, 1.2, 0.8, 1.0])                # nominal times, 20% off
-        >>> crf = crf_Mitsunaga1999(simulate_exposures(q, t, CameraResponse.gamma(2.2)), rough, generator=g)
+        >>> burst = simulate_exposures(q, t, CameraResponse.gamma(2.2))
+        >>> crf = crf_Mitsunaga1999(burst, rough, refine_ratios=True, generator=g)
         >>> r = crf.exposure_times / crf.exposure_times[0]
         >>> bool(((r / (t / t[0]) - 1).abs() < 0.05).all())
         True
     """
     burst, t = prepare_burst(burst, exposure_times)
     v = prepare_valid(valid, burst)
+    if refine_ratios is None:
+        refine_ratios = t is None
     if t is None:
         t = rough_exposure_times(burst, valid=v)
     B, N, C = burst.shape[:3]

@@ -155,3 +155,11 @@ def test_enhance_registers_without_homographies(tmp_path):
     assert [f["status"] for f in r["frames"]] == ["reference", "ok", "ok"]
     assert abs(r["frames"][1]["H_ref_src"][0][2] - 1.5) < 0.2
     assert read_image(out).shape == (3, 160, 160)
+
+
+def test_method_names_in_sync():
+    from srtorch.cli import enhance
+    from srtorch.solvers import DEFAULT_METHOD, SOLVERS
+
+    assert tuple(sorted(SOLVERS)) == enhance.METHODS
+    assert enhance.DEFAULT_METHOD == DEFAULT_METHOD

@@ -124,7 +124,7 @@ class TestAutogradSR:
 class TestAutogradDemosaic:
     @pytest.mark.parametrize("method", ["bilinear", "malvar2004", "gevrekci2009"])
     def test_gradcheck_mosaic(self, method, rng):
-        m = torch.rand(1, 1, 6, 8, generator=rng, dtype=torch.float64, requires_grad=True)
+        m = torch.rand(1, 1, 6, 6, generator=rng, dtype=torch.float64, requires_grad=True)
         opts = {"iterations": 2} if method == "gevrekci2009" else {}
         try:
             demosaic(m.detach(), "RGGB", method, **opts)
@@ -193,6 +193,8 @@ def _inductor_or_skip():
 
 
 @pytest.mark.slow
+@pytest.mark.filterwarnings("ignore::DeprecationWarning")  # inductor internals (torch.jit.script_method)
+@pytest.mark.filterwarnings("ignore::FutureWarning")
 class TestCompile:
     def test_compile_operator_solver_step_and_demosaic(self, rng):
         _inductor_or_skip()
