@@ -13,7 +13,14 @@ import argparse
 import torch
 
 from benchmarks.common import save_json, time_call
-from srtorch.features import cift_response, harris_response
+from srtorch.features import cift_response, contrast_stretch, harris_response, normalize_intensity
+
+
+def cift_loop(x: torch.Tensor, m: int, gamma: float) -> torch.Tensor:
+    """The unbatched way: one Harris call per centre (what 'm x Harris' means)."""
+    xn = normalize_intensity(x)
+    c = torch.linspace(0, 1, m, device=x.device, dtype=x.dtype)
+    return torch.cat([harris_response(contrast_stretch(xn, c[j : j + 1], gamma)) for j in range(m)], dim=1)
 
 
 def main() -> None:
@@ -36,6 +43,15 @@ def main() -> None:
             ratio = tc["median_s"] / th["median_s"]
             res[f"cift_m{m}"] = {**tc, "gamma": gamma, "ratio_to_harris": ratio, "ratio_over_m": ratio / m}
             print(f"m={m}: {tc['median_s']:.3f} s, {ratio:.1f} x Harris = {ratio / m:.2f} m", flush=True)
+        tl = time_call(lambda: cift_loop(x, 21, 50.0), repeats=max(2, args.repeats // 2), device=dev)
+        res["cift_m21_loop_over_centres"] = {**tl, "ratio_to_harris": tl["median_s"] / th["median_s"]}
+        res["cift_m21_loop_over_centres"]["ratio_over_m"] = (
+            res["cift_m21_loop_over_centres"]["ratio_to_harris"] / 21
+        )
+        print(f"m=21 loop: {tl['median_s']:.3f} s = {tl['median_s'] / th['median_s'] / 21:.2f} m", flush=True)
+        th2 = time_call(lambda: harris_response(x), repeats=args.repeats, device=dev)
+        res["harris_again_after"] = th2
+        print(f"harris again: {th2['median_s']:.4f} s (load drift check)", flush=True)
     print(f"harris: {th['median_s']:.4f} s")
     print(save_json(f"features_cost_{dev.type}", res))
 

@@ -37,43 +37,49 @@ def _cv_u8(g: torch.Tensor) -> np.ndarray:
 
 
 def det_ours(kind: str, **opts):
-    def f(g, mask, thr, top):
+    """Response computed once per image; returns ``points(thr, top)``."""
+
+    def f(g, mask):
         if kind == "harris":
             r = harris_response(g)
         else:
             out = cift_response(g, mask=mask, **opts)
             r = out.r_area if kind == "area" else out.r_max
-        return nms(r, threshold_rel=None if top else thr, top_n=top, mask=mask)[0].points
+        return lambda thr, top: nms(r, threshold_rel=None if top else thr, top_n=top, mask=mask)[0].points
 
     return f
 
 
-def det_cv_harris(g, mask, thr, top):
+def det_cv_harris(g, mask):
     import cv2
 
-    r = cv2.cornerHarris(g[0, 0].numpy().astype(np.float32), 7, 3, 0.04)
-    return nms(torch.from_numpy(r)[None, None], threshold_rel=None if top else thr, top_n=top, mask=mask)[
-        0
-    ].points
+    r = torch.from_numpy(cv2.cornerHarris(g[0, 0].numpy().astype(np.float32), 7, 3, 0.04))[None, None]
+    return lambda thr, top: nms(r, threshold_rel=None if top else thr, top_n=top, mask=mask)[0].points
 
 
-def det_cv_gftt(g, mask, thr, top):
-    import cv2
-
-    m = None if mask is None else mask.numpy().astype(np.uint8) * 255
-    pts = cv2.goodFeaturesToTrack(_cv_u8(g), maxCorners=top or 0, qualityLevel=0.02, minDistance=1, mask=m)
-    return torch.zeros(0, 2) if pts is None else torch.from_numpy(pts.reshape(-1, 2).astype(np.float64))
-
-
-def det_cv_sift(g, mask, thr, top):
+def det_cv_gftt(g, mask):
     import cv2
 
     m = None if mask is None else mask.numpy().astype(np.uint8) * 255
-    kps = cv2.SIFT_create().detect(_cv_u8(g), m)
-    kps = sorted(kps, key=lambda k: -k.response)
-    if top:
-        kps = kps[:top]
-    return torch.tensor([k.pt for k in kps], dtype=torch.float64).reshape(-1, 2)
+
+    def pts(thr, top):
+        p = cv2.goodFeaturesToTrack(_cv_u8(g), maxCorners=top or 0, qualityLevel=0.02, minDistance=1, mask=m)
+        return torch.zeros(0, 2) if p is None else torch.from_numpy(p.reshape(-1, 2).astype(np.float64))
+
+    return pts
+
+
+def det_cv_sift(g, mask):
+    import cv2
+
+    m = None if mask is None else mask.numpy().astype(np.uint8) * 255
+    kps = sorted(cv2.SIFT_create().detect(_cv_u8(g), m), key=lambda k: -k.response)
+
+    def pts(thr, top):
+        sel = kps[:top] if top else kps
+        return torch.tensor([k.pt for k in sel], dtype=torch.float64).reshape(-1, 2)
+
+    return pts
 
 
 DETECTORS = {
@@ -94,12 +100,15 @@ def evaluate(sets, protocols) -> dict:
     for dname, det in DETECTORS.items():
         t0 = time.perf_counter()
         res = {}
+        cache = [
+            (sname, [det(g, mask) for g in imgs], mask, tuple(imgs[0].shape[-2:]))
+            for sname, imgs, mask in sets
+        ]
         for pname, (thr, top) in protocols.items():
             rates, reps, n1 = [], [], []
             per_set = {}
-            for sname, imgs, mask in sets:
-                pts = [det(g, mask, thr, top) for g in imgs]
-                size = tuple(imgs[0].shape[-2:])
+            for sname, dets, mask, size in cache:
+                pts = [d(thr, top) for d in dets]
                 rr = [
                     repeatability(pts[0], p, size_a=size, size_b=size, mask_a=mask, mask_b=mask)
                     for p in pts[1:]

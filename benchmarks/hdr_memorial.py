@@ -8,8 +8,8 @@ frame j with 5 < z < 250, excluding the pure-blue (0, 0, 255) registration borde
 
 Peers, side by side in the same process: OpenCV CalibrateDebevec + MergeDebevec and
 CalibrateRobertson + MergeRobertson (defaults), predicted with their own response
-curve. srtorch is run with each CRF method (merge weights debevec and debevec_crf;
-the Debevec CRF also with the dissertation's hat and the plain CRF-slope weight).
+curve. srtorch is run with each CRF method (merge weight debevec_crf; the Debevec CRF
+also with Debevec's hat and the dissertation's hat).
 
 Run: ``python -m benchmarks.hdr_memorial [--frames 4,5,...] [--methods debevec,...]``.
 """
@@ -25,7 +25,7 @@ import torch
 from benchmarks.common import data_root, run_metadata, save_json
 from srtorch.photometric import CameraResponse, estimate_crf, hdr_merge, predict_frame
 
-WEIGHTS = ("debevec", "debevec_crf", "crf", "hat")
+WEIGHTS = ("debevec", "debevec_crf", "hat")
 
 
 def load_memorial():
@@ -76,6 +76,7 @@ def main() -> None:
     ap.add_argument("--methods", default="debevec,mitsunaga,mann,emor")
     ap.add_argument("--weights", default=",".join(WEIGHTS), help="merge weights tried with debevec")
     ap.add_argument("--no-robertson", action="store_true")
+    ap.add_argument("--tag", default="", help="suffix of the JSON name (to run frame subsets in parallel)")
     args = ap.parse_args()
     names, times, bgr, rgb, blue = load_memorial()
     N = len(names)
@@ -102,7 +103,7 @@ def main() -> None:
             crf: CameraResponse = estimate_crf(burst[keep], times[keep], method=m, valid=valid[keep], **opts)
             t_used = crf.exposure_times if crf.exposure_times is not None else torch.tensor(times[keep])
             t_cal = time.perf_counter() - t0
-            for w in weights if m == "debevec" else ("debevec", "debevec_crf"):
+            for w in weights if m == "debevec" else ("debevec_crf",):
                 t1 = time.perf_counter()
                 rad = hdr_merge(burst[keep], t_used, crf, weight=w, valid=valid[keep])
                 # frame j's time in the CRF's units (Mitsunaga refines the times: rescale from a neighbour)
@@ -136,7 +137,7 @@ def main() -> None:
             f"nan {s['nan_frames']}  {s['median_s']:.1f}s"
         )
     save_json(
-        "hdr_memorial",
+        "hdr_memorial" + (f"_{args.tag}" if args.tag else ""),
         {
             "held_out": [names[j] for j in frames],
             "metric": "RMSE 0..255 over real frame pixels 5<z<250, blue borders excluded",

@@ -26,7 +26,7 @@ The Fig. 28 check: in the pixels where some frame saturates in some channel, the
 chroma (max − min over RGB) of (d) and (e) relative to the ground truth's.
 
 Also the real Memorial bracket (``../shared/data/hdr_memorial``, registered; a
-crop, frames 0064-0069, 4 s ... 1/8 s): CRF by Debevec-Malik, joint SR + HDR ×2
+crop, frames 0065-0072, 2 s ... 1/64 s): CRF by Debevec-Malik, joint SR + HDR ×2
 with identity and with estimated homographies; a crop comparison figure.
 
 Run:  python -m benchmarks.photometric_sr_kodak          (subset: 3 photos, 192 px, x2 and x4)
@@ -221,12 +221,12 @@ def memorial(root: Path, args) -> dict:
 
     d = root / "hdr_memorial"
     table = read_exposure_table(d / "image_list.txt")
-    names = [f"memorial{k:04d}.png" for k in range(64, 70)]
+    names = [f"memorial{k:04d}.png" for k in range(65, 73)]
     burst = load_burst([str(d / n) for n in names], exposure_s=table, sort=False)
-    y0, x0, s = 150, 150, 160  # LR crop: the upper windows and the vault
+    y0, x0, s = 110, 150, 160  # LR crop: the skylight and the vault
     fr = burst.frames[:, :, y0 : y0 + s, x0 : x0 + s].contiguous()
     t = [float(v) for v in burst.exposure_s]
-    ref = 2  # 1 s
+    ref = 2  # 0.5 s
     n = fr.shape[0]
     I = torch.eye(3, dtype=torch.float64).repeat(n, 1, 1)
     t0 = time.perf_counter()
@@ -261,22 +261,30 @@ def memorial(root: Path, args) -> dict:
     lr_merge = hdr_merge(fr[None], t, crf, weight="hat")[0]
     up = upsample_to_hr(lr_merge[None], 2)[0].clamp_min(0)
     q = res["identity"]["radiance"]
-    sc = torch.quantile(q.mean(0).flatten(), 0.99)
-    tm = lambda r: (r / sc).clamp_min(0).pow(0.5).clamp(0, 1)  # noqa: E731
+    lavg = torch.exp(torch.log(q.mean(0).clamp_min(1e-6)).mean())  # one Reinhard-style curve for all tiles
+
+    def tm(r):
+        v = r.clamp_min(0) * (0.18 / lavg)
+        return (v / (1 + v)).pow(1 / 2.2).clamp(0, 1)
+
     ref_bic = upsample_to_hr(fr[ref : ref + 1], 2)[0].clamp(0, 1)
-    cy, cx, cs = 40, 60, 120
+    cy, cx, cs = 10, 60, 130
     crop = lambda x: x[:, cy : cy + cs, cx : cx + cs]  # noqa: E731
     save_row(
         IMG / "photometric_sr_memorial.png",
         [
-            (crop(ref_bic), "1 s frame, bicubic"),
+            (crop(ref_bic), "0.5 s frame, bicubic"),
             (crop(tm(up)), "HDR merge, bicubic"),
             (crop(tm(q)), "SR+HDR x2 (sd)"),
             (crop(tm(res["est"]["radiance"])), "SR+HDR x2, est. H"),
         ],
         zoom=2,
     )
-    full = [(ref_bic, "1 s frame, bicubic x2"), (tonemap_gamma(q[None], 0.5)[0], "SR+HDR x2, gamma 0.5")]
+    full = [
+        (ref_bic, "0.5 s frame, bicubic x2"),
+        (tm(q), "SR+HDR x2 (Reinhard-style)"),
+        (tonemap_gamma(q[None], 0.5)[0], "SR+HDR x2, gamma 0.5"),
+    ]
     save_row(IMG / "photometric_sr_memorial_full.png", full, zoom=1)
 
     # sharpness proxy: mean gradient magnitude of the tone-mapped images (no ground truth)
@@ -304,8 +312,24 @@ def main(argv=None) -> None:
     p.add_argument("--no-estimate", action="store_true")
     p.add_argument("--no-memorial", action="store_true")
     p.add_argument("--name", default="photometric_sr")
+    p.add_argument(
+        "--memorial-only", action="store_true", help="only the Memorial part (merged into --name's JSON)"
+    )
     args = p.parse_args(argv)
     root = data_root()
+    if args.memorial_only:
+        import json
+
+        from benchmarks.common import RESULTS
+
+        path = RESULTS / f"{args.name}.json"
+        prev = json.loads(path.read_text()) if path.exists() else {"meta": run_metadata()}
+        t0 = time.perf_counter()
+        prev["memorial"] = memorial(root, args)
+        prev["memorial"]["total_time_s"] = time.perf_counter() - t0
+        save_json(args.name, prev)
+        print("memorial", {k: v for k, v in prev["memorial"].items() if k != "frames"}, flush=True)
+        return
     crf = emor_crf(root)
     names = [f"kodim{k:02d}" for k in range(1, 25)] if args.all else args.images
     t_start = time.perf_counter()

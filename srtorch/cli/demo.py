@@ -1,7 +1,7 @@
 """``srtorch demo [-o DIR]``: super-resolve the shipped burst and show the result beside bicubic.
 
 The burst in ``srtorch/data/demo_burst`` (7 real hand-held phone frames, 256x192
-PNG crops of the HR+ burst photography dataset, CC BY-SA 4.0) is registered,
+PNG crops of the HDR+ burst photography dataset, CC BY-SA 4.0) is registered,
 checked for exposure differences, robustly weighted and super-resolved by 2 with
 :func:`srtorch.pipelines.burst_sr.enhance_burst`. Written into ``DIR``: ``result.png``,
 ``bicubic.png`` (the reference frame interpolated), ``comparison.png`` (side by
@@ -25,6 +25,8 @@ DEMO_METHOD = "map_huber"
 DEMO_SCALE = 2
 DEMO_REGISTRATION = {"top_n": 300, "refine_iterations": 15}
 DEMO_ROBUST = {"iterations": 1}
+#: Gaussian PSF sigma in LR pixels: the frames are resampled, JPEG-derived crops, already sharp
+DEMO_PSF = 0.5
 DEMO_SOLVER_OPTIONS: dict = {}
 
 
@@ -156,6 +158,7 @@ def run(args: argparse.Namespace) -> int:
         method=args.method,
         photometric="auto",
         weights="hat",
+        psf=DEMO_PSF,
         robust=True,
         robust_options=DEMO_ROBUST,
         registration_options=DEMO_REGISTRATION,

@@ -127,11 +127,28 @@ def conv2d_same(x: torch.Tensor, k: torch.Tensor, mode: str = "reflect") -> torc
     return _depthwise(x, k, (kw // 2, kw // 2, kh // 2, kh // 2), mode)
 
 
+def _shifted_sum(x: torch.Tensor, k: torch.Tensor, dim: int, mode: str) -> torch.Tensor:
+    # 1-D correlation as a sum of shifted copies (skips zero taps): several times faster on
+    # the CPU than conv2d with one input channel, and the same on CUDA.
+    taps = k.tolist()
+    p = len(taps) // 2
+    n = x.shape[dim]
+    pad = (p, p, 0, 0) if dim == -1 else (0, 0, p, p)
+    xp = F.pad(x, pad, mode=mode)
+    out = None
+    for i, c in enumerate(taps):
+        if c == 0.0:
+            continue
+        term = xp.narrow(dim, i, n) * c
+        out = term if out is None else out + term
+    return out if out is not None else torch.zeros_like(x)
+
+
 def conv_h(x: torch.Tensor, k: torch.Tensor, mode: str = "reflect") -> torch.Tensor:
     """Correlate every row of ``x`` with the odd-length 1-D kernel ``k``."""
-    return conv2d_same(x, k.reshape(1, -1), mode)
+    return _shifted_sum(x, k, -1, mode)
 
 
 def conv_v(x: torch.Tensor, k: torch.Tensor, mode: str = "reflect") -> torch.Tensor:
     """Correlate every column of ``x`` with the odd-length 1-D kernel ``k``."""
-    return conv2d_same(x, k.reshape(-1, 1), mode)
+    return _shifted_sum(x, k, -2, mode)

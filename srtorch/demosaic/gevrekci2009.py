@@ -33,7 +33,50 @@ from srtorch.demosaic.gunturk2002 import green_update_Gunturk2002, initial_estim
 #: underflow to subnormal floats makes CPU arithmetic many times slower.
 _MAX_EXP = 50.0
 
-__all__ = ["bilateral_colour_difference", "consistency_projection", "demosaic_Gevrekci2009"]
+__all__ = [
+    "bilateral_colour_difference",
+    "bilateral_weights",
+    "consistency_projection",
+    "demosaic_Gevrekci2009",
+]
+
+
+def bilateral_weights(
+    guide: torch.Tensor, *, sigma_s: float = 1.41, sigma_i: float = 1.41 / 255, window: int = 5
+) -> torch.Tensor:
+    """Normalised joint-bilateral weights ``(K, B, 1, H, W)`` of the ``K = window**2`` taps (4.7).
+
+    The weights depend only on the guide (green), which the single-frame POCS never changes,
+    so they are computed once and reused in every iteration.
+    """
+    if window % 2 != 1 or window < 1:
+        raise ValueError(f"window must be a positive odd size, got {window}")
+    p = window // 2
+    h, w = guide.shape[-2:]
+    gp = F.pad(guide, (p, p, p, p), mode="reflect")
+    inv_s = 1.0 / (2.0 * sigma_s**2)
+    inv_i = 1.0 / (2.0 * sigma_i**2)
+    taps = []
+    for dy in range(window):
+        for dx in range(window):  # loop over the window taps, vectorised over pixels
+            w_s = math.exp(-((dy - p) ** 2 + (dx - p) ** 2) * inv_s)
+            arg = ((gp[..., dy : dy + h, dx : dx + w] - guide) ** 2) * inv_i
+            taps.append(w_s * torch.exp(-arg.clamp_max(_MAX_EXP)))
+    wgt = torch.stack(taps)
+    return wgt / wgt.sum(0, keepdim=True)
+
+
+def _apply_weights(d: torch.Tensor, wgt: torch.Tensor, window: int) -> torch.Tensor:
+    p = window // 2
+    h, w = d.shape[-2:]
+    dp = F.pad(d, (p, p, p, p), mode="reflect")
+    out = torch.zeros_like(d)
+    i = 0
+    for dy in range(window):
+        for dx in range(window):
+            out = out + wgt[i] * dp[..., dy : dy + h, dx : dx + w]
+            i += 1
+    return out
 
 
 def bilateral_colour_difference(
@@ -48,7 +91,7 @@ def bilateral_colour_difference(
 
     Args:
         d: ``(B, C, H, W)`` colour differences.
-        guide: ``(B, 1, H, W)`` or ``(B, C, H, W)`` intensity image defining the neighbourhood.
+        guide: ``(B, 1, H, W)`` intensity image defining the neighbourhood.
         sigma_s: spatial standard deviation in pixels.
         sigma_i: intensity standard deviation on the 0..1 scale.
         window: odd window size.
@@ -62,25 +105,8 @@ def bilateral_colour_difference(
         >>> torch.allclose(bilateral_colour_difference(d, g), d)
         True
     """
-    if window % 2 != 1 or window < 1:
-        raise ValueError(f"window must be a positive odd size, got {window}")
-    p = window // 2
-    h, w = d.shape[-2:]
-    dp = F.pad(d, (p, p, p, p), mode="reflect")
-    gp = F.pad(guide, (p, p, p, p), mode="reflect")
-    num = torch.zeros_like(d)
-    den = torch.zeros_like(d[:, :1] if guide.shape[1] == 1 else d)
-    inv_s = 1.0 / (2.0 * sigma_s**2)
-    inv_i = 1.0 / (2.0 * sigma_i**2)
-    for dy in range(window):
-        for dx in range(window):  # loop over the window taps, vectorised over pixels
-            w_s = math.exp(-((dy - p) ** 2 + (dx - p) ** 2) * inv_s)
-            wgt = w_s * torch.exp(
-                -(((gp[..., dy : dy + h, dx : dx + w] - guide) ** 2) * inv_i).clamp_max(_MAX_EXP)
-            )
-            num = num + wgt * dp[..., dy : dy + h, dx : dx + w]
-            den = den + wgt
-    return num / den
+    wgt = bilateral_weights(guide, sigma_s=sigma_s, sigma_i=sigma_i, window=window)
+    return _apply_weights(d, wgt, window)
 
 
 def consistency_projection(
@@ -90,6 +116,7 @@ def consistency_projection(
     sigma_s: float = 1.41,
     sigma_i: float = 1.41 / 255,
     window: int = 5,
+    weights: torch.Tensor | None = None,
 ) -> torch.Tensor:
     """Project the red and blue planes of ``rgb`` onto the colour-consistency set ``C_c``.
 
@@ -99,6 +126,7 @@ def consistency_projection(
         sigma_s: spatial sigma in pixels (1.41).
         sigma_i: intensity sigma on the 0..1 scale (1.41 / 255).
         window: window size (5).
+        weights: precomputed :func:`bilateral_weights` of the green plane (optional).
 
     Returns:
         ``(B, 3, H, W)``.
@@ -111,7 +139,9 @@ def consistency_projection(
     """
     g = rgb[:, 1:2]
     d = rgb[:, 0::2] - g
-    avg = bilateral_colour_difference(d, g, sigma_s=sigma_s, sigma_i=sigma_i, window=window)
+    if weights is None:
+        weights = bilateral_weights(g, sigma_s=sigma_s, sigma_i=sigma_i, window=window)
+    avg = _apply_weights(d, weights, window)
     d = torch.minimum(torch.maximum(d, avg - t_c), avg + t_c)
     rb = g + d
     return torch.cat([rb[:, 0:1], g, rb[:, 1:2]], dim=1)
@@ -171,7 +201,14 @@ def demosaic_Gevrekci2009(
         x = torch.cat([x[:, 0:1], g, x[:, 2:3]], dim=1)
     m = masks_for(mosaic, pattern) > 0
 
+    # green is never changed by these projections: the bilateral weights are computed once
+    # (unless they would take more than ~400 MB).
+    small = window * window * x[:, 1:2].numel() <= 100_000_000
+    wgt = bilateral_weights(x[:, 1:2], sigma_s=sigma_s, sigma_i=sigma_i, window=window) if small else None
+
     def p_c(rgb: torch.Tensor) -> torch.Tensor:
-        return consistency_projection(rgb, t_c=t_c, sigma_s=sigma_s, sigma_i=sigma_i, window=window)
+        return consistency_projection(
+            rgb, t_c=t_c, sigma_s=sigma_s, sigma_i=sigma_i, window=window, weights=wgt
+        )
 
     return pocs_iterations(x, mosaic.expand(-1, 3, -1, -1), m, n_iter=n_iter, t_d=t_d, t_o=t_o, extra=p_c)

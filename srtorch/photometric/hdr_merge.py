@@ -9,7 +9,8 @@ average, either of the logarithms (Debevec & Malik 1997, eq. 1.14) or of the val
 
 ``q = sum_j w(z_j) g(z_j) / t_j / sum_j w(z_j)``  (``domain="linear"``)
 
-Observations at levels where ``g = 0`` get weight 0. Pixels with zero total weight (saturated or black in every frame) take the estimate
+Observations at levels where ``g`` is 0 or flat get weight 0. Pixels with zero
+total weight (saturated or black in every frame) take the estimate
 of the shortest exposure when bright, of the longest when dark, so the map is
 never NaN. The result does not depend on the order of the frames.
 
@@ -77,9 +78,13 @@ def hdr_merge(
     w = certainty(burst, weight, crf.inverse_lut)
     if v is not None:
         w = w * v.to(w.dtype)
-    # levels where the inverse response is 0 (a fit clamped at the bottom) carry no information
-    pos = (crf.inverse_lut > crf.inverse_lut[:, -1:] * 1e-6).to(w.dtype)
-    w = w * apply_lut(burst, pos).eq(1).to(w.dtype)
+    # levels where the inverse response is 0 or flat (a fit clamped or made monotone by a
+    # running maximum) carry no information about the radiance
+    g = crf.inverse_lut
+    tiny = g[:, -1:] * 1e-6
+    slope = torch.cat([g[:, 1:2] - g[:, :1], g[:, 2:] - g[:, :-2], g[:, -1:] - g[:, -2:-1]], 1)
+    informative = ((g > tiny) & (slope > tiny * 1e-3)).to(w.dtype)
+    w = w * apply_lut(burst, informative).eq(1).to(w.dtype)
     tt = t[:, :, None, None, None]
     if domain == "log":
         est = crf.log_inverse(burst) - torch.log(tt)

@@ -95,7 +95,8 @@ def certainty_crf_derivative(z: torch.Tensor, inverse_lut: torch.Tensor) -> torc
     ``g = f^-1`` is given as a table (``(C, K)``, strictly increasing, positive except
     possibly at ``z = 0``); ``g'`` is its central difference. Mann's certainty (1.24)
     and Mitsunaga & Nayar's weight (1.20) are this function. The end knots get
-    weight 0 (saturation / black level cannot be inverted).
+    weight 0 (saturation / black level cannot be inverted), and so do flat runs of the
+    table (``g' = 0``: the level says nothing about the exposure).
 
     Args:
         z: intensities on [0, 1] with channels at axis -3.
@@ -116,7 +117,8 @@ def certainty_crf_derivative(z: torch.Tensor, inverse_lut: torch.Tensor) -> torc
     dg[..., 1:-1] = (g[..., 2:] - g[..., :-2]) * ((K - 1) / 2.0)
     dg[..., 0] = dg[..., 1]
     dg[..., -1] = dg[..., -2]
-    c = g.clamp_min(0) / dg.clamp_min(torch.finfo(g.dtype).tiny)
+    flat = dg <= g[..., -1:].abs() * 1e-9  # no slope: no information (not infinite certainty)
+    c = torch.where(flat, torch.zeros_like(g), g.clamp_min(0) / dg.clamp_min(torch.finfo(g.dtype).tiny))
     c[..., 0] = 0.0
     c[..., -1] = 0.0
     c = c / c.amax(dim=-1, keepdim=True).clamp_min(torch.finfo(g.dtype).tiny)

@@ -170,13 +170,14 @@ def irradiance_domain_sr(
         >>> from srtorch.pipelines.synthetic import synthetic_photometric_burst
         >>> g = torch.Generator().manual_seed(0)
         >>> crf = CameraResponse.gamma(2.2, channels=1)
-        >>> sb = synthetic_photometric_burst(torch.rand(1, 24, 24, generator=g) * 2, 2, [0.25, 1.0, 4.0], crf, generator=g)
-        >>> out = irradiance_domain_sr(sb.frames, sb.H_ref_src, 2, [0.25, 1.0, 4.0], crf=crf, reference=0, max_iter=3)
+        >>> t = [0.25, 1.0, 4.0]
+        >>> sb = synthetic_photometric_burst(torch.rand(1, 24, 24, generator=g) * 2, 2, t, crf, generator=g)
+        >>> out = irradiance_domain_sr(sb.frames, sb.H_ref_src, 2, t, crf=crf, reference=0, max_iter=3)
         >>> out["radiance"].shape, float(out["tonemapped"].max()) <= 1.0
         (torch.Size([1, 24, 24]), True)
     """
-    from srtorch.pipelines.burst_sr import certainty_weights
     from srtorch.photometric.tonemap import tonemap_gamma, tonemap_reinhard
+    from srtorch.pipelines.burst_sr import certainty_weights
     from srtorch.solvers import super_resolve
 
     s = check_shape(frames, "N C h w", name="frames")

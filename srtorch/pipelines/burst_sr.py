@@ -334,8 +334,7 @@ def estimate_photometric(
         0.25
     """
     check_choice(model, ("none", "affine", "imf"), "photometric model")
-    s = check_shape(frames, "N C h w", name="frames")
-    N, C = s["N"], s["C"]
+    C = check_shape(frames, "N C h w", name="frames")["C"]
     if model == "none":
         return PhotometricModel("none", reference=reference)
     rw, m = overlap_with_reference(frames, H_ref_src, reference)
@@ -538,7 +537,8 @@ def enhance_burst(
     Example:
         >>> g = torch.Generator().manual_seed(0)
         >>> from srtorch.pipelines.synthetic import synthetic_photometric_burst
-        >>> sb = synthetic_photometric_burst(torch.rand(3, 32, 32, generator=g), 2, [1.0, 0.5, 2.0], generator=g)
+        >>> q = torch.rand(3, 32, 32, generator=g)
+        >>> sb = synthetic_photometric_burst(q, 2, [1.0, 0.5, 2.0], generator=g)
         >>> out = enhance_burst(sb.frames, 2, homographies=sb.H_ref_src, max_iter=3)
         >>> out.image.shape, out.photometric, out.frames_used
         (torch.Size([3, 32, 32]), 'imf', [0, 1, 2])

@@ -136,8 +136,8 @@ def reference_difference_weights(
         ``(B, N, 1, h, w)`` weights in [0, 1].
 
     Example:
-        >>> y = torch.rand(1, 1, 1, 16, 16, generator=torch.Generator().manual_seed(0)).expand(1, 3, 1, 16, 16).clone()
-        >>> y[:, 2, :, 4:9, 4:9] = 1.0 - y[:, 2, :, 4:9, 4:9]
+        >>> y = 0.3 + 0.02 * torch.rand(1, 3, 1, 16, 16, generator=torch.Generator().manual_seed(0))
+        >>> y[:, 2, :, 4:9, 4:9] = 0.9
         >>> w = reference_difference_weights(y, torch.eye(3).repeat(3, 1, 1))
         >>> float(w[0, 1].min()), float(w[0, 2, 0, 6, 6])
         (1.0, 0.0)
@@ -211,10 +211,10 @@ def robust_super_resolve(
         ``outlier_fraction`` (per frame) and the frames ``dropped``.
 
     Example:
-        >>> y = torch.full((1, 3, 1, 12, 12), 0.5); y[:, 2, :, 3:7, 3:7] = 1.0
+        >>> y = torch.full((1, 3, 1, 20, 20), 0.5); y[:, 2, :, 8:11, 8:11] = 1.0
         >>> res, w, info = robust_super_resolve(y, torch.eye(3).repeat(3, 1, 1), 2, max_iter=3)
-        >>> res.x.shape, float(w[0, 2, 0, 5, 5]), info["dropped"]
-        (torch.Size([1, 1, 24, 24]), 0.0, [[]])
+        >>> res.x.shape, float(w[0, 2, 0, 9, 9]), float(w[0, 1].min()), info["dropped"]
+        (torch.Size([1, 1, 40, 40]), 0.0, 1.0, [[]])
     """
     from srtorch.operators import gaussian_psf
     from srtorch.solvers import coverage_mask, make_operator, super_resolve

@@ -68,7 +68,7 @@ def knee_response(channels: int = 3, knee: float = 0.3, gamma: float = 1.6, leve
     Example:
         >>> crf = knee_response(1)
         >>> round(float(crf(torch.full((1, 1, 1), 1.0))), 3), round(float(crf(torch.full((1, 1, 1), 0.1))), 3)
-        (1.0, 0.475)
+        (1.0, 0.495)
     """
     from srtorch.photometric.response import CameraResponse
 

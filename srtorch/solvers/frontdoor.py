@@ -261,6 +261,7 @@ def super_resolve(
             tile=tile,
             halo=halo,
             tile_callback=tile_callback,
+            callback=callback,
             **common,
             **options,
         )

@@ -44,13 +44,24 @@ __all__ = ["IteratedBackProjectionSR", "sr_backprojection_Irani1991", "weighted_
 
 
 def weighted_norm_sq(
-    op: Any, x_like: torch.Tensor, w: torch.Tensor | None, *, iters: int = 8, generator=None
+    op: Any,
+    x_like: torch.Tensor,
+    w: torch.Tensor | None,
+    *,
+    iters: int = 8,
+    generator=None,
+    differentiable: bool = False,
 ) -> torch.Tensor:
-    """Largest eigenvalue of ``Hᵀ W H`` per burst ``(B,)`` by power iteration (a slight underestimate)."""
+    """Largest eigenvalue of ``Hᵀ W H`` per burst ``(B,)`` by power iteration (a slight underestimate).
+
+    The start vector is seeded (deterministic). With ``differentiable=True`` the
+    iteration is recorded by autograd, so a step size ``1/λ`` is differentiated
+    exactly (e.g. with respect to PSF parameters of ``op``).
+    """
     g = generator if generator is not None else torch.Generator().manual_seed(0)
     v = torch.randn(x_like.shape, generator=g, dtype=x_like.dtype).to(x_like.device)
     lam = torch.zeros(x_like.shape[0], dtype=x_like.dtype, device=x_like.device)
-    with torch.no_grad():
+    with grad_mode(differentiable):
         for _ in range(iters):
             v = v / v.flatten(1).norm(dim=1).clamp_min(1e-30).view(-1, 1, 1, 1)
             Av = op.A(v)
@@ -119,7 +130,7 @@ def sr_backprojection_Irani1991(
     with grad_mode(differentiable):
         step = beta / kappa(y, w, F2).clamp_min(torch.finfo(y.dtype).tiny)
         if norm_iters > 0:
-            lam = weighted_norm_sq(op, x0, w, iters=norm_iters)
+            lam = weighted_norm_sq(op, x0, w, iters=norm_iters, differentiable=differentiable)
             step = torch.minimum(step, 1.9 / lam.clamp_min(torch.finfo(y.dtype).tiny))
         loop.info["step"] = float(step.detach().mean())
         x = x0

@@ -157,7 +157,8 @@ def sr_pocs(
             Tb = torch.full((y.shape[0],), float(T), dtype=y.dtype, device=y.device)
         Tv = _bview(Tb, y)
         loop.info["T"] = float(Tb.mean())
-        step = relax / weighted_norm_sq(op, x0, w, iters=norm_iters).clamp_min(torch.finfo(y.dtype).tiny)
+        lam = weighted_norm_sq(op, x0, w, iters=norm_iters, differentiable=differentiable)
+        step = relax / lam.clamp_min(torch.finfo(y.dtype).tiny)
         x = x0
         for _ in loop:
             r = y - op.A(x)

@@ -1,4 +1,4 @@
-"""Joint SR + HDR in the irradiance domain (eqs. 3.12-3.14): radiance recovered where the reference saturates."""
+"""Joint SR + HDR in the irradiance domain (eqs. 3.12-3.14): radiance where the reference saturates."""
 
 from __future__ import annotations
 
@@ -29,7 +29,15 @@ def _corr(a, b):
 def test_radiance_recovered_where_reference_saturates(bright_burst):
     sb = bright_burst
     out = enhance_burst(
-        sb.frames, 2, reference=0, homographies=sb.H_ref_src, hdr=True, exposure_s=T, crf=sb.crf, psf=PSF, max_iter=10
+        sb.frames,
+        2,
+        reference=0,
+        homographies=sb.H_ref_src,
+        hdr=True,
+        exposure_s=T,
+        crf=sb.crf,
+        psf=PSF,
+        max_iter=10,
     )
     assert out.photometric == "irradiance" and out.radiance.shape == sb.radiance.shape
     from srtorch.operators import upsample_to_hr
@@ -78,5 +86,7 @@ def test_merge_and_warp_helpers(bright_burst):
 @pytest.mark.cuda
 def test_hdr_cuda(bright_burst):
     sb = bright_burst
-    out = irradiance_domain_sr(sb.frames.cuda(), sb.H_ref_src.float().cuda(), 2, T, crf=sb.crf.cuda(), max_iter=3)
+    out = irradiance_domain_sr(
+        sb.frames.cuda(), sb.H_ref_src.float().cuda(), 2, T, crf=sb.crf.cuda(), max_iter=3
+    )
     assert out["radiance"].is_cuda

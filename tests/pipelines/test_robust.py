@@ -61,7 +61,9 @@ def test_residual_weights_properties():
 def test_misregistered_frame_dropped():
     g = torch.Generator().manual_seed(6)
     crf = knee_response(1)
-    sb = synthetic_photometric_burst(crf.inverse(textured_scene(g, 1)), 2, [1.0] * 4, crf, psf_sigma=PSF, generator=g)
+    sb = synthetic_photometric_burst(
+        crf.inverse(textured_scene(g, 1)), 2, [1.0] * 4, crf, psf_sigma=PSF, generator=g
+    )
     H = sb.H_ref_src.clone()
     H[2, 0, 2] += 3.0  # 3 LR pixels off
     res, rw, info = robust_super_resolve(sb.frames[None], H.float(), 2, psf=PSF, max_iter=5)

@@ -226,8 +226,9 @@ class TestDegenerateBursts:
     @pytest.mark.xfail(
         strict=True,
         raises=RuntimeError,
-        reason="DEFECT srtorch.solvers.super_resolve: an absurd output size (4x4 frames, scale 10**6 -> "
-        "4e6 x 4e6 HR) is not refused up front; it fails inside torch with 'RuntimeError: [enforce fail at "
+        reason="DEFECT srtorch.solvers.super_resolve: an absurd output size (4x4 frames, scale 10**7 -> "
+        "4e7 x 4e7 HR, beyond any address space) is not refused up front; it fails inside torch with "
+        "'RuntimeError: [enforce fail at "
         "alloc_cpu.cpp] DefaultCPUAllocator: can't allocate memory' (fix: check F*h*F*w*C*N*itemsize "
         "against a limit before allocating, like read_image's max_pixels)",
     )
@@ -235,7 +236,7 @@ class TestDegenerateBursts:
         from srtorch.solvers import super_resolve
 
         with pytest.raises(ValueError, match="too large|scale"):
-            super_resolve(torch.rand(1, 2, 1, 4, 4), torch.eye(3).repeat(2, 1, 1), 10**6, max_iter=1)
+            super_resolve(torch.rand(1, 2, 1, 4, 4), torch.eye(3).repeat(2, 1, 1), 10**7, max_iter=1)
 
 
 class TestNoPartialOutputs:
