@@ -133,7 +133,7 @@ def main(argv=None) -> dict:
         "setup": vars(args) | {"scale": scale, "psf_sigma_lr": sigma_lr, "pattern": pattern},
         "results": out,
     }
-    print(f"wrote {save_json('demosaic_dsr_osr', payload)}")
+    print(f"wrote {save_json(f'demosaic_dsr_osr_n{args.frames}', payload)}")
     return payload
 
 

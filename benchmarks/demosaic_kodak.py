@@ -183,6 +183,10 @@ def _multiframe(files, crop: int, dev) -> dict:
         "single-frame gevrekci2009 (reference frame)": None,
         "multi-frame POCS, no consistency set": {"consistency": False},
         "multi-frame POCS + multi-frame consistency (default)": {},
+        "multi-frame POCS + consistency, n_iter=5, T_d=0 (tuned on the tuning set)": {
+            "n_iter": 5,
+            "t_d": 0.0,
+        },
     }
     res = {k: [] for k in cfgs}
     secs = {k: 0.0 for k in cfgs}

@@ -23,8 +23,8 @@ HELP = "run the best pipeline on the shipped demo burst (x2 SR) and write a comp
 #: solver and settings of the demo (kept fast: about 20 s of CPU time on 2 cores)
 DEMO_METHOD = "map_huber"
 DEMO_SCALE = 2
-DEMO_REGISTRATION = {"top_n": 300, "refine_iterations": 15}
-DEMO_ROBUST = {"iterations": 1}
+DEMO_REGISTRATION = {"top_n": 150, "refine_iterations": 8}
+DEMO_ROBUST = {"iterations": 0}  # initial outlier map only (one solve)
 #: Gaussian PSF sigma in LR pixels: the frames are resampled, JPEG-derived crops, already sharp
 DEMO_PSF = 0.5
 DEMO_SOLVER_OPTIONS: dict = {}

@@ -7,8 +7,9 @@ Methods (``method=``):
 * ``"hamilton_adams"`` - edge-directed green (Hamilton and Adams 1997), colour-difference R/B.
 * ``"menon2007"`` - directional filtering with a-posteriori decision (Menon et al. 2007).
 * ``"gunturk2002"`` - alternating projections onto the detail and observation sets.
-* ``"zhang2005"`` - directional LMMSE green (Zhang and Wu 2005), colour-difference R/B.
-* ``"gevrekci2009"`` - POCS with the colour-consistency set of the dissertation (default).
+* ``"zhang2005"`` - directional LMMSE green (Zhang and Wu 2005), colour-difference R/B
+  (default: the best and fastest single-frame method on Kodak-24).
+* ``"gevrekci2009"`` - POCS with the colour-consistency set of the dissertation.
 
 Multi-frame POCS demosaicking of a Bayer burst: :func:`demosaic_multiframe`.
 
@@ -66,8 +67,9 @@ DEMOSAIC_METHODS.add("gunturk2002", demosaic_Gunturk2002)
 DEMOSAIC_METHODS.add("gevrekci2009", demosaic_Gevrekci2009)
 DEMOSAIC_METHODS.add("zhang2005", demosaic_Zhang2005)
 
-#: the best single-frame method on the Kodak-24 benchmark (benchmarks/results/demosaic.md).
-DEFAULT_METHOD = "gevrekci2009"
+#: the best single-frame method on the Kodak-24 benchmark (benchmarks/results/demosaic.md):
+#: zhang2005 40.28 dB, gunturk2002 40.27, gevrekci2009 40.18, menon2007 39.27.
+DEFAULT_METHOD = "zhang2005"
 
 
 def _check_options(fn, method: str, options: dict) -> None:

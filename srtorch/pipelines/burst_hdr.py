@@ -133,6 +133,7 @@ def irradiance_domain_sr(
     gains: Sequence[float] | torch.Tensor | None = None,
     offsets: Sequence[float] | torch.Tensor | None = None,
     tonemap: str = "gamma",
+    relative: bool = False,
     robust: bool = False,
     robust_options: dict[str, Any] | None = None,
     callback: Any = None,
@@ -154,6 +155,9 @@ def irradiance_domain_sr(
         psf: Gaussian PSF sigma in LR pixels (or HR kernel, or ``None``).
         gains, offsets: ``a_i`` and ``b_i`` of eq. 3.13 (default ``a_i = t_i``, ``b_i = 0``).
         tonemap: ``"gamma"`` (0.5, dissertation) or ``"reinhard"``.
+        relative: also weight each observation by ``1 / max(r_i, 0.01 r_max)²`` (relative
+            errors, closer to a log-domain fit): a very bright region then does not ring
+            into its dark surroundings (not in the dissertation; off by default).
         robust: robust IRLS weights (:mod:`srtorch.pipelines.robust`).
         robust_options: options of the robust stage.
         callback: per-iteration solver callback.
@@ -200,6 +204,9 @@ def irradiance_domain_sr(
     norm = float(crf.inverse_lut[:, -1].max()) / float(a[reference])
     rn = r / norm
     W = certainty_weights(frames, weights)
+    if relative:
+        W = W / rn.clamp_min(0.01).pow(2)
+        W = W / W.amax().clamp_min(torch.finfo(W.dtype).tiny) * 1e2
     q0 = merge_interpolated(frames, H_ref_src, scale, t, crf)
     x0 = (q0 / norm)[None]
     Hs = H_ref_src.to(dt)

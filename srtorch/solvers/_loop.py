@@ -140,10 +140,9 @@ def prepare(
         raise TypeError(f"op must be a LinearOperator with A and A_adjoint, got {type(op).__name__}")
     s = check_shape(y, "B N C h w", name="y (observations)")
     sx = check_shape(x0, "B C H W", name="x0 (initial estimate)")
-    if sx["B"] != s["B"] or sx["C"] != s["C"]:
-        raise ShapeError(
-            f"x0 {tuple(x0.shape)} must have the batch and channels of y {tuple(y.shape)}: (B, C, H, W)"
-        )
+    if sx["B"] != s["B"]:
+        raise ShapeError(f"x0 {tuple(x0.shape)} must have the batch size of y {tuple(y.shape)}")
+    # the channels may differ: a CFA operator maps (B, 3, H, W) to (B, N, 1, h, w)
     if not y.is_floating_point() or y.dtype != x0.dtype or y.device != x0.device:
         raise TypeError(
             f"y and x0 must be floating tensors of one dtype and device, got {y.dtype}/{y.device} "

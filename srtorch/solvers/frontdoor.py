@@ -40,6 +40,9 @@ SOLVERS.add("map_huber", functools.partial(sr_map, prior="huber"))
 SOLVERS.add("btv", sr_btv_Farsiu2004)
 SOLVERS.add("pocs", sr_pocs)
 
+#: largest output (HR pixels) :func:`super_resolve` accepts by default (~1.07 gigapixels)
+MAX_OUTPUT_PIXELS = 1 << 30
+
 #: the method :func:`super_resolve` uses by default (best on the held-out tuning image)
 DEFAULT_METHOD = "map_gmrf"
 
@@ -142,6 +145,7 @@ def super_resolve(
     differentiable: bool = False,
     callback: Callback | None = None,
     tile_callback: Any = None,
+    max_output_pixels: int | None = MAX_OUTPUT_PIXELS,
     **options: Any,
 ) -> SRResult:
     """Super-resolve a registered burst by ``F`` with one of the :data:`SOLVERS`.
@@ -181,6 +185,8 @@ def super_resolve(
         differentiable: autograd path (keeps the graph; not with tiling).
         callback: per-iteration ``callback(k, x, info)``, returning ``True`` stops.
         tile_callback: ``tile_callback(done, total)`` after each tile.
+        max_output_pixels: refuse outputs with more HR pixels (``F² h w``) than this
+            before allocating anything (default 2³⁰); ``None`` for no limit.
         **options: method options (e.g. ``lam``, ``T``); unknown ones raise ``TypeError``.
 
     Returns:
@@ -242,6 +248,11 @@ def super_resolve(
     else:
         frames_used = [N] * B
     hr_size = (F * h, F * w)
+    if max_output_pixels is not None and hr_size[0] * hr_size[1] > max_output_pixels:
+        raise ValueError(
+            f"output too large: scale {F} makes {hr_size[0]}x{hr_size[1]} HR pixels from {h}x{w} frames, "
+            f"above max_output_pixels={max_output_pixels}; lower the scale or raise the limit"
+        )
     if x0 is not None:
         check_shape(x0, "B C H W", name="x0", B=B, C=C, H=hr_size[0], W=hr_size[1])
     if tile is None:

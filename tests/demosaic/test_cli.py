@@ -6,7 +6,7 @@ import pytest
 import torch
 
 from srtorch.cli import main
-from srtorch.demosaic import demosaic, mosaic
+from srtorch.demosaic import DEFAULT_METHOD, demosaic, mosaic
 from srtorch.io import read_image, read_image_info, write_image
 
 
@@ -36,9 +36,25 @@ def test_default_method_and_options(tmp_path, rgb, capsys):
     src = tmp_path / "m.tif"
     write_image(src, mosaic(rgb)[0], bits=16)
     out = tmp_path / "o.tif"
-    assert main(["demosaic", str(src), "--pattern", "RGGB", "-o", str(out), "--set", "n_iter=1"]) == 0
-    assert "gevrekci2009" in capsys.readouterr().out
+    assert main(["demosaic", str(src), "--pattern", "RGGB", "-o", str(out)]) == 0
+    assert DEFAULT_METHOD in capsys.readouterr().out
     assert read_image_info(out).bit_depth == 16
+    out2 = tmp_path / "o2.tif"
+    args = [
+        "demosaic",
+        str(src),
+        "--pattern",
+        "RGGB",
+        "--method",
+        "gevrekci2009",
+        "--set",
+        "n_iter=1",
+        "-o",
+        str(out2),
+    ]
+    assert main(args) == 0
+    expect = demosaic(read_image(src)[None].double(), "RGGB", method="gevrekci2009", n_iter=1).clamp(0, 1)[0]
+    assert float((read_image(out2).double() - expect).abs().max()) <= 0.5 / 65535 + 1e-5
 
 
 def test_errors(tmp_path, rgb, capsys):

@@ -81,6 +81,11 @@ def test_merge_and_warp_helpers(bright_burst):
     assert w.shape == sb.frames.shape and v.dtype == torch.bool and bool(v[0].all())
     q0 = merge_interpolated(sb.frames, sb.H_ref_src.float(), 2, T, sb.crf)
     assert q0.shape == sb.radiance.shape and torch.isfinite(q0).all()
+    rel = irradiance_domain_sr(sb.frames, sb.H_ref_src.float(), 2, T, crf=sb.crf, relative=True, max_iter=2)
+    assert (
+        torch.isfinite(rel["radiance"]).all()
+        and rel["sr"].history["cost"][-1] <= rel["sr"].history["cost"][0]
+    )
 
 
 @pytest.mark.cuda

@@ -71,6 +71,22 @@ class TestCG:
         assert torch.equal(a, sr_cg(op, y, x0, max_iter=5).x)
 
 
+class TestCFA:
+    def test_bayer_burst_operator(self, rng):
+        """Solvers accept an operator whose frames have other channels than x (CFA: 3 -> 1)."""
+        from srtorch.operators import burst_operator, gaussian_psf
+
+        x = smooth_image(rng, 3, 32, 32)
+        H = shifts_H(6, rng)
+        op = burst_operator(H, 2, gaussian_psf(1.0), (32, 32), cfa="RGGB")
+        y = op.A(x)
+        assert y.shape == (1, 6, 1, 16, 16)
+        x0 = torch.full_like(x, 0.5)
+        res = sr_map(op, y, x0, prior="tikhonov", max_iter=15)
+        assert res.x.shape == x.shape
+        assert _psnr(res.x, x, 4) > _psnr(x0, x, 4) + 5
+
+
 class TestMAP:
     @pytest.mark.parametrize(
         ("prior", "kernels"),
@@ -335,6 +351,11 @@ class TestSuperResolve:
         bad[0, 1, 0, 2, 2] = float("nan")
         with pytest.raises(ValueError, match="burst holds 1 NaN"):
             super_resolve(bad, H, F)
+
+    def test_huge_output_refused(self, clean_burst):
+        _, y, H, _ = clean_burst
+        with pytest.raises(ValueError, match="output too large"):
+            super_resolve(y, H, 10**5)
 
     def test_bad_scale(self, clean_burst):
         _, y, H, _ = clean_burst
