@@ -43,6 +43,7 @@ __all__ = [
     "DEFAULT_METHOD",
     "DEMOSAIC_METHODS",
     "Demosaic",
+    "MultiFrameDemosaic",
     "consistency_projection",
     "demosaic",
     "demosaic_Gevrekci2009",
@@ -141,3 +142,26 @@ class Demosaic(nn.Module):
 
     def extra_repr(self) -> str:
         return f"pattern={self.pattern!r}, method={self.method!r}, options={self.options}"
+
+
+class MultiFrameDemosaic(nn.Module):
+    """Module shell of :func:`demosaic_multiframe`: holds the pattern and options.
+
+    Example:
+        >>> m = MultiFrameDemosaic("RGGB", n_iter=1)
+        >>> H = torch.eye(3).expand(1, 2, 3, 3).clone(); H[0, 1, 0, 2] = 0.5
+        >>> m(torch.full((1, 2, 1, 6, 6), 0.5), H).shape
+        torch.Size([1, 3, 6, 6])
+    """
+
+    def __init__(self, pattern: str = "RGGB", **options) -> None:
+        super().__init__()
+        self.pattern = check_cfa(pattern)
+        _check_options(demosaic_multiframe, "multiframe", options)
+        self.options = options
+
+    def forward(self, burst: torch.Tensor, H_ref_src: torch.Tensor) -> torch.Tensor:
+        return demosaic_multiframe(burst, H_ref_src, self.pattern, **self.options)
+
+    def extra_repr(self) -> str:
+        return f"pattern={self.pattern!r}, options={self.options}"

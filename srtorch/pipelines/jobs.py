@@ -11,10 +11,13 @@ from typing import Any
 
 from srtorch.core.checks import SrtorchError
 
-__all__ = ["JOB_TASKS", "run_job", "task_info"]
+__all__ = ["JOB_TASKS", "run_job", "task_enhance", "task_info"]
 
+_LOAD_SETTINGS = {"roi", "max_frames", "exposures", "exposure_table", "extensions"}
 _KNOWN_SETTINGS = {
-    "info": set(),
+    "info": _LOAD_SETTINGS,
+    "enhance": _LOAD_SETTINGS
+    | {"scale", "method", "reference", "hdr", "photometric", "weights", "robust", "psf_sigma", "max_iter", "bits"},
 }
 
 
@@ -27,12 +30,47 @@ def _check_settings(task: str, settings: dict[str, Any]) -> None:
         )
 
 
+def _load(job, min_frames: int = 1):
+    """Load a job's burst with its load settings: ``exposures`` (list, seconds, in sorted frame
+    order) or ``exposure_table`` (a file like Memorial's image_list.txt), ``extensions``,
+    ``max_frames`` (the first K frames) and ``roi`` ``[x, y, w, h]`` (a crop of every frame)."""
+    from srtorch.io import Burst, load_burst, read_exposure_table
+
+    st = job.settings
+    exposure = st.get("exposures")
+    if st.get("exposure_table"):
+        table = Path(st["exposure_table"])
+        if not table.is_absolute() and job.frames:
+            table = Path(job.frames[0]).parent / table
+        exposure = read_exposure_table(table)
+    frames = list(job.frames)
+    if st.get("max_frames"):
+        frames = frames[: int(st["max_frames"])]
+    burst = load_burst(frames, exposure_s=exposure, min_frames=min_frames, extensions=st.get("extensions"))
+    if st.get("roi"):
+        roi = st["roi"]
+        if not (isinstance(roi, (list, tuple)) and len(roi) == 4 and all(int(v) >= 0 for v in roi)):
+            raise SrtorchError(f"roi must be [x, y, w, h] with non-negative integers, got {roi!r}")
+        x, y, w, h = (int(v) for v in roi)
+        H, W = burst.size_hw
+        if w < 1 or h < 1 or x + w > W or y + h > H:
+            raise SrtorchError(f"roi {roi} does not fit in the {W}x{H} frames")
+        if burst.cfa is not None and (x % 2 or y % 2):
+            raise SrtorchError(f"roi {roi}: x and y must be even on raw (Bayer) frames")
+        burst = Burst(
+            frames=burst.frames[..., y : y + h, x : x + w].contiguous(),
+            exposure_s=burst.exposure_s,
+            cfa=burst.cfa,
+            metadata=burst.metadata,
+            paths=burst.paths,
+        )
+    return burst
+
+
 def task_info(job, outdir: Path) -> dict[str, Any]:
     """Load the burst and report what it is (sizes, channels, CFA, exposures); writes nothing else."""
-    from srtorch.io import load_burst
-
     _check_settings("info", job.settings)
-    burst = load_burst(list(job.frames))
+    burst = _load(job)
     n, c, h, w = burst.frames.shape
     return {
         "status": "ok",
@@ -45,7 +83,56 @@ def task_info(job, outdir: Path) -> dict[str, Any]:
     }
 
 
-JOB_TASKS = {"info": task_info}
+def task_enhance(job, outdir: Path) -> dict[str, Any]:
+    """Register and super-resolve the burst (joint SR + HDR with ``hdr: true``).
+
+    Settings: ``scale`` (default 2), ``method``, ``reference``, ``hdr``, ``photometric``,
+    ``weights``, ``robust``, ``psf_sigma`` (LR px), ``max_iter``, ``bits`` (8 or 16, default
+    16) and the load settings of :func:`_load`. Writes ``result.png`` (with ``hdr``:
+    ``radiance.exr`` and the tone-mapped ``result.png``), ``bicubic.png`` and returns the
+    pipeline's report. Raw (Bayer) bursts are refused for now with a clear message.
+    """
+    from srtorch.io import write_image
+    from srtorch.pipelines.burst_sr import enhance_burst
+
+    st = job.settings
+    _check_settings("enhance", st)
+    burst = _load(job, min_frames=2)
+    if burst.cfa is not None:
+        raise SrtorchError(
+            f"{job.name}: raw (Bayer) bursts are not supported by the enhance task yet; "
+            "develop the frames first (e.g. srtorch demosaic) or use task 'info'"
+        )
+    options: dict[str, Any] = {}
+    for key in ("method", "reference", "photometric", "weights", "robust"):
+        if key in st:
+            options[key] = st[key]
+    if "psf_sigma" in st:
+        options["psf"] = float(st["psf_sigma"])
+    if "max_iter" in st:
+        options["max_iter"] = int(st["max_iter"])
+    hdr = bool(st.get("hdr", False))
+    result = enhance_burst(burst, int(st.get("scale", 2)), hdr=hdr, **options)
+    bits = int(st.get("bits", 16))
+    protect = list(job.frames)
+    outputs = [write_image(outdir / "result.png", result.image, bits=bits, protect=protect)]
+    outputs.append(write_image(outdir / "bicubic.png", result.bicubic, bits=bits, protect=protect))
+    if hdr and result.radiance is not None:
+        outputs.append(write_image(outdir / "radiance.exr", result.radiance, bits=None, protect=protect))
+    report = result.to_dict()
+    report.update(
+        {
+            "status": "ok",
+            "frames_used_index": list(result.frames_used),
+            "frames_used": len(result.frames_used),
+            "frames_dropped": result.frames_dropped,
+            "outputs": [str(p) for p in outputs],
+        }
+    )
+    return report
+
+
+JOB_TASKS = {"info": task_info, "enhance": task_enhance}
 
 
 def run_job(job, outdir: Path) -> dict[str, Any]:
