@@ -7,6 +7,15 @@ frame in the order given, mapping that frame's pixels to the reference's), and
 super-resolved with :func:`srtorch.solvers.super_resolve`. Frames whose
 registration failed are left out and reported. The result is written atomically;
 an input file is never overwritten.
+
+Photometry: without any flag (``--photometric auto``) the frames are checked for
+exposure differences (EXIF exposure times, else intensity ratios on the registered
+overlap); when they differ, the burst goes through
+:func:`srtorch.pipelines.burst_sr.enhance_burst` (every frame mapped into the
+reference's tonal range by its intensity mapping function, certainty weights,
+robust weights against motion). ``--hdr`` solves for high-resolution radiance
+(joint SR + HDR) and writes it to ``--radiance OUT.exr`` (or to OUT when it is an
+``.exr``), with the tone-mapped image in OUT otherwise.
 """
 
 from __future__ import annotations
@@ -52,6 +61,19 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--json", metavar="REPORT", help="write a JSON report (method, iterations, costs, timing)"
     )
     parser.add_argument("--force", action="store_true", help="overwrite OUT if it exists (inputs are never)")
+    parser.add_argument(
+        "--photometric",
+        choices=("auto", "none", "affine", "imf"),
+        default="auto",
+        help="photometric model between frames (default auto: detect exposure differences)",
+    )
+    parser.add_argument("--hdr", action="store_true", help="joint SR + HDR: solve for radiance")
+    parser.add_argument("--exposures", metavar="T1,T2,...", help="exposure times in seconds, in frame order")
+    parser.add_argument(
+        "--weights", choices=("hat", "unit", "debevec"), default="hat", help="certainty weights (default hat)"
+    )
+    parser.add_argument("--no-robust", action="store_true", help="no down-weighting of moving regions")
+    parser.add_argument("--radiance", metavar="OUT.exr", help="with --hdr: also write the HR radiance here")
 
 
 def _load_homographies(path: str, n: int):
@@ -156,6 +178,21 @@ def run(args: argparse.Namespace) -> int:
         print(f"leaving out {n - n_ok} frame(s): {'; '.join(bad)}", file=sys.stderr)
     if n_ok == 1 and not args.quiet:
         print("only one usable frame: the result is deblurred interpolation, not SR", file=sys.stderr)
+    exposures = _parse_exposures(args.exposures, n) if args.exposures else burst.exposure_s
+    photometric = args.photometric
+    detection = None
+    if photometric == "auto" and not args.hdr and n > 1:
+        from srtorch.pipelines.burst_sr import detect_exposure_differences
+
+        detection = detect_exposure_differences(frames, H, args.reference, exposures)
+        photometric = "imf" if detection["photometric"] else "none"
+        if detection["photometric"] and not args.quiet:
+            print(
+                f"exposure differences found ({detection['source']}): using intensity mapping",
+                file=sys.stderr,
+            )
+    if args.hdr or photometric in ("affine", "imf"):
+        return _run_pipeline(args, burst, H, valid, exposures, photometric, detection, inputs, paths, out)
     Hv = H[valid].to(frames.dtype)
     fv = frames[valid][None]
     ref_new = int(valid[: args.reference].sum())
@@ -238,6 +275,78 @@ def run(args: argparse.Namespace) -> int:
             file=sys.stderr,
         )
     return EXIT_OK if n_ok >= 1 else EXIT_FAILED
+
+
+def _parse_exposures(text: str, n: int) -> list[float]:
+    from srtorch.core.checks import SrtorchError
+
+    try:
+        vals = [float(eval_fraction(t)) for t in text.split(",")]
+    except ValueError:
+        raise SrtorchError(
+            f"--exposures {text!r}: expected comma-separated seconds, e.g. 1/30,1/60"
+        ) from None
+    if len(vals) != n or not all(v > 0 and math.isfinite(v) for v in vals):
+        raise SrtorchError(f"--exposures needs {n} positive times (one per frame), got {text!r}")
+    return vals
+
+
+def eval_fraction(t: str) -> float:
+    """``"1/30"`` or ``"0.5"`` as a float."""
+    t = t.strip()
+    if "/" in t:
+        a, b = t.split("/", 1)
+        return float(a) / float(b)
+    return float(t)
+
+
+def _run_pipeline(args, burst, H, valid, exposures, photometric, detection, inputs, paths, out) -> int:
+    """The photometric / HDR path: :func:`srtorch.pipelines.burst_sr.enhance_burst`."""
+    import torch
+
+    from srtorch.cli import EXIT_OK
+    from srtorch.cli._common import write_json_atomic
+    from srtorch.io import write_image
+    from srtorch.pipelines.burst_sr import enhance_burst
+
+    H_use = torch.where(valid.view(-1, 1, 1), H, torch.full_like(H, float("nan")))
+    opts = {}
+    if args.iterations is not None:
+        opts["max_iter"] = args.iterations
+    t0 = time.perf_counter()
+    res = enhance_burst(
+        burst.frames,
+        args.scale,
+        reference=args.reference,
+        method=args.method,
+        photometric=photometric if photometric != "auto" else "none",
+        weights=args.weights,
+        hdr=args.hdr,
+        homographies=H_use,
+        robust=not args.no_robust,
+        psf=args.psf_sigma if args.psf_sigma > 0 else None,
+        exposure_s=exposures,
+        **opts,
+    )
+    protect = [str(p) for p in inputs] + paths
+    written = []
+    if args.hdr and out.suffix.lower() in (".exr", ".hdr"):
+        written.append(write_image(out, res.radiance, bits=None, protect=protect))
+    else:
+        written.append(write_image(out, res.image.clamp(0, 1), bits=args.bits, protect=protect))
+    if args.hdr and args.radiance:
+        written.append(write_image(args.radiance, res.radiance, bits=None, protect=protect))
+    if args.json:
+        report = res.to_dict()
+        report.update({"output": [str(p) for p in written], "scale": args.scale, "detection": detection})
+        write_json_atomic(args.json, report)
+    if not args.quiet:
+        print(
+            f"wrote {', '.join(map(str, written))} ({len(res.frames_used)}/{len(paths)} frames, "
+            f"{res.photometric}, {time.perf_counter() - t0:.1f} s)",
+            file=sys.stderr,
+        )
+    return EXIT_OK
 
 
 def _fail(args: argparse.Namespace, msg: str) -> int:

@@ -2,4 +2,26 @@
 
 Each stage stays usable on its own; pipelines return result objects with the
 intermediates (homographies, photometric models, weights, cost history).
+Names are imported lazily (``srtorch.pipelines.batch`` needs no torch).
 """
+
+from __future__ import annotations
+
+import importlib
+
+_LAZY = {
+    "EnhanceResult": "srtorch.pipelines.burst_sr",
+    "PhotometricModel": "srtorch.pipelines.burst_sr",
+    "enhance_burst": "srtorch.pipelines.burst_sr",
+    "irradiance_domain_sr": "srtorch.pipelines.burst_hdr",
+    "discover_jobs": "srtorch.pipelines.batch",
+    "run_batch": "srtorch.pipelines.batch",
+}
+
+__all__ = sorted(_LAZY)
+
+
+def __getattr__(name: str):
+    if name in _LAZY:
+        return getattr(importlib.import_module(_LAZY[name]), name)
+    raise AttributeError(f"module 'srtorch.pipelines' has no attribute {name!r}")

@@ -17,7 +17,18 @@ _LOAD_SETTINGS = {"roi", "max_frames", "exposures", "exposure_table", "extension
 _KNOWN_SETTINGS = {
     "info": _LOAD_SETTINGS,
     "enhance": _LOAD_SETTINGS
-    | {"scale", "method", "reference", "hdr", "photometric", "weights", "robust", "psf_sigma", "max_iter", "bits"},
+    | {
+        "scale",
+        "method",
+        "reference",
+        "hdr",
+        "photometric",
+        "weights",
+        "robust",
+        "psf_sigma",
+        "max_iter",
+        "bits",
+    },
 }
 
 

@@ -1,0 +1,110 @@
+"""`srtorch enhance` on exposure-diverse bursts: auto-detected photometry and --hdr."""
+
+import json
+
+import torch
+
+from srtorch.cli import main
+from srtorch.io import read_image, write_image
+from srtorch.metrics import psnr
+from srtorch.pipelines.synthetic import synthetic_photometric_burst, textured_scene
+
+
+def _write_burst(tmp_path, rng, times):
+    q = textured_scene(rng, 3, 48)
+    sb = synthetic_photometric_burst(q, 2, times, generator=rng, max_shift=1.0)
+    paths = []
+    for i, f in enumerate(sb.frames):
+        p = tmp_path / f"f{i}.png"
+        write_image(p, f, bits=8)
+        paths.append(str(p))
+    Hs = tmp_path / "H.json"
+    Hs.write_text(json.dumps(sb.H_ref_src.tolist()))
+    return sb, paths, Hs
+
+
+def test_auto_detects_exposure_and_maps(tmp_path, rng):
+    sb, paths, Hs = _write_burst(tmp_path, rng, [1.0, 0.5, 2.0, 0.25])
+    rep = tmp_path / "r.json"
+    out = tmp_path / "sr.png"
+    code = main(
+        [
+            "enhance",
+            *paths,
+            "--scale",
+            "2",
+            "-o",
+            str(out),
+            "--homographies",
+            str(Hs),
+            "--json",
+            str(rep),
+            "-q",
+        ]
+    )
+    assert code == 0
+    r = json.loads(rep.read_text())
+    assert r["detection"]["photometric"] is True and r["photometric"] == "imf"
+    img = read_image(out)[None]
+    ref_hr = sb.truth[None]
+    # the result lives in the reference's tonal range: close to the reference's ground truth
+    assert float(psnr(img, ref_hr.clamp(0, 1), border=6)[0]) > 20
+
+
+def test_equal_exposure_takes_plain_path(tmp_path, rng):
+    _, paths, Hs = _write_burst(tmp_path, rng, [1.0, 1.0, 1.0])
+    rep = tmp_path / "r.json"
+    code = main(
+        [
+            "enhance",
+            *paths,
+            "--scale",
+            "2",
+            "-o",
+            str(tmp_path / "sr.png"),
+            "--homographies",
+            str(Hs),
+            "--json",
+            str(rep),
+            "-q",
+        ]
+    )
+    assert code == 0
+    assert "solver" in json.loads(rep.read_text())
+
+
+def test_hdr_writes_radiance(tmp_path, rng):
+    _, paths, Hs = _write_burst(tmp_path, rng, [1.0, 0.25, 4.0])
+    out = tmp_path / "hdr.png"
+    rad = tmp_path / "rad.exr"
+    code = main(
+        [
+            "enhance",
+            *paths,
+            "--scale",
+            "2",
+            "-o",
+            str(out),
+            "--hdr",
+            "--exposures",
+            "1,1/4,4",
+            "--radiance",
+            str(rad),
+            "--homographies",
+            str(Hs),
+            "-q",
+        ]
+    )
+    assert code == 0
+    q = read_image(rad)
+    assert q.shape == (3, 48, 48) and bool(torch.isfinite(q).all()) and float(q.min()) >= 0
+    assert read_image(out).shape == (3, 48, 48)
+
+
+def test_bad_exposures(tmp_path, rng, capsys):
+    _, paths, Hs = _write_burst(tmp_path, rng, [1.0, 0.5])
+    code = main(
+        ["enhance", *paths, "--scale", "2", "-o", str(tmp_path / "x.png"), "--hdr", "--exposures", "1"]
+    )
+    assert code == 2
+    assert "--exposures needs 2 positive times" in capsys.readouterr().err
