@@ -57,7 +57,7 @@ def test_check_choice_lists_options():
 def test_registry():
     reg = Registry("thing")
     reg.add("a", 1)
-    assert reg["a"] == 1 and len(reg) == 1 and "a" in reg
+    assert reg["a"] == 1 and len(reg) == 1 and "a" in reg and "b" not in reg
     with pytest.raises(ValueError, match="registered twice"):
         reg.add("a", 2)
     with pytest.raises(ValueError, match="unknown thing 'b'; choose one of: a"):
