@@ -93,6 +93,11 @@ def ssim(
     import kornia
 
     x, y = _pair(x, y, border)
+    if min(x.shape[-2:]) < window_size:
+        raise ShapeError(
+            f"ssim needs images of at least {window_size}x{window_size} pixels (the window) after the "
+            f"border crop, got {tuple(x.shape[-2:])}; pass a smaller window_size"
+        )
     smap = kornia.metrics.ssim(x, y, window_size, max_val=data_range, padding="valid")
     return smap.flatten(1).mean(1)
 

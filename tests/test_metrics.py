@@ -41,6 +41,12 @@ def test_ssim_properties(rng):
     assert 0 < float(ssim(x, noisy)[0]) < 0.9
 
 
+def test_ssim_small_image_error():
+    with pytest.raises(ShapeError, match="at least 11x11"):
+        ssim(torch.zeros(1, 3, 3, 3), torch.zeros(1, 3, 3, 3))
+    assert ssim(torch.zeros(1, 1, 5, 5), torch.zeros(1, 1, 5, 5), window_size=5).shape == (1,)
+
+
 def test_corner_error_translation_and_batch():
     H = torch.eye(3).repeat(4, 1, 1)
     T = H.clone()
