@@ -57,23 +57,8 @@ class TestAutogradSR:
             "sd",
             "cg",
             "map_tikhonov",
-            pytest.param(
-                "ibp",
-                marks=pytest.mark.xfail(
-                    strict=True,
-                    reason="DEFECT sr_backprojection_Irani1991: d/d(psf sigma) misses a path (autograd 0.721 "
-                    "vs finite differences 0.746 after 1 iteration; the back-projection setup runs under "
-                    "torch.no_grad, irani1991.py:53)",
-                ),
-            ),
-            pytest.param(
-                "pocs",
-                marks=pytest.mark.xfail(
-                    strict=True,
-                    reason="DEFECT sr_pocs: d/d(psf sigma) disagrees with finite differences "
-                    "(autograd 0.157 vs 0.086 after 1 iteration)",
-                ),
-            ),
+            "ibp",
+            "pocs",
         ],
     )
     def test_gradient_wrt_psf_sigma_matches_finite_differences(self, tiny, method):

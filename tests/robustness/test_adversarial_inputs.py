@@ -223,15 +223,6 @@ class TestDegenerateBursts:
         assert flat.valid.tolist() == [True, False, False]
         assert all(s.startswith("failed") for s in flat.status[1:])
 
-    @pytest.mark.xfail(
-        strict=True,
-        raises=RuntimeError,
-        reason="DEFECT srtorch.solvers.super_resolve: an absurd output size (4x4 frames, scale 10**7 -> "
-        "4e7 x 4e7 HR, beyond any address space) is not refused up front; it fails inside torch with "
-        "'RuntimeError: [enforce fail at "
-        "alloc_cpu.cpp] DefaultCPUAllocator: can't allocate memory' (fix: check F*h*F*w*C*N*itemsize "
-        "against a limit before allocating, like read_image's max_pixels)",
-    )
     def test_huge_scale_refused_before_allocating(self):
         from srtorch.solvers import super_resolve
 

@@ -230,13 +230,6 @@ class TestMetricsFuzz:
         with pytest.raises(ValueError, match="same shape"):
             psnr(torch.rand(1, 3, 4, 4), torch.rand(1, 3, 4, 5))
 
-    @pytest.mark.xfail(
-        strict=True,
-        raises=RuntimeError,
-        reason="DEFECT srtorch.metrics.ssim: images smaller than the 11x11 window (e.g. (1, 3, 3, 3)) "
-        "fail deep inside kornia with 'RuntimeError: narrow(): length must be non-negative' instead of "
-        "a ShapeError naming the minimum size",
-    )
     def test_ssim_tiny_image_clear_error(self):
         from srtorch.metrics import ssim
 
