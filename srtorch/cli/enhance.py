@@ -74,6 +74,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument("--no-robust", action="store_true", help="no down-weighting of moving regions")
     parser.add_argument("--radiance", metavar="OUT.exr", help="with --hdr: also write the HR radiance here")
+    parser.add_argument(
+        "--report", metavar="DIR", help="write an HTML report (inputs, registration, weights, costs, crops)"
+    )
 
 
 def _load_homographies(path: str, n: int):
@@ -137,6 +140,7 @@ def run(args: argparse.Namespace) -> int:
             raise SrtorchError(f"output {out} is one of the input frames; choose another name")
     if out.exists() and not args.force:
         raise SrtorchError(f"output {out} exists; pass --force to overwrite it")
+    out.parent.mkdir(parents=True, exist_ok=True)  # before the work, not after it
     t0 = time.perf_counter()
     burst = load_burst(args.frames if len(args.frames) > 1 else args.frames[0], sort=False)
     frames = burst.frames
@@ -268,6 +272,30 @@ def run(args: argparse.Namespace) -> int:
             "timing_s": {"load": t_load, "register": t_reg, "solve": t_sr, "write": t_write},
         }
         write_json_atomic(args.json, report)
+    if args.report:
+        from types import SimpleNamespace
+
+        from srtorch.operators import upsample_to_hr
+
+        summary = SimpleNamespace(
+            image=x.clamp(0, 1),
+            radiance=None,
+            bicubic=upsample_to_hr(frames[args.reference : args.reference + 1], args.scale)[0].clamp(0, 1),
+            H_ref_src=H,
+            status=status,
+            reference=args.reference,
+            frames_used=[i for i in range(n) if valid[i]],
+            frames_dropped=[
+                {"index": i, "path": paths[i], "reason": status[i]} for i in range(n) if not valid[i]
+            ],
+            photometric="none",
+            history=res.history,
+            method=args.method,
+            sr_info=res.to_dict(),
+            timings={"load": t_load, "registration": t_reg, "sr": t_sr},
+        )
+        if _write_report(args, summary, burst) != EXIT_OK:
+            return EXIT_FAILED
     if not args.quiet:
         print(
             f"wrote {out} ({x.shape[-1]}x{x.shape[-2]}, {n_ok}/{n} frames, {res.iterations} iterations, "
@@ -340,12 +368,31 @@ def _run_pipeline(args, burst, H, valid, exposures, photometric, detection, inpu
         report = res.to_dict()
         report.update({"output": [str(p) for p in written], "scale": args.scale, "detection": detection})
         write_json_atomic(args.json, report)
+    if args.report and _write_report(args, res, burst) != EXIT_OK:
+        from srtorch.cli import EXIT_FAILED
+
+        return EXIT_FAILED
     if not args.quiet:
         print(
             f"wrote {', '.join(map(str, written))} ({len(res.frames_used)}/{len(paths)} frames, "
             f"{res.photometric}, {time.perf_counter() - t0:.1f} s)",
             file=sys.stderr,
         )
+    return EXIT_OK
+
+
+def _write_report(args, result, burst) -> int:
+    """Write the HTML report; a failure keeps the image and exits 1 with the reason."""
+    from srtorch.cli import EXIT_FAILED, EXIT_OK
+    from srtorch.report import write_report
+
+    try:
+        page = write_report(result, args.report, inputs=burst, title=f"srtorch enhance {args.output}")
+    except Exception as e:  # the image is already written; say why the report is not
+        print(f"srtorch enhance: report not written: {type(e).__name__}: {e}", file=sys.stderr)
+        return EXIT_FAILED
+    if not args.quiet:
+        print(f"report: {page}", file=sys.stderr)
     return EXIT_OK
 
 

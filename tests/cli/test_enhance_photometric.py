@@ -108,3 +108,30 @@ def test_bad_exposures(tmp_path, rng, capsys):
     )
     assert code == 2
     assert "--exposures needs 2 positive times" in capsys.readouterr().err
+
+
+def test_report_both_paths(tmp_path, rng):
+    for times, name in (([1.0, 1.0, 1.0], "plain"), ([1.0, 0.5, 2.0], "imf")):
+        _, paths, Hs = _write_burst(
+            tmp_path / name if (tmp_path / name).mkdir() is None else tmp_path, rng, times
+        )
+        rdir = tmp_path / name / "report"
+        out = tmp_path / name / "sr.png"
+        code = main(
+            [
+                "enhance",
+                *paths,
+                "--scale",
+                "2",
+                "-o",
+                str(out),
+                "--homographies",
+                str(Hs),
+                "--report",
+                str(rdir),
+                "-q",
+            ]
+        )
+        assert code == 0 and out.is_file()
+        html = (rdir / "report.html").read_text()
+        assert "<img" in html and "cost" in html.lower()
