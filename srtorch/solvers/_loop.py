@@ -255,3 +255,20 @@ class Loop:
             final_cost=float("nan") if final_cost is None else float(final_cost),
             info=self.info,
         )
+
+
+class SolverModule(torch.nn.Module):
+    """Thin ``nn.Module`` shell of a solver function: holds its options, ``forward`` calls it.
+
+    Subclasses set ``solver`` (the function, wrapped in ``staticmethod``); ``forward(op, y, x0,
+    weights=None)`` returns the function's :class:`SRResult`.
+    """
+
+    solver: Callable[..., Any]
+
+    def __init__(self, **options: Any) -> None:
+        super().__init__()
+        self.options = options
+
+    def forward(self, op: Any, y: torch.Tensor, x0: torch.Tensor, weights: torch.Tensor | None = None):
+        return type(self).solver(op, y, x0, weights=weights, **self.options)

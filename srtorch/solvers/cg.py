@@ -21,11 +21,11 @@ from dataclasses import dataclass
 from typing import Any
 
 import torch
-from torch import nn
 
 from srtorch.solvers._loop import (
     Callback,
     Loop,
+    SolverModule,
     SRResult,
     _bsum,
     _bview,
@@ -215,12 +215,7 @@ def sr_cg(
     return loop.result(x, final_cost=loop.info.pop("final_cost"))
 
 
-class ConjugateGradientSR(nn.Module):
+class ConjugateGradientSR(SolverModule):
     """Module shell of :func:`sr_cg`: holds the options, ``forward(op, y, x0, weights=None)``."""
 
-    def __init__(self, **options: Any) -> None:
-        super().__init__()
-        self.options = options
-
-    def forward(self, op: Any, y: torch.Tensor, x0: torch.Tensor, weights: torch.Tensor | None = None):
-        return sr_cg(op, y, x0, weights=weights, **self.options)
+    solver = staticmethod(sr_cg)

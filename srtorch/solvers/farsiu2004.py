@@ -34,11 +34,11 @@ import math
 from typing import Any
 
 import torch
-from torch import nn
 
 from srtorch.solvers._loop import (
     Callback,
     Loop,
+    SolverModule,
     SRResult,
     _bsum,
     _bview,
@@ -172,12 +172,7 @@ def sr_btv_Farsiu2004(
     return loop.result(x, final_cost=final)
 
 
-class BilateralTVSR(nn.Module):
+class BilateralTVSR(SolverModule):
     """Module shell of :func:`sr_btv_Farsiu2004`: ``forward(op, y, x0, weights=None)``."""
 
-    def __init__(self, **options: Any) -> None:
-        super().__init__()
-        self.options = options
-
-    def forward(self, op: Any, y: torch.Tensor, x0: torch.Tensor, weights: torch.Tensor | None = None):
-        return sr_btv_Farsiu2004(op, y, x0, weights=weights, **self.options)
+    solver = staticmethod(sr_btv_Farsiu2004)

@@ -26,11 +26,11 @@ from __future__ import annotations
 from typing import Any
 
 import torch
-from torch import nn
 
 from srtorch.solvers._loop import (
     Callback,
     Loop,
+    SolverModule,
     SRResult,
     _bview,
     data_cost,
@@ -145,12 +145,7 @@ def sr_backprojection_Irani1991(
     return loop.result(x)
 
 
-class IteratedBackProjectionSR(nn.Module):
+class IteratedBackProjectionSR(SolverModule):
     """Module shell of :func:`sr_backprojection_Irani1991`: ``forward(op, y, x0, weights=None)``."""
 
-    def __init__(self, **options: Any) -> None:
-        super().__init__()
-        self.options = options
-
-    def forward(self, op: Any, y: torch.Tensor, x0: torch.Tensor, weights: torch.Tensor | None = None):
-        return sr_backprojection_Irani1991(op, y, x0, weights=weights, **self.options)
+    solver = staticmethod(sr_backprojection_Irani1991)

@@ -43,11 +43,11 @@ from typing import Any
 
 import torch
 import torch.nn.functional as F
-from torch import nn
 
 from srtorch.solvers._loop import (
     Callback,
     Loop,
+    SolverModule,
     SRResult,
     _bview,
     data_cost,
@@ -176,12 +176,7 @@ def sr_pocs(
     return loop.result(x, final_cost=final)
 
 
-class POCSSR(nn.Module):
+class POCSSR(SolverModule):
     """Module shell of :func:`sr_pocs`: ``forward(op, y, x0, weights=None)``."""
 
-    def __init__(self, **options: Any) -> None:
-        super().__init__()
-        self.options = options
-
-    def forward(self, op: Any, y: torch.Tensor, x0: torch.Tensor, weights: torch.Tensor | None = None):
-        return sr_pocs(op, y, x0, weights=weights, **self.options)
+    solver = staticmethod(sr_pocs)

@@ -24,11 +24,11 @@ from __future__ import annotations
 from typing import Any
 
 import torch
-from torch import nn
 
 from srtorch.solvers._loop import (
     Callback,
     Loop,
+    SolverModule,
     SRResult,
     _bsum,
     _bview,
@@ -116,12 +116,7 @@ def sr_steepest_descent_Gevrekci2009(
     return loop.result(x, final_cost=final)
 
 
-class SteepestDescentSR(nn.Module):
+class SteepestDescentSR(SolverModule):
     """Module shell of :func:`sr_steepest_descent_Gevrekci2009`: ``forward(op, y, x0, weights=None)``."""
 
-    def __init__(self, **options: Any) -> None:
-        super().__init__()
-        self.options = options
-
-    def forward(self, op: Any, y: torch.Tensor, x0: torch.Tensor, weights: torch.Tensor | None = None):
-        return sr_steepest_descent_Gevrekci2009(op, y, x0, weights=weights, **self.options)
+    solver = staticmethod(sr_steepest_descent_Gevrekci2009)
