@@ -220,6 +220,15 @@ def super_resolve(
     if Hs.shape[0] not in (1, B):
         raise ShapeError(f"H_ref_src has {Hs.shape[0]} batch items, the burst {B}")
     check_finite(Hs, "H_ref_src")
+    Hn = Hs.detach().to(torch.float64)
+    Hn = Hn / Hn[..., 2:3, 2:3].where(Hn[..., 2:3, 2:3].abs() > 1e-12, torch.ones_like(Hn[..., 2:3, 2:3]))
+    det = torch.linalg.det(Hn)
+    if bool((det.abs() < 1e-9).any()):
+        bad = sorted({int(k) for k in torch.nonzero(det.abs() < 1e-9)[:, -1].tolist()})
+        raise ValueError(
+            f"H_ref_src of frame(s) {bad} is singular (determinant ~0): not a usable homography; "
+            "leave such frames out of the burst or re-register them"
+        )
     Hs = Hs.expand(B, N, 3, 3)
     if not 0 <= int(reference) < N:
         raise ValueError(f"reference must be a frame index in [0, {N - 1}], got {reference}")

@@ -382,3 +382,15 @@ class TestSuperResolve:
         assert res.x.is_cuda
         ref = super_resolve(y, H, F, method="map_huber", max_iter=2)
         assert torch.allclose(res.x.cpu(), ref.x, atol=1e-3)
+
+
+def test_singular_homography_refused():
+    import pytest
+    import torch
+
+    from srtorch.solvers import super_resolve
+
+    H = torch.eye(3).repeat(3, 1, 1)
+    H[2] = 0.0
+    with pytest.raises(ValueError, match=r"frame\(s\) \[2\] is singular"):
+        super_resolve(torch.rand(1, 3, 1, 8, 8), H, 2, max_iter=1)
