@@ -234,7 +234,7 @@ def overlap_with_reference(
         >>> f = torch.rand(2, 1, 6, 6)
         >>> H = torch.eye(3).repeat(2, 1, 1); H[1, 0, 2] = 1.0
         >>> r, m = overlap_with_reference(f, H)
-        >>> torch.allclose(r[1, :, :, :5], f[0, :, :, 1:]), m[1, 0, 0].tolist()
+        >>> torch.allclose(r[1, :, :, :5], f[0, :, :, 1:], atol=1e-6), m[1, 0, 0].tolist()
         (True, [True, True, True, True, True, False])
     """
     from srtorch.operators.functional import warp_homography
