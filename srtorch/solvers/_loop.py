@@ -121,6 +121,19 @@ def kappa(y: torch.Tensor, w: torch.Tensor | None, scale_sq: float) -> torch.Ten
     return k / scale_sq
 
 
+def check_weights_shape(weights: torch.Tensor, like: torch.Tensor, like_name: str) -> None:
+    """Raise unless ``weights`` is a 5-D tensor ``(B, N, C|1, h, w)`` broadcasting against ``like``."""
+    check_tensor(weights, "weights")
+    if weights.dim() != 5:
+        raise ShapeError(f"weights must have shape (B, N, C|1, h, w), got {tuple(weights.shape)}")
+    try:
+        torch.broadcast_shapes(weights.shape, like.shape)
+    except RuntimeError:
+        raise ShapeError(
+            f"weights {tuple(weights.shape)} do not broadcast against {like_name} {tuple(like.shape)}"
+        ) from None
+
+
 def prepare(
     op: Any,
     y: torch.Tensor,
@@ -155,15 +168,7 @@ def prepare(
     check_finite(y, "y (observations)")
     check_finite(x0, "x0 (initial estimate)")
     if weights is not None:
-        check_tensor(weights, "weights")
-        if weights.dim() != 5:
-            raise ShapeError(f"weights must have shape (B, N, C|1, h, w), got {tuple(weights.shape)}")
-        try:
-            torch.broadcast_shapes(weights.shape, y.shape)
-        except RuntimeError:
-            raise ShapeError(
-                f"weights {tuple(weights.shape)} do not broadcast against y {tuple(y.shape)}"
-            ) from None
+        check_weights_shape(weights, y, "y")
         if torch.broadcast_shapes(weights.shape, y.shape) != y.shape:
             raise ShapeError(f"weights {tuple(weights.shape)} are larger than y {tuple(y.shape)}")
         check_finite(weights, "weights")

@@ -19,7 +19,7 @@ import torch
 
 from srtorch.core.checks import ShapeError, check_finite, check_shape, check_tensor
 from srtorch.core.registry import Registry
-from srtorch.solvers._loop import Callback, SRResult
+from srtorch.solvers._loop import Callback, SRResult, check_weights_shape
 from srtorch.solvers.cg import sr_cg
 from srtorch.solvers.farsiu2004 import sr_btv_Farsiu2004
 from srtorch.solvers.irani1991 import sr_backprojection_Irani1991
@@ -234,15 +234,7 @@ def super_resolve(
         raise ValueError(f"reference must be a frame index in [0, {N - 1}], got {reference}")
     reference = int(reference)
     if weights is not None:
-        check_tensor(weights, "weights")
-        if weights.dim() != 5:
-            raise ShapeError(f"weights must have shape (B, N, C|1, h, w), got {tuple(weights.shape)}")
-        try:
-            torch.broadcast_shapes(weights.shape, burst.shape)
-        except RuntimeError:
-            raise ShapeError(
-                f"weights {tuple(weights.shape)} do not broadcast against the burst {tuple(burst.shape)}"
-            ) from None
+        check_weights_shape(weights, burst, "the burst")
     if frame_mask is not None:
         fm = torch.as_tensor(frame_mask, device=burst.device).bool()
         if fm.dim() == 1:
