@@ -23,25 +23,16 @@ def _write_burst(tmp_path, rng, times):
     return sb, paths, Hs
 
 
+def _enhance(paths, out, *extra):
+    """Run ``srtorch enhance FRAMES --scale 2 -o OUT EXTRA... -q``; return the exit code."""
+    return main(["enhance", *paths, "--scale", "2", "-o", str(out), *map(str, extra), "-q"])
+
+
 def test_auto_detects_exposure_and_maps(tmp_path, rng):
     sb, paths, Hs = _write_burst(tmp_path, rng, [1.0, 0.5, 2.0, 0.25])
     rep = tmp_path / "r.json"
     out = tmp_path / "sr.png"
-    code = main(
-        [
-            "enhance",
-            *paths,
-            "--scale",
-            "2",
-            "-o",
-            str(out),
-            "--homographies",
-            str(Hs),
-            "--json",
-            str(rep),
-            "-q",
-        ]
-    )
+    code = _enhance(paths, out, "--homographies", Hs, "--json", rep)
     assert code == 0
     r = json.loads(rep.read_text())
     assert r["detection"]["photometric"] is True and r["photometric"] == "imf"
@@ -54,21 +45,7 @@ def test_auto_detects_exposure_and_maps(tmp_path, rng):
 def test_equal_exposure_takes_plain_path(tmp_path, rng):
     _, paths, Hs = _write_burst(tmp_path, rng, [1.0, 1.0, 1.0])
     rep = tmp_path / "r.json"
-    code = main(
-        [
-            "enhance",
-            *paths,
-            "--scale",
-            "2",
-            "-o",
-            str(tmp_path / "sr.png"),
-            "--homographies",
-            str(Hs),
-            "--json",
-            str(rep),
-            "-q",
-        ]
-    )
+    code = _enhance(paths, tmp_path / "sr.png", "--homographies", Hs, "--json", rep)
     assert code == 0
     assert "solver" in json.loads(rep.read_text())
 
@@ -77,24 +54,7 @@ def test_hdr_writes_radiance(tmp_path, rng):
     _, paths, Hs = _write_burst(tmp_path, rng, [1.0, 0.25, 4.0])
     out = tmp_path / "hdr.png"
     rad = tmp_path / "rad.exr"
-    code = main(
-        [
-            "enhance",
-            *paths,
-            "--scale",
-            "2",
-            "-o",
-            str(out),
-            "--hdr",
-            "--exposures",
-            "1,1/4,4",
-            "--radiance",
-            str(rad),
-            "--homographies",
-            str(Hs),
-            "-q",
-        ]
-    )
+    code = _enhance(paths, out, "--hdr", "--exposures", "1,1/4,4", "--radiance", rad, "--homographies", Hs)
     assert code == 0
     q = read_image(rad)
     assert q.shape == (3, 48, 48) and bool(torch.isfinite(q).all()) and float(q.min()) >= 0
@@ -103,35 +63,18 @@ def test_hdr_writes_radiance(tmp_path, rng):
 
 def test_bad_exposures(tmp_path, rng, capsys):
     _, paths, Hs = _write_burst(tmp_path, rng, [1.0, 0.5])
-    code = main(
-        ["enhance", *paths, "--scale", "2", "-o", str(tmp_path / "x.png"), "--hdr", "--exposures", "1"]
-    )
+    code = _enhance(paths, tmp_path / "x.png", "--hdr", "--exposures", "1")
     assert code == 2
     assert "--exposures needs 2 positive times" in capsys.readouterr().err
 
 
 def test_report_both_paths(tmp_path, rng):
     for times, name in (([1.0, 1.0, 1.0], "plain"), ([1.0, 0.5, 2.0], "imf")):
-        _, paths, Hs = _write_burst(
-            tmp_path / name if (tmp_path / name).mkdir() is None else tmp_path, rng, times
-        )
+        (tmp_path / name).mkdir()
+        _, paths, Hs = _write_burst(tmp_path / name, rng, times)
         rdir = tmp_path / name / "report"
         out = tmp_path / name / "sr.png"
-        code = main(
-            [
-                "enhance",
-                *paths,
-                "--scale",
-                "2",
-                "-o",
-                str(out),
-                "--homographies",
-                str(Hs),
-                "--report",
-                str(rdir),
-                "-q",
-            ]
-        )
+        code = _enhance(paths, out, "--homographies", Hs, "--report", rdir)
         assert code == 0 and out.is_file()
         html = (rdir / "report.html").read_text()
         assert "<img" in html and "cost" in html.lower()
