@@ -11,7 +11,7 @@ from typing import Any, TypeVar
 
 T = TypeVar("T")
 
-__all__ = ["progress", "write_json_atomic"]
+__all__ = ["parse_exposure_times", "progress", "write_json_atomic"]
 
 
 def progress(
@@ -40,3 +40,26 @@ def write_json_atomic(path: str | os.PathLike, obj: Any) -> Path:
         Path(tmp).unlink(missing_ok=True)
         raise
     return path
+
+
+def parse_exposure_times(text: str) -> list[float]:
+    """``--exposures`` text, ``"1/30,1/60,0.5"``, as positive seconds; ``ValueError`` naming the bad part.
+
+    Example:
+        >>> parse_exposure_times("1/4, 2,0.5")
+        [0.25, 2.0, 0.5]
+    """
+    from fractions import Fraction
+
+    out = []
+    for part in text.replace(" ", "").split(","):
+        if not part:
+            continue
+        try:
+            v = float(Fraction(part))
+        except (ValueError, ZeroDivisionError):
+            raise ValueError(f"--exposures: {part!r} is not a number or fraction such as 1/30") from None
+        if not v > 0:
+            raise ValueError(f"--exposures: exposure times must be > 0, got {part}")
+        out.append(v)
+    return out

@@ -306,26 +306,13 @@ def run(args: argparse.Namespace) -> int:
 
 
 def _parse_exposures(text: str, n: int) -> list[float]:
+    from srtorch.cli._common import parse_exposure_times
     from srtorch.core.checks import SrtorchError
 
-    try:
-        vals = [float(eval_fraction(t)) for t in text.split(",")]
-    except ValueError:
-        raise SrtorchError(
-            f"--exposures {text!r}: expected comma-separated seconds, e.g. 1/30,1/60"
-        ) from None
-    if len(vals) != n or not all(v > 0 and math.isfinite(v) for v in vals):
+    vals = parse_exposure_times(text)
+    if len(vals) != n:
         raise SrtorchError(f"--exposures needs {n} positive times (one per frame), got {text!r}")
     return vals
-
-
-def eval_fraction(t: str) -> float:
-    """``"1/30"`` or ``"0.5"`` as a float."""
-    t = t.strip()
-    if "/" in t:
-        a, b = t.split("/", 1)
-        return float(a) / float(b)
-    return float(t)
 
 
 def _run_pipeline(args, burst, H, valid, exposures, photometric, detection, inputs, paths, out) -> int:

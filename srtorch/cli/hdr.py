@@ -12,27 +12,11 @@ that a frame can be predicted as ``g^-1(radiance * t)``.
 from __future__ import annotations
 
 import argparse
-from fractions import Fraction
 
 HELP = "merge a bracket of exposures into an HDR radiance map (EXR), with the camera response"
 
 METHODS = ("debevec", "mitsunaga", "mann", "emor")
 WEIGHTS = ("hat", "debevec", "crf", "debevec_crf", "uniform")
-
-
-def _times(text: str) -> list[float]:
-    out = []
-    for part in text.replace(" ", "").split(","):
-        if not part:
-            continue
-        try:
-            v = float(Fraction(part))
-        except (ValueError, ZeroDivisionError):
-            raise ValueError(f"--exposures: {part!r} is not a number or fraction such as 1/30") from None
-        if not v > 0:
-            raise ValueError(f"--exposures: exposure times must be > 0, got {part}")
-        out.append(v)
-    return out
 
 
 def _color(text: str) -> tuple[int, int, int]:
@@ -92,13 +76,13 @@ def run(args: argparse.Namespace) -> int:
     from srtorch.io import load_burst, write_image
     from srtorch.photometric import estimate_crf, hdr_merge, tonemap_gamma, tonemap_reinhard
 
-    from ._common import write_json_atomic
+    from ._common import parse_exposure_times, write_json_atomic
 
     if len(args.frames) < 2:
         raise ValueError("hdr needs at least 2 differently exposed frames")
     if not str(args.output).lower().endswith(".exr"):
         raise ValueError(f"-o must name an .exr file, got {args.output}")
-    times = _times(args.exposures) if args.exposures else None
+    times = parse_exposure_times(args.exposures) if args.exposures else None
     if times is not None and len(times) != len(args.frames):
         raise ValueError(f"--exposures has {len(times)} values for {len(args.frames)} frames")
     burst = load_burst(args.frames, exposure_s=times, sort=False, min_frames=2)
