@@ -5,7 +5,9 @@ with ``--pattern``, or a raw camera file (DNG, NEF, CR2...), whose pattern, blac
 white levels come from the file. The output keeps the input's precision: 16-bit for a
 16-bit image or a raw file, 8-bit for an 8-bit image (``--bits`` overrides; EXR output
 stores floats). Raw files give *linear camera RGB* (black/white-normalised, no white
-balance or colour matrix). The input file is never overwritten.
+balance or colour matrix), or with ``--develop`` the camera's white balance and colour
+matrix are applied (:func:`srtorch.pipelines.raw_burst.process_raw_burst`): display-encoded
+sRGB, or linear sRGB for an EXR output. The input file is never overwritten.
 """
 
 from __future__ import annotations
@@ -67,6 +69,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--bits", type=int, choices=(8, 16), help="integer output depth (default: as the input)"
     )
     parser.add_argument("--device", default="cpu", help="torch device, e.g. cpu or cuda (default cpu)")
+    parser.add_argument(
+        "--develop",
+        action="store_true",
+        help="raw input: apply the camera white balance and colour matrix, write sRGB (linear sRGB for .exr)",
+    )
     parser.add_argument("--overwrite", action="store_true", help="replace OUTPUT if it exists")
 
 
@@ -112,11 +119,28 @@ def run(args: argparse.Namespace) -> int:
         raise SrtorchError(f"{args.output} exists; pass --overwrite to replace it")
     if args.device.startswith("cuda") and not torch.cuda.is_available():
         raise SrtorchError("--device cuda given but no CUDA device is available")
-    z, pattern, in_bits = _read(args.input, args.pattern)
-    options = dict(args.options)
-    with torch.no_grad():
-        rgb = demosaic(z.to(args.device), pattern, method=args.method, **options)[0].cpu()
     ext = Path(out).suffix.lower()
+    options = dict(args.options)
+    if args.develop:
+        from srtorch.io import RAW_EXTENSIONS, load_burst
+        from srtorch.pipelines.raw_burst import process_raw_burst
+
+        if Path(src).suffix.lower() not in RAW_EXTENSIONS:
+            raise SrtorchError("--develop needs a raw file: the white balance and colour matrix come from it")
+        burst = load_burst([src]).to(args.device)
+        if args.pattern is not None and args.pattern != burst.cfa:
+            raise SrtorchError(
+                f"--pattern {args.pattern} contradicts the raw file's CFA {burst.cfa}; leave --pattern out"
+            )
+        res = process_raw_burst(
+            burst, 1, mode="single", demosaic_method=args.method, demosaic_options=options
+        )
+        pattern, in_bits = res.cfa, 16
+        rgb = (res.linear if ext in (".exr", ".hdr") else res.image).cpu()
+    else:
+        z, pattern, in_bits = _read(args.input, args.pattern)
+        with torch.no_grad():
+            rgb = demosaic(z.to(args.device), pattern, method=args.method, **options)[0].cpu()
     bits = None if ext in (".exr", ".hdr") else (args.bits or in_bits)
     write_image(out, rgb if bits is None else rgb.clamp(0, 1), bits=bits, protect=[src])
     if not args.quiet:

@@ -16,6 +16,14 @@ reference's tonal range by its intensity mapping function, certainty weights,
 robust weights against motion). ``--hdr`` solves for high-resolution radiance
 (joint SR + HDR) and writes it to ``--radiance OUT.exr`` (or to OUT when it is an
 ``.exr``), with the tone-mapped image in OUT otherwise.
+
+Raw bursts (every input a raw file: DNG, NEF, CR2...; raw and non-raw inputs cannot be
+mixed) go through :func:`srtorch.pipelines.raw_burst.process_raw_burst`: black/white
+levels, registration on the green channel, multi-frame demosaicking at ``--scale 1`` or
+DSR/OSR above (``--raw-mode``), the camera's white balance and colour matrix, then OUT is
+display-encoded sRGB (16-bit for .tif/.png unless ``--bits 8``; an .exr gets linear sRGB
+floats) and ``--linear OUT.tif|.exr`` also writes linear sRGB. ``--homographies`` are then
+in full-resolution mosaic pixels; ``--roi X,Y,W,H`` (X, Y even) processes a crop.
 """
 
 from __future__ import annotations
@@ -31,7 +39,7 @@ HELP = "super-resolve a burst of frames into one larger, sharper image"
 
 #: the names of ``srtorch.solvers.SOLVERS`` and its default, spelled out so that
 #: ``srtorch --help`` does not import torch (a test keeps them in sync)
-METHODS = ("btv", "cg", "ibp", "map_gmrf", "map_huber", "map_tikhonov", "pocs", "sd")
+METHODS = ("btv", "cg", "ibp", "map_gmrf", "map_huber", "map_tikhonov", "map_tv", "pocs", "sd")
 DEFAULT_METHOD = "map_gmrf"
 
 
@@ -77,6 +85,25 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--report", metavar="DIR", help="write an HTML report (inputs, registration, weights, costs, crops)"
     )
+    raw = parser.add_argument_group("raw bursts (all inputs raw files)")
+    raw.add_argument(
+        "--raw-mode",
+        choices=("auto", "single", "multiframe", "dsr", "osr"),
+        default="auto",
+        help="auto (default): multi-frame demosaicking at scale 1, DSR (demosaic, then SR) above; "
+        "osr: SR straight from the Bayer samples; single: the reference frame only",
+    )
+    raw.add_argument("--linear", metavar="OUT.tif|.exr", help="also write linear sRGB (16-bit TIFF or EXR)")
+    raw.add_argument(
+        "--white-balance",
+        choices=("camera", "daylight", "none"),
+        default="camera",
+        help="white balance from the file (default camera: as shot)",
+    )
+    raw.add_argument(
+        "--demosaic-method", default=None, help="single-frame demosaicking method (default zhang2005)"
+    )
+    raw.add_argument("--roi", metavar="X,Y,W,H", help="process this crop of the mosaics (X, Y even)")
 
 
 def _load_homographies(path: str, n: int):
@@ -140,6 +167,9 @@ def run(args: argparse.Namespace) -> int:
             raise SrtorchError(f"output {out} is one of the input frames; choose another name")
     if out.exists() and not args.force:
         raise SrtorchError(f"output {out} exists; pass --force to overwrite it")
+    if _all_raw(args.frames):
+        out.parent.mkdir(parents=True, exist_ok=True)
+        return _run_raw(args, inputs, out)
     out.parent.mkdir(parents=True, exist_ok=True)  # before the work, not after it
     t0 = time.perf_counter()
     burst = load_burst(args.frames if len(args.frames) > 1 else args.frames[0], sort=False)
@@ -303,6 +333,98 @@ def run(args: argparse.Namespace) -> int:
             file=sys.stderr,
         )
     return EXIT_OK if n_ok >= 1 else EXIT_FAILED
+
+
+def _all_raw(frames: list[str]) -> bool:
+    """Whether every input is a raw file (folders: their image/raw files); mixing is an error."""
+    from srtorch.core.checks import SrtorchError
+    from srtorch.io import IMAGE_EXTENSIONS, RAW_EXTENSIONS
+
+    files: list[Path] = []
+    for f in map(Path, frames):
+        if f.is_dir():
+            exts = set(IMAGE_EXTENSIONS) | set(RAW_EXTENSIONS)
+            files += sorted(p for p in f.iterdir() if p.suffix.lower() in exts)
+        else:
+            files.append(f)
+    flags = [p.suffix.lower() in RAW_EXTENSIONS for p in files]
+    if any(flags) and not all(flags):
+        r, o = files[flags.index(True)], files[flags.index(False)]
+        raise SrtorchError(f"cannot mix raw and non-raw inputs: {r} is a raw file, {o} is not")
+    return bool(flags) and all(flags)
+
+
+def _parse_roi(text: str) -> tuple[int, int, int, int]:
+    from srtorch.core.checks import SrtorchError
+
+    try:
+        vals = tuple(int(v) for v in text.replace(" ", "").split(","))
+    except ValueError:
+        vals = ()
+    if len(vals) != 4:
+        raise SrtorchError(f"--roi expects X,Y,W,H (4 integers), got {text!r}")
+    return vals  # type: ignore[return-value]
+
+
+def _run_raw(args: argparse.Namespace, inputs: list[Path], out: Path) -> int:
+    """The raw-burst path: :func:`srtorch.pipelines.raw_burst.process_raw_burst`."""
+    from srtorch.cli import EXIT_OK
+    from srtorch.cli._common import write_json_atomic
+    from srtorch.core.checks import SrtorchError
+    from srtorch.io import load_burst
+    from srtorch.pipelines.raw_burst import process_raw_burst, write_raw_outputs
+
+    for flag, name in ((args.hdr, "--hdr"), (args.report, "--report"), (args.radiance, "--radiance")):
+        if flag:
+            raise SrtorchError(f"{name} is not supported for raw bursts")
+    if args.linear and Path(args.linear).resolve() == out.resolve():
+        raise SrtorchError("--linear must differ from OUT")
+    t0 = time.perf_counter()
+    burst = load_burst(args.frames if len(args.frames) > 1 else args.frames[0], sort=False)
+    n = burst.n_frames
+    if not 0 <= args.reference < n:
+        raise SrtorchError(f"--reference {args.reference} is not a frame index (0..{n - 1})")
+    H = _load_homographies(args.homographies, n) if args.homographies else None
+    opts = {}
+    if args.iterations is not None:
+        opts["max_iter"] = args.iterations
+    if args.tile is not None:
+        opts["tile"] = args.tile
+    if not args.quiet:
+        print(f"raw burst: {n} frame(s), CFA {burst.cfa}, scale {args.scale} ...", file=sys.stderr)
+    res = process_raw_burst(
+        burst,
+        args.scale,
+        mode=args.raw_mode,
+        reference=args.reference,
+        roi=_parse_roi(args.roi) if args.roi else None,
+        homographies=H,
+        white_balance=args.white_balance,
+        demosaic_method=args.demosaic_method,
+        method=args.method,
+        psf=args.psf_sigma if args.psf_sigma > 0 else None,
+        **opts,
+    )
+    if not bool(res.image.isfinite().all()):
+        return _fail(args, f"raw {res.mode} produced non-finite values")
+    bits = args.bits if args.bits is not None else 16
+    written = write_raw_outputs(res, out, linear=args.linear, bits=bits, protect=[str(p) for p in inputs])
+    if args.json:
+        report = res.to_dict()
+        report.update({"output": [str(p) for p in written], "bits": bits, "input_frames": n,
+                       "timing_s": {"total": time.perf_counter() - t0}})  # fmt: skip
+        write_json_atomic(args.json, report)
+    if not args.quiet:
+        if res.frames_dropped:
+            bad = "; ".join(f"{d['path']} ({d['reason']})" for d in res.frames_dropped)
+            print(f"left out {len(res.frames_dropped)} frame(s): {bad}", file=sys.stderr)
+        h, w = res.image.shape[-2:]
+        print(
+            f"wrote {', '.join(map(str, written))} ({w}x{h}, {res.mode}, {len(res.frames_used)}/{n} frames, "
+            f"{time.perf_counter() - t0:.1f} s)",
+            file=sys.stderr,
+        )
+    return EXIT_OK
 
 
 def _parse_exposures(text: str, n: int) -> list[float]:

@@ -14,6 +14,11 @@ _LAZY = {
     "PhotometricModel": "srtorch.pipelines.burst_sr",
     "enhance_burst": "srtorch.pipelines.burst_sr",
     "irradiance_domain_sr": "srtorch.pipelines.burst_hdr",
+    "RawBurstResult": "srtorch.pipelines.raw_burst",
+    "dsr": "srtorch.pipelines.raw_burst",
+    "osr": "srtorch.pipelines.raw_burst",
+    "process_raw_burst": "srtorch.pipelines.raw_burst",
+    "write_raw_outputs": "srtorch.pipelines.raw_burst",
     "discover_jobs": "srtorch.pipelines.batch",
     "run_batch": "srtorch.pipelines.batch",
 }

@@ -28,6 +28,9 @@ _KNOWN_SETTINGS = {
         "psf_sigma",
         "max_iter",
         "bits",
+        "raw_mode",
+        "white_balance",
+        "demosaic_method",
     },
 }
 
@@ -101,19 +104,26 @@ def task_enhance(job, outdir: Path) -> dict[str, Any]:
     ``weights``, ``robust``, ``psf_sigma`` (LR px), ``max_iter``, ``bits`` (8 or 16, default
     16) and the load settings of :func:`_load`. Writes ``result.png`` (with ``hdr``:
     ``radiance.exr`` and the tone-mapped ``result.png``), ``bicubic.png`` and returns the
-    pipeline's report. Raw (Bayer) bursts are refused for now with a clear message.
+    pipeline's report. Raw (Bayer) bursts go through
+    :func:`srtorch.pipelines.raw_burst.process_raw_burst` (a single raw frame is fine):
+    ``result.png`` (display sRGB) and ``linear.tif`` (16-bit linear sRGB); raw settings
+    ``raw_mode`` (``auto``, ``single``, ``multiframe``, ``dsr``, ``osr``), ``white_balance``
+    (``camera``, ``daylight``, ``none``) and ``demosaic_method``; ``scale`` 1 is multi-frame
+    demosaicking only.
     """
     from srtorch.io import write_image
     from srtorch.pipelines.burst_sr import enhance_burst
 
     st = job.settings
     _check_settings("enhance", st)
-    burst = _load(job, min_frames=2)
+    burst = _load(job, min_frames=1)
     if burst.cfa is not None:
-        raise SrtorchError(
-            f"{job.name}: raw (Bayer) bursts are not supported by the enhance task yet; "
-            "develop the frames first (e.g. srtorch demosaic) or use task 'info'"
-        )
+        return _enhance_raw(job, burst, outdir)
+    if burst.n_frames < 2:
+        raise SrtorchError(f"{job.name}: a burst needs at least 2 frames to enhance, got {burst.n_frames}")
+    for key in ("raw_mode", "white_balance", "demosaic_method"):
+        if key in st:
+            raise SrtorchError(f"{job.name}: setting {key!r} is only for raw (Bayer) bursts")
     options: dict[str, Any] = {}
     for key in ("method", "reference", "photometric", "weights", "robust"):
         if key in st:
@@ -130,6 +140,40 @@ def task_enhance(job, outdir: Path) -> dict[str, Any]:
     outputs.append(write_image(outdir / "bicubic.png", result.bicubic, bits=bits, protect=protect))
     if hdr and result.radiance is not None:
         outputs.append(write_image(outdir / "radiance.exr", result.radiance, bits=None, protect=protect))
+    report = result.to_dict()
+    report.update(
+        {
+            "status": "ok",
+            "frames_used_index": list(result.frames_used),
+            "frames_used": len(result.frames_used),
+            "frames_dropped": result.frames_dropped,
+            "outputs": [str(p) for p in outputs],
+        }
+    )
+    return report
+
+
+def _enhance_raw(job, burst, outdir: Path) -> dict[str, Any]:
+    """The raw branch of :func:`task_enhance`."""
+    from srtorch.pipelines.raw_burst import process_raw_burst, write_raw_outputs
+
+    st = job.settings
+    if st.get("hdr"):
+        raise SrtorchError(f"{job.name}: hdr is not supported for raw bursts")
+    options: dict[str, Any] = {}
+    for key, name in (("raw_mode", "mode"), ("reference", "reference"), ("white_balance", "white_balance"),
+                      ("demosaic_method", "demosaic_method"), ("method", "method")):  # fmt: skip
+        if key in st:
+            options[name] = st[key]
+    if "psf_sigma" in st:
+        options["psf"] = float(st["psf_sigma"])
+    if "max_iter" in st:
+        options["max_iter"] = int(st["max_iter"])
+    result = process_raw_burst(burst, int(st.get("scale", 2)), **options)
+    outputs = write_raw_outputs(
+        result, outdir / "result.png", linear=outdir / "linear.tif", bits=int(st.get("bits", 16)),
+        protect=list(job.frames),
+    )  # fmt: skip
     report = result.to_dict()
     report.update(
         {

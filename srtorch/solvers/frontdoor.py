@@ -26,6 +26,7 @@ from srtorch.solvers.irani1991 import sr_backprojection_Irani1991
 from srtorch.solvers.map_priors import sr_map
 from srtorch.solvers.pocs import sr_pocs
 from srtorch.solvers.steepest_descent import sr_steepest_descent_Gevrekci2009
+from srtorch.solvers.vogel1996 import sr_tv_Vogel1996
 
 __all__ = ["DEFAULT_METHOD", "SOLVERS", "coverage_mask", "make_operator", "super_resolve"]
 
@@ -39,6 +40,7 @@ SOLVERS.add("map_gmrf", functools.partial(sr_map, prior="gmrf"))
 SOLVERS.add("map_huber", functools.partial(sr_map, prior="huber"))
 SOLVERS.add("btv", sr_btv_Farsiu2004)
 SOLVERS.add("pocs", sr_pocs)
+SOLVERS.add("map_tv", sr_tv_Vogel1996)
 
 #: largest output (HR pixels) :func:`super_resolve` accepts by default (~1.07 gigapixels)
 MAX_OUTPUT_PIXELS = 1 << 30
@@ -71,12 +73,24 @@ def make_operator(
     *,
     dtype: torch.dtype,
     device: torch.device,
+    cfa: str | None = None,
 ):
-    """The burst operator ``D C W_i`` for LR homographies; a float ``psf`` is a Gaussian σ in LR pixels."""
+    """The burst operator ``D C W_i`` for LR homographies; a float ``psf`` is a Gaussian σ in LR pixels.
+
+    With ``cfa`` (a Bayer pattern such as ``"RGGB"``, named by the top-left 2x2 block of
+    every frame) the operator ends with the CFA sampling: ``M(cfa) D C W_i`` maps an RGB
+    HR image ``(B, 3, H, W)`` to mosaics ``(B, N, 1, h, w)`` (one-step SR, "OSR").
+
+    Example:
+        >>> op = make_operator(torch.eye(3)[None], 2, 1.0, (8, 8), dtype=torch.float32,
+        ...                    device=torch.device("cpu"), cfa="RGGB")
+        >>> op.A(torch.rand(1, 3, 8, 8)).shape
+        torch.Size([1, 1, 1, 4, 4])
+    """
     from srtorch.operators import burst_operator
 
     k = _psf_kernel(psf, scale, dtype, device)
-    return burst_operator(H_ref_src.to(dtype=dtype, device=device), scale, k, hr_size)
+    return burst_operator(H_ref_src.to(dtype=dtype, device=device), scale, k, hr_size, cfa)
 
 
 def coverage_mask(
@@ -146,6 +160,8 @@ def super_resolve(
     callback: Callback | None = None,
     tile_callback: Any = None,
     max_output_pixels: int | None = MAX_OUTPUT_PIXELS,
+    cfa: str | None = None,
+    demosaic_method: str | None = None,
     **options: Any,
 ) -> SRResult:
     """Super-resolve a registered burst by ``F`` with one of the :data:`SOLVERS`.
@@ -187,11 +203,20 @@ def super_resolve(
         tile_callback: ``tile_callback(done, total)`` after each tile.
         max_output_pixels: refuse outputs with more HR pixels (``F² h w``) than this
             before allocating anything (default 2³⁰); ``None`` for no limit.
+        cfa: one-step SR from Bayer mosaics ("OSR", dissertation chapter IV-D): the
+            burst is ``(B, N, 1, h, w)`` mosaics with this pattern (``"RGGB"``...,
+            the top-left 2x2 block of every frame), the forward operator is
+            ``M(cfa) D C W_i`` and the output is RGB ``(B, 3, F h, F w)``; the
+            initial estimate is the demosaicked reference, interpolated. No tiling
+            (a tile crop would shift the CFA phase): ``tile`` must be ``None`` or 0.
+        demosaic_method: with ``cfa``, the :func:`srtorch.demosaic.demosaic` method of
+            the initial estimate (default :data:`srtorch.demosaic.DEFAULT_METHOD`).
         **options: method options (e.g. ``lam``, ``T``); unknown ones raise ``TypeError``.
 
     Returns:
         :class:`~srtorch.solvers._loop.SRResult` with ``x`` ``(B, C, F h, F w)``
-        and ``info`` (``reference``, ``frames_used``, ``tiles``, ``scale``).
+        (``C = 3`` with ``cfa``) and ``info`` (``reference``, ``frames_used``,
+        ``tiles``, ``scale``; ``cfa`` with ``cfa``).
 
     Raises:
         ShapeError: wrong shapes. ValueError: NaNs, unknown method (listing the
@@ -203,6 +228,8 @@ def super_resolve(
         >>> H = torch.eye(3).repeat(3, 1, 1)
         >>> super_resolve(burst, H, 2, method="sd", max_iter=2).x.shape
         torch.Size([1, 1, 24, 24])
+        >>> super_resolve(burst, H, 2, method="sd", max_iter=2, cfa="RGGB").x.shape  # OSR
+        torch.Size([1, 3, 24, 24])
     """
     from srtorch.operators import check_factor, upsample_to_hr
 
@@ -211,6 +238,24 @@ def super_resolve(
     F = check_factor(scale)
     s = check_shape(burst, "B N C h w", name="burst")
     B, N, C, h, w = s["B"], s["N"], s["C"], s["h"], s["w"]
+    C_out = C
+    if cfa is not None:
+        from srtorch.core.cfa import check_cfa
+
+        cfa = check_cfa(cfa)
+        if C != 1:
+            raise ShapeError(f"with cfa={cfa!r} the burst must be (B, N, 1, h, w) mosaics, got C = {C}")
+        if h < 5 or w < 5:
+            raise ShapeError(f"with cfa the frames must be at least 5x5 (to demosaic x0), got {h}x{w}")
+        C_out = 3
+        if tile is None:
+            tile = 0
+        elif tile and (h > tile + 2 * halo or w > tile + 2 * halo):
+            raise ValueError(
+                f"tiling is not supported with cfa={cfa!r} (a tile crop shifts the CFA phase); pass tile=0"
+            )
+    elif demosaic_method is not None:
+        raise ValueError("demosaic_method is only used with cfa=...")
     if not burst.is_floating_point():
         raise TypeError(f"burst must be a floating tensor in [0, 1], got {burst.dtype}")
     check_finite(burst, "burst")
@@ -255,7 +300,7 @@ def super_resolve(
             f"above max_output_pixels={max_output_pixels}; lower the scale or raise the limit"
         )
     if x0 is not None:
-        check_shape(x0, "B C H W", name="x0", B=B, C=C, H=hr_size[0], W=hr_size[1])
+        check_shape(x0, "B C H W", name="x0", B=B, C=C_out, H=hr_size[0], W=hr_size[1])
     if tile is None:
         tile = 256 if hr_size[0] * hr_size[1] > 4_000_000 else 0
     common = dict(psf=psf, method=method, reference=reference, init=init, max_iter=max_iter, tol=tol)
@@ -283,10 +328,16 @@ def super_resolve(
 
     y = burst
     k = _psf_kernel(psf, F, burst.dtype, burst.device)
-    op = make_operator(Hs, F, k, hr_size, dtype=burst.dtype, device=burst.device)
+    op = make_operator(Hs, F, k, hr_size, dtype=burst.dtype, device=burst.device, cfa=cfa)
     cov = coverage_mask(Hs, (h, w), hr_size, F, _psf_margin(k)).to(dtype=burst.dtype, device=burst.device)
     wts = cov if weights is None else weights.to(dtype=burst.dtype, device=burst.device) * cov
-    if x0 is None:
+    if x0 is None and cfa is not None:
+        from srtorch.demosaic import DEFAULT_METHOD as DEMOSAIC_DEFAULT
+        from srtorch.demosaic import demosaic
+
+        rgb = demosaic(burst[:, reference].detach(), cfa, method=demosaic_method or DEMOSAIC_DEFAULT)
+        x0 = upsample_to_hr(rgb, F, init)
+    elif x0 is None:
         x0 = upsample_to_hr(burst[:, reference], F, init)
     kw: dict[str, Any] = dict(weights=wts, differentiable=differentiable, callback=callback)
     if max_iter is not None:
@@ -296,6 +347,8 @@ def super_resolve(
     res = solver(op, y, x0, **kw, **options)
     res.method = method
     res.info.update(frames_used=frames_used, tiles=1, scale=F, reference=reference)
+    if cfa is not None:
+        res.info["cfa"] = cfa
     res.time_s = time.perf_counter() - t0
     if not differentiable and not math.isfinite(float(res.x.detach().abs().max())):
         raise ValueError(
