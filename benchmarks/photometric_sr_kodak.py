@@ -31,12 +31,17 @@ with identity and with estimated homographies; a crop comparison figure.
 
 Run:  python -m benchmarks.photometric_sr_kodak          (subset: 3 photos, 192 px, x2 and x4)
       python -m benchmarks.photometric_sr_kodak --all    (all 24 photos)
+      python -m benchmarks.photometric_sr_kodak --scales 2 --method map_tv --sr-options '{"lam": 1e-4}'
+          --no-hdr --no-figures --no-memorial --name photometric_sr_tv
+                                   ((b)-(e) with another solver; lam 1e-4 was chosen on the
+                                    held-out photos kodim02, kodim07, kodim12)
 Writes benchmarks/results/photometric_sr.json and docs/img/photometric_sr_*.png.
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import time
 from pathlib import Path
 
@@ -160,11 +165,21 @@ def run_case(name: str, img: torch.Tensor, F: int, crf, args, g: torch.Generator
         frames = sb.frames[idx]
         texp = [EXPOSURES[i] for i in idx]
         for key, (ph, w) in cases.items():
+            if args.cases and key not in args.cases:
+                continue
             if hk == "est" and key in ("c_affine", "d_imf_unit"):
                 continue  # estimated homographies: the key comparisons only (time)
             t0 = time.perf_counter()
             res, _ = intensity_domain_sr(
-                frames, H, F, photometric=ph, weights=w, method="sd", psf=psf, max_iter=args.iters
+                frames,
+                H,
+                F,
+                photometric=ph,
+                weights=w,
+                method=args.method,
+                psf=psf,
+                max_iter=args.iters,
+                **json.loads(args.sr_options),
             )
             x = res.x[0].clamp(0, 1)
             m = metrics(x, truth, border)
@@ -179,6 +194,8 @@ def run_case(name: str, img: torch.Tensor, F: int, crf, args, g: torch.Generator
             out[f"{key}/{hk}"] = m
             if hk == "true":
                 keep[key] = x
+        if args.no_hdr:
+            continue
         t0 = time.perf_counter()
         hdr = irradiance_domain_sr(
             frames, H, F, texp, crf=crf, reference=0, method="sd", psf=psf, max_iter=args.iters
@@ -308,6 +325,21 @@ def main(argv=None) -> None:
     p.add_argument("--crop", type=int, default=192)
     p.add_argument("--scales", type=int, nargs="*", default=[2, 4])
     p.add_argument("--iters", type=int, default=15)
+    p.add_argument(
+        "--method", default="sd", help="solver of (b)-(e) (default sd, the dissertation's; (f) always sd)"
+    )
+    p.add_argument(
+        "--sr-options", default="{}", help="JSON solver options of (b)-(e), e.g. '{\"lam\": 1e-4}'"
+    )
+    p.add_argument(
+        "--cases",
+        nargs="*",
+        default=None,
+        choices=["b_none", "c_affine", "d_imf_unit", "e_imf_hat"],
+        help="only these of (b)-(e) (default all)",
+    )
+    p.add_argument("--no-hdr", action="store_true", help="skip (f), the irradiance-domain SR + HDR")
+    p.add_argument("--no-figures", action="store_true", help="do not (re)write docs/img/photometric_sr_*.png")
     p.add_argument("--brightness", type=float, default=2.0)
     p.add_argument("--no-estimate", action="store_true")
     p.add_argument("--no-memorial", action="store_true")
@@ -318,8 +350,6 @@ def main(argv=None) -> None:
     args = p.parse_args(argv)
     root = data_root()
     if args.memorial_only:
-        import json
-
         from benchmarks.common import RESULTS
 
         path = RESULTS / f"{args.name}.json"
@@ -353,7 +383,7 @@ def main(argv=None) -> None:
                 },
                 flush=True,
             )
-            if nm == names[0] and F == 2:
+            if nm == names[0] and F == 2 and not args.no_figures:
                 save_row(
                     IMG / "photometric_sr_fig28.png",
                     [

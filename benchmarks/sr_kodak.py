@@ -19,6 +19,9 @@ non-Kodak image (``benchmarks/sr_tune.py``, Oxford ``graf`` img1).
 Run:  python -m benchmarks.sr_kodak            (subset: 6 photos, 256 px crops, x2 and x4)
       python -m benchmarks.sr_kodak --all      (all 24 photos)
       python -m benchmarks.sr_kodak --scaling  (time and peak memory vs frames and vs pixels)
+      python -m benchmarks.sr_kodak --methods map_tv --oracle-lams 1e-4 2e-4 1e-3 2e-3
+                                               (+ an upper bound: map_tv, true H, lam picked per image
+                                                on the image itself - not a fair method)
 """
 
 from __future__ import annotations
@@ -145,7 +148,7 @@ def _metrics(est: torch.Tensor, gt: torch.Tensor, border: int) -> dict[str, floa
     return {"psnr": float(psnr(e, gt, border=border)[0]), "ssim": float(ssim(e, gt, border=border)[0])}
 
 
-def run_case(name, img, F, n, crop, methods, g, estimate=True, psf_lr=1.0):
+def run_case(name, img, F, n, crop, methods, g, estimate=True, psf_lr=1.0, oracle=None):
     from srtorch.operators import upsample_to_hr
     from srtorch.solvers import super_resolve
 
@@ -176,6 +179,14 @@ def run_case(name, img, F, n, crop, methods, g, estimate=True, psf_lr=1.0):
         except ImportError as e:
             out["registration"] = {"status": f"pending: {e}"}
     out["ecc_corner_err_lr_px"] = _corner_err(H_ecc.float(), H, y.shape[-2:])
+    if oracle:  # upper bound: map_tv with true H and lam chosen on this very image (NOT a fair method)
+        best = None
+        for lam in oracle:
+            r = super_resolve(y, H, F, method="map_tv", psf=psf_lr, lam=lam)
+            m_ = _metrics(r.x, x, border)
+            if best is None or m_["psnr"] > best["psnr"]:
+                best = {**m_, "lam": lam, "time_s": float("nan")}
+        out["results"]["map_tv_oracle_lam/true"] = best
     for m in methods:
         t = time.perf_counter()
         r = super_resolve(y, H, F, method=m, psf=psf_lr)
@@ -286,6 +297,13 @@ def main(argv=None) -> int:
     ap.add_argument("--child", help=argparse.SUPPRESS)
     ap.add_argument("--name", default="sr_kodak", help="results/<name>.json")
     ap.add_argument(
+        "--oracle-lams",
+        type=float,
+        nargs="*",
+        default=None,
+        help="also run map_tv (true H) for these lam and keep the best per image (an upper bound)",
+    )
+    ap.add_argument(
         "--psf-sigma", type=float, default=1.0, help="PSF sigma in LR px (default 1, the issue's)"
     )
     a = ap.parse_args(argv)
@@ -307,7 +325,16 @@ def main(argv=None) -> int:
         img = _load(nm)
         for F in a.scales:
             c = run_case(
-                nm, img, F, a.frames, a.crop, methods, g, estimate=not a.no_estimate, psf_lr=a.psf_sigma
+                nm,
+                img,
+                F,
+                a.frames,
+                a.crop,
+                methods,
+                g,
+                estimate=not a.no_estimate,
+                psf_lr=a.psf_sigma,
+                oracle=a.oracle_lams,
             )
             cases.append(c)
             line = {k: round(v["psnr"], 2) for k, v in c["results"].items()}

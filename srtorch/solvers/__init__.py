@@ -4,9 +4,9 @@ Every solver is a function ``f(op, y, x0, *, weights, max_iter, tol, differentia
 callback, **options) -> SRResult`` over a burst forward operator ``op``
 (:func:`srtorch.operators.burst_operator`), with a thin ``nn.Module`` shell:
 
-========================  =========================================  =============================
+========================  =========================================  ========================================
 name in :data:`SOLVERS`   function                                   paper
-========================  =========================================  =============================
+========================  =========================================  ========================================
 ``ibp``                   :func:`sr_backprojection_Irani1991`        Irani & Peleg 1991
 ``sd``                    :func:`sr_steepest_descent_Gevrekci2009`   dissertation eqs. 3.8-3.11
 ``cg``                    :func:`sr_cg`                              least squares (eq. 1.2), CG
@@ -15,7 +15,8 @@ name in :data:`SOLVERS`   function                                   paper
 ``map_huber``             :func:`sr_map` (``prior="huber"``)         Schultz & Stevenson 1996
 ``btv``                   :func:`sr_btv_Farsiu2004`                  Farsiu et al. 2004 (1.6-1.7)
 ``pocs``                  :func:`sr_pocs`                            Stark & Oskoui 1989 / Patti 1997
-========================  =========================================  =============================
+``map_tv``                :func:`sr_tv_Vogel1996`                    Blomgren & Chan 1998, Vogel & Oman 1996
+========================  =========================================  ========================================
 
 Convention:
     Burst ``(B, N, C, h, w)``; ``H_ref_src`` ``(B, N, 3, 3)`` / ``(N, 3, 3)`` in LR
@@ -41,6 +42,7 @@ from srtorch.solvers.map_priors import MAPSR, sr_map
 from srtorch.solvers.pocs import POCSSR, sr_pocs
 from srtorch.solvers.steepest_descent import SteepestDescentSR, sr_steepest_descent_Gevrekci2009
 from srtorch.solvers.tiling import super_resolve_tiled
+from srtorch.solvers.vogel1996 import TotalVariationSR, sr_tv_Vogel1996
 
 __all__ = [
     "DEFAULT_METHOD",
@@ -52,6 +54,7 @@ __all__ = [
     "IteratedBackProjectionSR",
     "SRResult",
     "SteepestDescentSR",
+    "TotalVariationSR",
     "coverage_mask",
     "make_operator",
     "sr_backprojection_Irani1991",
@@ -60,6 +63,7 @@ __all__ = [
     "sr_map",
     "sr_pocs",
     "sr_steepest_descent_Gevrekci2009",
+    "sr_tv_Vogel1996",
     "super_resolve",
     "super_resolve_tiled",
 ]
