@@ -4,14 +4,31 @@ For each held-out frame j (default: the middle frames memorial0065..0072, j = 4.
 16): estimate the CRF and the radiance from the other 15 frames, predict frame j as
 ``z = f(radiance * t_j)`` and report the RMSE (0..255) over the pixels of the real
 frame j with 5 < z < 250, excluding the pure-blue (0, 0, 255) registration borders
-(masked out of calibration and merge too). Exposure times come from image_list.txt.
+(masked out of calibration and merge too). Only the PNG frames and the exposure times of
+image_list.txt are used (not memorial.hdr).
+
+Protocol: every srtorch setting is fixed a priori (below) or chosen by internal
+cross-validation on the 15 training frames (never on frame j):
+
+* ``srtorch_debevec_noise`` (headline, a priori): Debevec-Malik with 16384 samples
+  stratified over the stack's brightness in the flattest half of the pixels, one
+  noise-model reweighting, lambda 50 (the old default); merge weight ``noise`` = inverse
+  of the per-level log-exposure variance measured from the fit's own leave-one-frame-out
+  residuals.
+* ``srtorch_debevec_cv`` (nested cross-validation): the CRF settings (old or new) and the
+  merge weight (CV_WEIGHTS) chosen per held-out frame by the leave-one-exposure-out RMSE
+  of the other 7 middle frames (``--cv-frames`` minus j, each predicted from the other 14
+  training frames; every 8th row/column; the CRF fitted once on the 15 training frames).
+* ``srtorch_debevec_old``: the previous defaults (4096 samples stratified on the median
+  frame, merge ``debevec_crf``; that weight was picked on these test frames in the old run);
+  ``srtorch_debevec_old_noise``: the same CRF merged with ``noise``.
+* ``srtorch_<mitsunaga|emor|mann>_<weight>``: the other estimators (``--other-weights``,
+  default ``debevec_crf``).
 
 Peers, side by side in the same process: OpenCV CalibrateDebevec + MergeDebevec and
-CalibrateRobertson + MergeRobertson (defaults), predicted with their own response
-curve. srtorch is run with each CRF method (merge weight debevec_crf; the Debevec CRF
-also with Debevec's hat and the dissertation's hat).
+CalibrateRobertson + MergeRobertson (defaults), predicted with their own response curve.
 
-Run: ``python -m benchmarks.hdr_memorial [--frames 4,5,...] [--methods debevec,...]``.
+Run: ``python -m benchmarks.hdr_memorial [--frames 4,5,...] [--methods debevec,...] [--no-robertson]``.
 """
 
 from __future__ import annotations
@@ -23,9 +40,17 @@ import numpy as np
 import torch
 
 from benchmarks.common import data_root, run_metadata, save_json
-from srtorch.photometric import CameraResponse, estimate_crf, hdr_merge, predict_frame
+from srtorch.photometric import (
+    estimate_crf,
+    hdr_merge,
+    leave_one_exposure_out,
+    predict_frame,
+)
 
-WEIGHTS = ("debevec", "debevec_crf", "hat")
+#: a-priori Debevec settings of the headline configuration
+DEBEVEC_NEW = {"samples": 16384, "stratify_by": "stack", "smooth_fraction": 0.5, "reweight": 1}
+#: merge weights the internal cross-validation chooses from
+CV_WEIGHTS = ("hat", "debevec", "crf", "crf2", "debevec_crf", "noise")
 
 
 def load_memorial():
@@ -70,11 +95,27 @@ def opencv_predict(bgr, times, keep, j, kind: str) -> tuple[np.ndarray, bool]:
     return pred[..., ::-1], nan  # RGB
 
 
+def _predict(burst, t_used, crf, w, valid, tj) -> np.ndarray:
+    rad = hdr_merge(burst, t_used, crf, weight=w, valid=valid)
+    return predict_frame(rad, tj, crf)[0].permute(1, 2, 0).numpy() * 255
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--frames", default="4,5,6,7,8,9,10,11", help="held-out frame indices (0..15)")
     ap.add_argument("--methods", default="debevec,mitsunaga,mann,emor")
-    ap.add_argument("--weights", default=",".join(WEIGHTS), help="merge weights tried with debevec")
+    ap.add_argument("--cv-stride", type=int, default=8, help="pixel stride of the internal cross-validation")
+    ap.add_argument(
+        "--cv-frames",
+        default="4,5,6,7,8,9,10,11",
+        help="frames the internal cross-validation predicts (those of them in the training set)",
+    )
+    ap.add_argument(
+        "--other-weights",
+        default="debevec_crf",
+        help="merge weights for mitsunaga / mann / emor (comma list)",
+    )
+    ap.add_argument("--no-cv", action="store_true", help="skip the internal cross-validation variant")
     ap.add_argument("--no-robertson", action="store_true")
     ap.add_argument("--tag", default="", help="suffix of the JSON name (to run frame subsets in parallel)")
     args = ap.parse_args()
@@ -83,45 +124,109 @@ def main() -> None:
     burst = torch.from_numpy(rgb).permute(0, 3, 1, 2).float() / 255
     valid = torch.from_numpy(~blue)[:, None]
     frames = [int(x) for x in args.frames.split(",")]
+    cv_range = [int(x) for x in args.cv_frames.split(",")]
     methods = args.methods.split(",")
-    weights = args.weights.split(",")
+    weights = args.other_weights.split(",")
     rows: dict[str, list[float]] = {}
     secs: dict[str, list[float]] = {}
     nans: dict[str, int] = {}
+    cv_choice: dict[str, dict[str, float]] = {}
+
+    def record(key: str, pred: np.ndarray, j: int, dt: float) -> None:
+        bad = not np.isfinite(pred).all()
+        rows.setdefault(key, []).append(rmse_255(pred, rgb[j], blue[j]) if not bad else float("nan"))
+        secs.setdefault(key, []).append(dt)
+        nans[key] = nans.get(key, 0) + int(bad)
+
     for j in frames:
         keep = [i for i in range(N) if i != j]
+        bk, vk, tk = burst[keep], valid[keep], torch.tensor(times[keep])
         for kind in ["debevec"] + ([] if args.no_robertson else ["robertson"]):
             t0 = time.perf_counter()
             pred, nan = opencv_predict(bgr, times, keep, j, kind)
-            key = f"opencv_{kind}"
-            rows.setdefault(key, []).append(rmse_255(pred, rgb[j], blue[j]) if not nan else float("nan"))
-            secs.setdefault(key, []).append(time.perf_counter() - t0)
-            nans[key] = nans.get(key, 0) + int(nan)
+            record(f"opencv_{kind}", np.full_like(pred, np.nan) if nan else pred, j, time.perf_counter() - t0)
         for m in methods:
-            t0 = time.perf_counter()
-            opts = {} if m == "mann" else {"generator": torch.Generator().manual_seed(0)}
-            crf: CameraResponse = estimate_crf(burst[keep], times[keep], method=m, valid=valid[keep], **opts)
-            t_used = crf.exposure_times if crf.exposure_times is not None else torch.tensor(times[keep])
-            t_cal = time.perf_counter() - t0
-            for w in weights if m == "debevec" else ("debevec_crf",):
-                t1 = time.perf_counter()
-                rad = hdr_merge(burst[keep], t_used, crf, weight=w, valid=valid[keep])
-                # frame j's time in the CRF's units (Mitsunaga refines the times: rescale from a neighbour)
+            gen = {} if m == "mann" else {"generator": torch.Generator().manual_seed(0)}
+            if m == "debevec":
                 tj = float(times[j])
-                if m == "mitsunaga":
-                    ref = int(np.argmin(np.abs(np.log(times[keep] / times[j]))))
-                    tj = float(t_used[ref]) * float(times[j] / times[keep][ref])
-                pred = predict_frame(rad, tj, crf)[0].permute(1, 2, 0).numpy() * 255
-                key = f"srtorch_{m}_{w}"
-                bad = not np.isfinite(pred).all()
-                rows.setdefault(key, []).append(rmse_255(pred, rgb[j], blue[j]) if not bad else float("nan"))
-                secs.setdefault(key, []).append(t_cal + time.perf_counter() - t1)
-                nans[key] = nans.get(key, 0) + int(bad)
-        print(j, names[j], {k: round(v[-1], 3) for k, v in rows.items()}, flush=True)
+                t0 = time.perf_counter()
+                crfs = {"old": estimate_crf(bk, tk, method="debevec", valid=vk, **gen)}
+                t_old = time.perf_counter() - t0
+                record(
+                    "srtorch_debevec_old",
+                    _predict(bk, tk, crfs["old"], "debevec_crf", vk, tj),
+                    j,
+                    time.perf_counter() - t0,
+                )
+                t1 = time.perf_counter()
+                record(
+                    "srtorch_debevec_old_noise",
+                    _predict(bk, tk, crfs["old"], "noise", vk, tj),
+                    j,
+                    t_old + time.perf_counter() - t1,
+                )
+                t0 = time.perf_counter()
+                crfs["new"] = estimate_crf(bk, tk, method="debevec", valid=vk, **gen, **DEBEVEC_NEW)
+                t_new = time.perf_counter() - t0
+                t1 = time.perf_counter()
+                record(
+                    "srtorch_debevec_noise",
+                    _predict(bk, tk, crfs["new"], "noise", vk, tj),
+                    j,
+                    t_new + time.perf_counter() - t1,
+                )
+                if not args.no_cv:
+                    # inner held-out frames: the training frames of the evaluated (middle) range
+                    inner = [keep.index(i) for i in cv_range if i != j]
+                    # nested: (CRF settings, merge weight) by leave-one-exposure-out on the 15 training frames
+                    t1 = time.perf_counter()
+                    scores = {
+                        f"{c}/{w}": float(
+                            leave_one_exposure_out(
+                                bk, tk, crfs[c], weight=w, valid=vk, stride=args.cv_stride, frames=inner
+                            ).nanmean()
+                        )
+                        for c in crfs
+                        for w in CV_WEIGHTS
+                    }
+                    best = min(scores, key=scores.get)
+                    c_best, w_best = best.split("/")
+                    cv_choice[names[j]] = {"chosen": best, **scores}
+                    record(
+                        "srtorch_debevec_cv",
+                        _predict(bk, tk, crfs[c_best], w_best, vk, tj),
+                        j,
+                        t_old + t_new + time.perf_counter() - t1,
+                    )
+                continue
+            t0 = time.perf_counter()
+            crf = estimate_crf(bk, tk, method=m, valid=vk, **gen)
+            t_used = crf.exposure_times if crf.exposure_times is not None else tk
+            # frame j's time in the CRF's units (Mitsunaga may refine the times: rescale from a neighbour)
+            tj = float(times[j])
+            if m == "mitsunaga":
+                ref = int(np.argmin(np.abs(np.log(times[keep] / times[j]))))
+                tj = float(t_used[ref]) * float(times[j] / times[keep][ref])
+            t_cal = time.perf_counter() - t0
+            for w in weights:
+                t1 = time.perf_counter()
+                record(
+                    f"srtorch_{m}_{w}",
+                    _predict(bk, t_used, crf, w, vk, tj),
+                    j,
+                    t_cal + time.perf_counter() - t1,
+                )
+        print(
+            j,
+            names[j],
+            {k: round(v[-1], 3) for k, v in rows.items()},
+            cv_choice.get(names[j], ""),
+            flush=True,
+        )
     ref = float(np.mean(rows["opencv_debevec"]))
     summary = {
         k: {
-            "per_frame": v,
+            "per_frame": dict(zip([names[j] for j in frames], v)),
             "mean_rmse": float(np.mean(v)),
             "ratio_to_opencv_debevec": float(np.mean(v)) / ref,
             "nan_frames": nans[k],
@@ -141,6 +246,10 @@ def main() -> None:
         {
             "held_out": [names[j] for j in frames],
             "metric": "RMSE 0..255 over real frame pixels 5<z<250, blue borders excluded",
+            "protocol": "settings a priori (DEBEVEC_NEW, weight noise) or internal CV on the training frames",
+            "debevec_new": DEBEVEC_NEW,
+            "cv_weights": list(CV_WEIGHTS),
+            "cv_choice": cv_choice,
             "results": summary,
             "meta_run": run_metadata(),
         },

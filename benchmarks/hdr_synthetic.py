@@ -18,7 +18,11 @@ B. Fig. 19 of the dissertation: two frames with exposure ratio r; the darker is
    a third variant evaluates every pixel the darker frame resolves (5 < z_src < 250),
    where the brighter one may saturate (affine output clipped to [0, 1]).
 
-Run: ``python -m benchmarks.hdr_synthetic [--images 03,07,15,23] [--cameras 3]``.
+   ``debevec_new`` = Debevec with the Memorial headline settings (16384 samples stratified
+   over the stack, flattest half, one noise reweighting); ``mitsunaga_paper`` = the paper's
+   ``g(1) = 1`` normalisation without the ``min_rise`` pair filter.
+
+Run: ``python -m benchmarks.hdr_synthetic [--images 03,07,15,23] [--cameras 3] [--methods ...]``.
 """
 
 from __future__ import annotations
@@ -44,6 +48,14 @@ from srtorch.photometric import (
 )
 
 RATIOS = [2, 4, 8, 16, 32, 50]
+#: method variants: name -> (estimator, options)
+VARIANTS = {
+    "debevec_new": (
+        "debevec",
+        {"samples": 16384, "stratify_by": "stack", "smooth_fraction": 0.5, "reweight": 1},
+    ),
+    "mitsunaga_paper": ("mitsunaga", {"pin": 1.0, "min_rise": 0.0}),
+}
 DISSERTATION_FIG19 = {
     "affine": [14.8, 21.1, 27.8, 34.3, 38.7, None],
     "nonlinear": [11.2, 11.6, 11.4, 13.5, 15.9, None],
@@ -88,7 +100,12 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--images", default="03,07,15,23")
     ap.add_argument("--cameras", type=int, default=3)
-    ap.add_argument("--methods", default="debevec,mitsunaga,mann,emor")
+    ap.add_argument(
+        "--methods",
+        default="debevec,debevec_new,mitsunaga,mitsunaga_paper,mann,emor",
+        help="CRF methods and variants (debevec_new: the Memorial headline settings; "
+        "mitsunaga_paper: g(1) = 1 normalisation, no min_rise)",
+    )
     args = ap.parse_args()
     g = torch.Generator().manual_seed(2009)
     qs = scenes(args.images.split(","))
@@ -111,7 +128,8 @@ def main() -> None:
                 for m in methods:
                     t0 = time.perf_counter()
                     opts = {} if m == "mann" else {"generator": torch.Generator().manual_seed(0)}
-                    est = estimate_crf(z, t, method=m, **opts)
+                    base, extra = VARIANTS.get(m, (m, {}))
+                    est = estimate_crf(z, t, method=base, **opts, **extra)
                     secs[m].append(time.perf_counter() - t0)
                     crf_err[m][r].append(crf_rmse_levels(est, cam))
                 t0 = time.perf_counter()

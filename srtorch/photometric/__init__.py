@@ -5,7 +5,10 @@ Front doors:
 * :func:`estimate_crf` with ``method`` in :data:`CRF_METHODS` (``debevec``,
   ``mitsunaga``, ``mann``, ``emor``): a :class:`CameraResponse` (monotone per-channel
   inverse-response table ``E = g(z)`` and its inverse ``z = f(E)``, differentiable).
-* :func:`hdr_merge`: certainty-weighted radiance map; :func:`predict_frame`.
+* :func:`hdr_merge`: certainty-weighted radiance map; :func:`predict_frame`;
+  :func:`leave_one_exposure_out` (internal cross-validation of a response + merge weight).
+* Noise model: :func:`response_log_variance` / :func:`level_log_variance` (per-level
+  variance of the log-exposure estimate) and :func:`certainty_noise` (merge weight ``"noise"``).
 * Intensity mapping functions: :func:`imf_from_comparagram`, :func:`imf_from_histograms`,
   :func:`imf_from_crf`, :func:`apply_imf`; affine model :func:`affine_photometric_fit`.
 * Certainty functions: :func:`certainty` (``hat``, ``debevec``, ``crf``, ``uniform``).
@@ -27,7 +30,7 @@ from srtorch.core.registry import Registry
 from srtorch.photometric.affine import affine_photometric_apply, affine_photometric_fit, valid_pixels
 from srtorch.photometric.debevec1997 import crf_Debevec1997
 from srtorch.photometric.emor import EMoR, crf_EMoR2004, load_emor, parse_emor_file, sample_emor_crfs
-from srtorch.photometric.hdr_merge import hdr_merge, predict_frame
+from srtorch.photometric.hdr_merge import hdr_merge, leave_one_exposure_out, predict_frame
 from srtorch.photometric.imf import (
     apply_imf,
     comparagram,
@@ -38,6 +41,7 @@ from srtorch.photometric.imf import (
 from srtorch.photometric.lut import apply_lut, invert_lut, isotonic_regression, make_strictly_increasing
 from srtorch.photometric.mann import crf_Mann2000, mann_response
 from srtorch.photometric.mitsunaga1999 import crf_Mitsunaga1999, rough_exposure_times
+from srtorch.photometric.noise import certainty_noise, level_log_variance, response_log_variance
 from srtorch.photometric.response import CameraResponse, crf_rmse_levels, simulate_exposures
 from srtorch.photometric.tonemap import luminance, tonemap_gamma, tonemap_reinhard
 from srtorch.photometric.weighting import (
@@ -62,6 +66,7 @@ __all__ = [
     "certainty_crf_derivative",
     "certainty_hat_Debevec1997",
     "certainty_hat_Gevrekci2009",
+    "certainty_noise",
     "certainty_uniform",
     "comparagram",
     "crf_Debevec1997",
@@ -76,12 +81,15 @@ __all__ = [
     "imf_from_histograms",
     "invert_lut",
     "isotonic_regression",
+    "leave_one_exposure_out",
+    "level_log_variance",
     "load_emor",
     "luminance",
     "make_strictly_increasing",
     "mann_response",
     "parse_emor_file",
     "predict_frame",
+    "response_log_variance",
     "rough_exposure_times",
     "sample_emor_crfs",
     "simulate_exposures",

@@ -57,6 +57,15 @@ def prepare_valid(valid: torch.Tensor | None, burst: torch.Tensor) -> torch.Tens
         ) from e
 
 
+def _gradient_score(frames: torch.Tensor) -> torch.Tensor:
+    """Local contrast ``(H W,)`` of a ``(N, C, H, W)`` stack: max over frames and channels of the
+    3 x 3 range (max - min), an edge / texture detector robust to which frame is well exposed."""
+    x = frames.amax(1, keepdim=True) if frames.shape[1] > 1 else frames
+    mx = torch.nn.functional.max_pool2d(x, 3, 1, 1)
+    mn = -torch.nn.functional.max_pool2d(-x, 3, 1, 1)
+    return (mx - mn).amax((0, 1)).reshape(-1)
+
+
 def sample_pixels(
     burst: torch.Tensor,
     valid: torch.Tensor | None,
@@ -64,17 +73,32 @@ def sample_pixels(
     generator: torch.Generator | None = None,
     stratify: bool = True,
     levels: int = 256,
+    *,
+    stratify_by: str = "reference",
+    smooth_fraction: float = 1.0,
 ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
     """Pick pixel locations of each burst for CRF estimation.
 
-    With ``stratify`` the locations are spread over the intensity levels of the
-    frame of median exposure (at most ``ceil(samples / levels)`` per level of its mean
-    over channels, chosen at random), which covers the whole response; otherwise
-    uniformly at random. Locations invalid in every frame are never picked.
+    With ``stratify`` the locations are spread over ``levels`` strata (at most
+    ``ceil(samples / levels)`` per stratum, chosen at random, then filled at random):
+    ``stratify_by="reference"``: the intensity levels of the frame of median exposure
+    (mean over channels); ``"stack"``: the mean over all frames and channels, which is
+    monotone in the radiance and roughly uniform in its logarithm for a bracket of
+    constant ratio, so the strata cover the scene's whole range (pixels saturated in the
+    median frame included). Without ``stratify``: uniformly at random. Locations
+    invalid in every frame are never picked.
+
+    ``smooth_fraction < 1`` first keeps only that fraction of the locations with the
+    lowest local contrast (3 x 3 range, max over frames): samples in flat regions are
+    insensitive to residual misregistration (Debevec & Malik's advice).
 
     Returns:
         ``z (P, N, C)``, ``ok (P, N, C)`` (boolean validity), ``b (P,)`` burst index.
     """
+    if stratify_by not in ("reference", "stack"):
+        raise ValueError(f"stratify_by must be 'reference' or 'stack', got {stratify_by!r}")
+    if not 0.0 < smooth_fraction <= 1.0:
+        raise ValueError(f"smooth_fraction must be in (0, 1], got {smooth_fraction}")
     B, N, C, H, W = burst.shape
     flat = burst.reshape(B, N, C, H * W)
     vflat = None if valid is None else valid.reshape(B, N, C, H * W)
@@ -85,15 +109,28 @@ def sample_pixels(
         if vflat is not None:
             anyok = vflat[b].any(0).any(0)[perm]
             perm = perm[anyok]
+        if smooth_fraction < 1.0 and perm.numel() > samples:
+            score = _gradient_score(burst[b])[perm]
+            n_keep = max(samples, int(round(smooth_fraction * perm.numel())))
+            perm = perm[torch.sort(torch.argsort(score, stable=True)[:n_keep]).values]
         if stratify:
-            ref = flat[b, N // 2, :, perm].mean(0)
+            if stratify_by == "reference":
+                ref = flat[b, N // 2, :, perm].mean(0)
+            else:
+                ref = flat[b][:, :, perm].mean((0, 1))
+                lo, hi = ref.min(), ref.max()
+                ref = (ref - lo) / (hi - lo).clamp_min(1e-12)
             lev = torch.round(ref.clamp(0, 1) * (levels - 1)).long()
             order = torch.sort(lev, stable=True).indices
             sl = lev[order]
             first = torch.searchsorted(sl, sl, right=False)
             rank = torch.arange(sl.numel(), device=sl.device) - first
-            pick = perm[order[rank < per_level]]
-            if pick.numel() < samples:  # fill with random others
+            if stratify_by == "stack":  # round-robin over the strata: even where some are small
+                take = torch.argsort(rank * levels + sl, stable=True)[:samples]
+                pick = perm[order[take]]
+            else:
+                pick = perm[order[rank < per_level]]
+            if stratify_by == "reference" and pick.numel() < samples:  # fill with others
                 rest = perm[order[rank >= per_level]][: samples - pick.numel()]
                 pick = torch.cat([pick, rest])
         else:

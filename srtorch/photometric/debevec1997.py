@@ -11,8 +11,18 @@ With ``g = ln f^-1``, every sampled pixel ``i`` seen in frame ``j`` gives
 with ``g(z_mid) = 0`` fixing the scale. srtorch solves the normal equations of the
 full problem exactly, eliminating the ``ln q_i`` (a diagonal block) by a Schur
 complement, so that the solve is a ``K x K`` system per channel whatever the number
-of samples: thousands of samples cost little. The matrices are assembled with
-``bincount`` / ``scatter_add`` (no loops over pixels or frames).
+of samples: tens of thousands of samples cost little. The matrices are assembled with
+``bincount`` / ``scatter_add`` over (pixel, frame, frame) triples (no loops over pixels
+or frames; memory ``O(P N^2)``, not ``O(P K)``).
+
+Robustness additions (each an option): samples stratified over the whole stack's
+brightness and taken in flat regions (``stratify_by``, ``smooth_fraction``); levels that
+are barely observed are made monotone by a weighted isotonic projection instead of a
+running maximum (an up-curving extrapolation at unobserved dark levels otherwise
+flattens the whole table); the per-level log-exposure variance of the fit's
+leave-one-frame-out residuals is returned as ``log_variance`` (noise model for the
+merge weight ``"noise"``), and ``reweight`` iterations re-solve with the data weights
+``1 / sigma(z)`` (maximum likelihood under that heteroscedastic noise).
 """
 
 from __future__ import annotations
@@ -22,10 +32,71 @@ from collections.abc import Callable, Sequence
 import torch
 
 from srtorch.photometric._common import prepare_burst, prepare_valid, sample_pixels
+from srtorch.photometric.lut import isotonic_regression
+from srtorch.photometric.noise import level_log_variance
 from srtorch.photometric.response import CameraResponse
 from srtorch.photometric.weighting import certainty
 
 __all__ = ["crf_Debevec1997"]
+
+
+def _solve(
+    lev: torch.Tensor,
+    w: torch.Tensor,
+    lt: torch.Tensor,
+    wz: torch.Tensor,
+    smoothness: float,
+    K: int,
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """Exact normal-equation solve of (1.13) per channel; returns ``(g (C, K), obs weight (C, K))``.
+
+    ``lev`` ``(P, N, C)`` levels, ``w`` ``(P, N, C)`` data weights (0 = unused), ``lt`` ``(P, N)``,
+    ``wz`` ``(C, K - 2)`` smoothness weights.
+    """
+    f64 = torch.float64
+    dev = lev.device
+    P, N, C = lev.shape
+    w2 = w.to(f64) ** 2
+    n_obs = (w2 > 0).sum((0, 1)).clamp_min(1).to(f64)  # (C,)
+    w2 = w2 * (K / n_obs)  # data normalisation per channel: lambda independent of P
+    lt = lt.to(f64)
+    L = torch.zeros(K - 2, K, dtype=f64, device=dev)
+    r = torch.arange(K - 2, device=dev)
+    L[r, r] = 1.0
+    L[r, r + 1] = -2.0
+    L[r, r + 2] = 1.0
+    gs, obs = [], []
+    for c in range(C):  # channels (3): each a K x K system
+        a = w2[:, :, c]  # (P, N)
+        lc = lev[:, :, c]
+        D = a.sum(1)  # (P,)
+        Dinv = torch.where(D > 0, 1.0 / D.clamp_min(1e-300), torch.zeros_like(D))
+        Gd = torch.zeros(K, dtype=f64, device=dev).index_add_(0, lc.reshape(-1), a.reshape(-1))
+        bg = torch.zeros(K, dtype=f64, device=dev).index_add_(0, lc.reshape(-1), (a * lt).reshape(-1))
+        # Schur complement of the ln q block: S = diag(Gd) - sum_i x_i x_i^T / D_i, x_i = -a_i at lev_i
+        pair = (a[:, :, None] * a[:, None, :]) * Dinv[:, None, None]  # (P, N, N)
+        idx = lc[:, :, None] * K + lc[:, None, :]
+        XX = torch.bincount(idx.reshape(-1), pair.reshape(-1), minlength=K * K).view(K, K)
+        bu = (a * lt).sum(1)  # = -b_u
+        rhs = bg - torch.zeros(K, dtype=f64, device=dev).index_add_(
+            0, lc.reshape(-1), (a * (bu * Dinv)[:, None]).reshape(-1)
+        )
+        WL = wz[c].to(f64)[:, None] * L
+        S = torch.diag(Gd) - XX + smoothness * WL.T @ WL
+        S[K // 2, K // 2] += 1.0  # g(z_mid) = 0
+        gs.append(torch.linalg.solve(S, rhs))
+        obs.append(Gd)
+    return torch.stack(gs), torch.stack(obs)
+
+
+def _monotone(g: torch.Tensor, obs: torch.Tensor) -> torch.Tensor:
+    """Weighted isotonic projection of ``g`` (``(C, K)``), trusting observed levels.
+
+    Unobserved levels get a tiny weight (they follow the smooth solution where it is
+    increasing and are pooled into their observed neighbours where it is not).
+    """
+    wts = obs + 1e-6 * obs.amax(-1, keepdim=True).clamp_min(1e-300)
+    return isotonic_regression(g, wts)
 
 
 def crf_Debevec1997(
@@ -37,6 +108,9 @@ def crf_Debevec1997(
     weight: str | Callable[[torch.Tensor], torch.Tensor] = "debevec",
     valid: torch.Tensor | None = None,
     levels: int = 256,
+    stratify_by: str = "reference",
+    smooth_fraction: float = 1.0,
+    reweight: int = 0,
     generator: torch.Generator | None = None,
 ) -> CameraResponse:
     """Recover the inverse response ``g = ln f^-1`` per channel from a bracketed burst.
@@ -53,11 +127,19 @@ def crf_Debevec1997(
         valid: optional boolean mask broadcastable to the burst (e.g. to exclude
             registration borders); masked observations get weight 0.
         levels: ``K``, number of intensity levels (256 for 8-bit frames).
+        stratify_by: ``"reference"`` (levels of the median-exposure frame) or ``"stack"``
+            (brightness of the whole stack: covers every radiance); see
+            :func:`~srtorch.photometric._common.sample_pixels`.
+        smooth_fraction: sample only among this fraction of the flattest pixels (1: all).
+        reweight: re-solve this many times with data weights ``1 / sigma(z)`` from the
+            leave-one-frame-out residuals of the previous solve (0: the paper's weights).
         generator: randomness for the sample locations.
 
     Returns:
         :class:`CameraResponse` with ``inverse_lut = exp(g)`` (``g(mid) = 0``: exposure
-        1 at mid-grey), in units where ``radiance * exposure_time = exp(g(z))``.
+        1 at mid-grey), in units where ``radiance * exposure_time = exp(g(z))``; its
+        ``log_variance`` ``(C, K)`` is the per-level variance of ``ln g(z) - ln t`` about
+        the other frames' estimate (:func:`~srtorch.photometric.noise.level_log_variance`).
 
     Notes:
         The ``(K, K)`` normal equations are solved in float64 on the input's device
@@ -77,44 +159,29 @@ def crf_Debevec1997(
     """
     burst, t = prepare_burst(burst, exposure_times)
     valid = prepare_valid(valid, burst)
+    if reweight < 0:
+        raise ValueError(f"reweight must be >= 0, got {reweight}")
     B, N, C = burst.shape[:3]
     K = levels
-    z, ok, bidx = sample_pixels(burst, valid, samples, generator, levels=K)
-    P = z.shape[0]
+    z, ok, bidx = sample_pixels(
+        burst, valid, samples, generator, levels=K, stratify_by=stratify_by, smooth_fraction=smooth_fraction
+    )
     f64 = torch.float64
     dev = burst.device
     lt = torch.log(t.to(f64))[bidx]  # (P, N)
-    w = certainty(z, weight).to(f64) * ok.to(f64)  # (P, N, C)
-    w2 = w * w
+    w_hat = certainty(z, weight).to(f64) * ok.to(f64)  # (P, N, C)
     lev = torch.round(z.clamp(0, 1) * (K - 1)).long()  # (P, N, C)
-    n_obs = (w > 0).sum((0, 1)).clamp_min(1).to(f64)  # (C,)
-    s = K / n_obs  # data normalisation per channel
-    w2 = w2 * s
-    # per channel c: flatten (P, N) observations
-    ch = torch.arange(C, device=dev)
-    lev_c = lev.permute(2, 0, 1).reshape(C, -1)  # (C, P N)
-    w2_c = w2.permute(2, 0, 1).reshape(C, -1)
-    lt_c = lt.reshape(1, -1).expand(C, -1)
-    i_c = torch.arange(P, device=dev).repeat_interleave(N).expand(C, -1)
-    Gd = torch.zeros(C, K, dtype=f64, device=dev).scatter_add_(1, lev_c, w2_c)
-    bg = torch.zeros(C, K, dtype=f64, device=dev).scatter_add_(1, lev_c, w2_c * lt_c)
-    X = torch.zeros(C, K * P, dtype=f64, device=dev).scatter_add_(1, lev_c * P + i_c, -w2_c).view(C, K, P)
-    D = w2.sum(1).T  # (C, P)
-    bu = -(w2 * lt[:, :, None]).sum(1).T  # (C, P)
-    Dinv = torch.where(D > 0, 1.0 / D.clamp_min(1e-300), torch.zeros_like(D))
-    S = torch.diag_embed(Gd) - (X * Dinv[:, None, :]) @ X.transpose(1, 2)
-    rhs = bg - (X @ (Dinv * bu)[:, :, None]).squeeze(-1)
-    # smoothness lambda * sum_z [w(z) (g[z-1] - 2 g[z] + g[z+1])]^2, z = 1..K-2
     zk = torch.linspace(0, 1, K, dtype=burst.dtype, device=dev)
     wz = certainty(zk.expand(C, K)[:, None, :], weight).squeeze(1).to(f64)[:, 1:-1]  # (C, K-2)
-    L = torch.zeros(K - 2, K, dtype=f64, device=dev)
-    r = torch.arange(K - 2, device=dev)
-    L[r, r] = 1.0
-    L[r, r + 1] = -2.0
-    L[r, r + 2] = 1.0
-    WL = wz[:, :, None] * L  # (C, K-2, K)
-    S = S + smoothness * WL.transpose(1, 2) @ WL
-    S[:, K // 2, K // 2] += 1.0  # g(z_mid) = 0
-    g = torch.linalg.solve(S, rhs[:, :, None]).squeeze(-1)  # (C, K)
-    del ch
-    return CameraResponse(torch.exp(g).to(burst.dtype), t[0] if B == 1 else None, method="debevec")
+    w = w_hat
+    for it in range(reweight + 1):
+        g, obs = _solve(lev, w, lt, wz, smoothness, K)
+        g = _monotone(g, obs)
+        var, _ = level_log_variance(z, ok, lt, g, w_hat)
+        if it < reweight:
+            inv_sd = 1.0 / var.sqrt()  # 0 where never observed
+            inv_sd = inv_sd / inv_sd.amax(-1, keepdim=True).clamp_min(1e-300)
+            w = inv_sd.T[lev, torch.arange(C, device=dev)] * ok.to(f64) * (w_hat > 0).to(f64)
+    crf = CameraResponse(torch.exp(g).to(burst.dtype), t[0] if B == 1 else None, method="debevec")
+    crf.log_variance = var.to(burst.dtype)
+    return crf

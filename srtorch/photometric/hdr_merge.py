@@ -32,7 +32,7 @@ from srtorch.photometric.lut import apply_lut
 from srtorch.photometric.response import CameraResponse
 from srtorch.photometric.weighting import certainty
 
-__all__ = ["hdr_merge", "predict_frame"]
+__all__ = ["hdr_merge", "leave_one_exposure_out", "predict_frame"]
 
 
 def hdr_merge(
@@ -51,7 +51,11 @@ def hdr_merge(
         exposure_times: ``(N,)`` or ``(B, N)`` exposure times, > 0.
         crf: the camera's response (``C`` channels), e.g. from :func:`estimate_crf`.
         weight: certainty ``w(z)``: ``"hat"`` (dissertation, Fig. 22), ``"debevec"``, ``"debevec_crf"``,
-            ``"crf"`` (``g / g'``, Mitsunaga & Nayar / Mann), ``"uniform"`` or a callable.
+            ``"crf"`` (``g / g'``, Mitsunaga & Nayar / Mann), ``"crf2"`` (its square: the
+            inverse variance of ``ln g(z)`` for constant noise on ``z``), ``"noise"``
+            (inverse of the measured per-level log variance: ``crf.log_variance`` when the
+            estimator provides it, else measured on this burst by
+            :func:`~srtorch.photometric.noise.response_log_variance`), ``"uniform"`` or a callable.
         domain: ``"log"`` (Debevec) or ``"linear"`` averaging.
         valid: optional boolean mask broadcastable to the burst; masked
             observations get weight 0 (e.g. registration borders).
@@ -75,7 +79,14 @@ def hdr_merge(
     if burst.shape[2] != crf.channels:
         raise ShapeError(f"burst has {burst.shape[2]} channels, the CRF {crf.channels}")
     v = prepare_valid(valid, burst)
-    w = certainty(burst, weight, crf.inverse_lut)
+    K = crf.levels
+    on_grid = _grid_index(burst, K) if isinstance(weight, str) else None
+    zk = torch.linspace(0, 1, K, dtype=burst.dtype, device=burst.device).expand(crf.channels, K)[:, :, None]
+    if isinstance(weight, str):
+        w_tab = _weight_table(weight, crf, zk, burst, t, v)  # (C, K)
+        w = _lookup(burst, w_tab, on_grid)
+    else:
+        w = certainty(burst, weight, crf.inverse_lut)
     if v is not None:
         w = w * v.to(w.dtype)
     # levels where the inverse response is 0 or flat (a fit clamped or made monotone by a
@@ -84,12 +95,12 @@ def hdr_merge(
     tiny = g[:, -1:] * 1e-6
     slope = torch.cat([g[:, 1:2] - g[:, :1], g[:, 2:] - g[:, :-2], g[:, -1:] - g[:, -2:-1]], 1)
     informative = ((g > tiny) & (slope > tiny * 1e-3)).to(w.dtype)
-    w = w * apply_lut(burst, informative).eq(1).to(w.dtype)
+    w = w * _lookup(burst, informative, on_grid).eq(1).to(w.dtype)
     tt = t[:, :, None, None, None]
     if domain == "log":
-        est = crf.log_inverse(burst) - torch.log(tt)
+        est = _lookup(burst, crf.log_inverse(zk).squeeze(-1), on_grid) - torch.log(tt)
     else:
-        est = crf.inverse(burst) / tt
+        est = _lookup(burst, crf.inverse(zk).squeeze(-1), on_grid) / tt
     ws = w.sum(1)
     num = (w * est).sum(1)
     merged = num / ws.clamp_min(torch.finfo(w.dtype).tiny)
@@ -102,6 +113,49 @@ def hdr_merge(
     fb = torch.where(z_short > 0.5, est[ar, i_short], est[ar, i_long])
     merged = torch.where(ws > 0, merged, fb)
     return torch.exp(merged) if domain == "log" else merged
+
+
+def _grid_index(burst: torch.Tensor, K: int) -> torch.Tensor | None:
+    """Flat table indices ``c K + k`` when every value is a knot ``k / (K - 1)`` (8-bit
+    frames), else ``None``: tables can then be indexed instead of interpolated (same
+    values, much faster)."""
+    x = burst.clamp(0, 1) * (K - 1)
+    k = torch.round(x)
+    if not bool(((x - k).abs() <= 1e-3).all()):
+        return None
+    C = burst.shape[2]
+    return k.long() + (torch.arange(C, device=burst.device) * K).view(1, 1, C, 1, 1)
+
+
+def _lookup(burst: torch.Tensor, table: torch.Tensor, idx: torch.Tensor | None) -> torch.Tensor:
+    """``table`` ``(C, K)`` at ``burst`` ``(B, N, C, H, W)``: indexed on the grid, else interpolated."""
+    table = table.to(burst.dtype)
+    if idx is None:
+        return apply_lut(burst, table)
+    return table.reshape(-1)[idx]
+
+
+def _weight_table(
+    weight: str,
+    crf: CameraResponse,
+    zk: torch.Tensor,
+    burst: torch.Tensor,
+    t: torch.Tensor,
+    valid: torch.Tensor | None,
+) -> torch.Tensor:
+    """The named certainty tabulated at the knots: ``(C, K)``."""
+    from srtorch.photometric.noise import certainty_noise, response_log_variance
+
+    lut = crf.inverse_lut.to(zk.dtype)
+    if weight == "noise":
+        var = getattr(crf, "log_variance", None)
+        if var is None:
+            gen = torch.Generator().manual_seed(0)
+            var = response_log_variance(burst, t, crf, valid=valid, generator=gen)
+        return certainty_noise(zk, var.to(zk.device)).squeeze(-1)
+    if weight == "crf2":
+        return certainty(zk, "crf", lut).squeeze(-1) ** 2
+    return certainty(zk, weight, lut).squeeze(-1)
 
 
 def predict_frame(
@@ -123,3 +177,69 @@ def predict_frame(
     t = torch.as_tensor(exposure_time, dtype=radiance.dtype, device=radiance.device)
     t = t.reshape(-1, 1, 1, 1) if t.dim() else t
     return crf(radiance * t)
+
+
+def leave_one_exposure_out(
+    burst: torch.Tensor,
+    exposure_times: torch.Tensor | Sequence[float],
+    crf: CameraResponse,
+    *,
+    weight: str | Callable[[torch.Tensor], torch.Tensor] = "debevec_crf",
+    valid: torch.Tensor | None = None,
+    frames: Sequence[int] | None = None,
+    stride: int = 1,
+    low: float = 5.0 / 255.0,
+    high: float = 250.0 / 255.0,
+) -> torch.Tensor:
+    """Self-consistency of a response and a merge weight: predict each frame from the others.
+
+    For each frame ``j`` (of ``frames``; default all) the others are merged with
+    :func:`hdr_merge` and frame ``j`` is predicted as ``f(radiance t_j)``; the score is
+    the RMSE in gray levels (``0..255`` for ``K = 256``) over the pixels of the real frame
+    with ``low < z < high`` (and ``valid``). The response is used as given (estimated
+    from the whole burst), so this is the internal cross-validation to choose a merge
+    weight or compare responses on a bracket without touching other data.
+
+    Args:
+        burst: ``(N, C, H, W)`` (one bracket) registered frames on [0, 1].
+        exposure_times: ``(N,)``.
+        crf: the response.
+        weight: merge certainty (see :func:`hdr_merge`).
+        valid: optional boolean mask broadcastable to ``(N, C, H, W)``.
+        frames: indices of the frames to predict.
+        stride: use every ``stride``-th row and column (faster).
+        low, high: evaluated range of the real frame.
+
+    Returns:
+        ``(len(frames),)`` RMSE per predicted frame (``nan`` where no pixel qualifies).
+
+    Example:
+        >>> from srtorch.photometric.response import simulate_exposures
+        >>> crf = CameraResponse.gamma(2.2, channels=1)
+        >>> q = torch.exp(torch.rand(1, 1, 16, 16, generator=torch.Generator().manual_seed(0)) * 4 - 3)
+        >>> t = [0.25, 0.5, 1.0, 2.0]
+        >>> z = simulate_exposures(q, t, crf)[0]
+        >>> bool((leave_one_exposure_out(z, t, crf, frames=[1, 2]) < 1.0).all())
+        True
+    """
+    check_shape(burst, "N C H W", name="burst")
+    bt, t = prepare_burst(burst, exposure_times)
+    v = prepare_valid(valid, bt)
+    s = max(1, int(stride))
+    bt = bt[..., ::s, ::s]
+    v = None if v is None else v[..., ::s, ::s]
+    N = bt.shape[1]
+    idx = list(range(N)) if frames is None else [int(j) for j in frames]
+    K = crf.levels
+    out = []
+    for j in idx:  # one merge per predicted frame
+        keep = [i for i in range(N) if i != j]
+        rad = hdr_merge(bt[:, keep], t[:, keep], crf, weight=weight, valid=None if v is None else v[:, keep])
+        pred = predict_frame(rad, t[:, j], crf)
+        real = bt[:, j]
+        m = (real > low) & (real < high)
+        if v is not None:
+            m = m & v[:, j]
+        d = (pred - real)[m] * (K - 1)
+        out.append(d.pow(2).mean().sqrt() if d.numel() else d.new_tensor(float("nan")))
+    return torch.stack(out)

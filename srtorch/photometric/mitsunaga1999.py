@@ -17,12 +17,17 @@ ratios settle. The ratios are shared by the channels (one exposure per frame).
 The self-calibration has the u-ambiguity (``g^u`` with ``R^u`` fits equally well):
 srtorch fixes it by keeping the product of the ratios, i.e. the span
 ``t_max / t_min`` of the given (rough) times, so only the intermediate ratios move.
-Only pixel pairs inside ``(5, 250) / 255`` in both frames count.
+Only pixel pairs inside ``(5, 250) / 255`` in both frames, whose longer exposure is
+brighter by ``min_rise`` at least, count.
 
-Known limitation: the cost (1.18) measures absolute errors of ``g`` with only
-``g(1) = 1`` fixed, so it is also small for a ``g`` that is nearly 0 over the data
-and rises steeply near 1; on long real brackets (Memorial, 15 frames of ratio 2)
-the fit falls into that solution. Prefer ``debevec`` there.
+The paper's cost (1.18) measures absolute errors of ``g`` with only ``g(1) = 1``
+fixed, so it is also small for a ``g`` that is nearly 0 over the data and rises
+steeply near 1: on long real brackets whose pixels are mostly dark (Memorial, 15
+frames of ratio 2) the fit falls into that solution (the polynomial even decreases over
+the dark levels, and the monotone table is then flat up to mid-grey). srtorch
+therefore normalises ``g(0.5) = 1`` in the solve (``pin``; the table is rescaled to
+``g(1) = 1`` afterwards), and drops pixel pairs stuck at the black floor or the
+shoulder (``min_rise``), which only say ``g = 0``.
 """
 
 from __future__ import annotations
@@ -33,6 +38,7 @@ import torch
 
 from srtorch.photometric._common import prepare_burst, prepare_valid, sample_pixels
 from srtorch.photometric.response import CameraResponse
+from srtorch.photometric.weighting import certainty
 
 __all__ = ["crf_Mitsunaga1999", "rough_exposure_times"]
 
@@ -102,6 +108,11 @@ def crf_Mitsunaga1999(
     samples: int = 8192,
     valid: torch.Tensor | None = None,
     levels: int = 256,
+    relative: bool = False,
+    irls: int = 5,
+    weight: str | None = None,
+    pin: float = 0.5,
+    min_rise: float = 2.0 / 255.0,
     generator: torch.Generator | None = None,
 ) -> CameraResponse:
     """Polynomial inverse response and exposure ratios from a bracket (Mitsunaga & Nayar 1999).
@@ -121,6 +132,20 @@ def crf_Mitsunaga1999(
         samples: pixel locations per burst.
         valid: optional boolean mask broadcastable to the burst.
         levels: ``K`` table entries of the result.
+        pin: normalisation ``g(pin) = 1`` of the linear fit (the paper: ``pin = 1``); the
+            table is reported with ``g(1) = 1`` either way. The paper's normalisation lets
+            the absolute cost (1.18) fall into a degenerate minimum on long brackets whose
+            pixels are mostly dark: a ``g`` about 0 over the data that rises only near
+            ``M = 1`` (on Memorial the polynomial even decreases over the dark levels and
+            the monotone table is flat up to mid-grey). Pinning mid-grey rules it out.
+        relative: divide each pair's residual by ``g(M_a)`` (iteratively reweighted
+            from ``g = M^2.2``, ``irls`` steps per alternation): relative errors.
+        irls: reweighting steps per alternation when ``relative``.
+        weight: optional certainty name; each pair is then weighted by
+            ``(w(M_a) w(M_b))^2`` (``None``: the paper's unweighted cost).
+        min_rise: a pixel pair counts only where the longer exposure is brighter by at
+            least this much (excludes pixels stuck at the black floor or the shoulder,
+            which only say ``g = 0``).
         generator: randomness for the samples.
 
     Returns:
@@ -158,27 +183,46 @@ def crf_Mitsunaga1999(
     M, ok, bidx = sample_pixels(bs, vs, samples, generator, levels=levels)
     M = M.to(f64)
     good = ok & (M > 5 / 255) & (M < 250 / 255)
-    wpair = (good[:, :-1] & good[:, 1:]).to(f64)  # (P, N-1, C)
+    # a pair counts only if the longer exposure is visibly brighter: pixels stuck at the
+    # black floor (film base, black level) or at the shoulder in both frames say g(M) = R g(M)
+    # with R < 1, i.e. g = 0 there, which wrecks the polynomial
+    rising = (M[:, 1:] - M[:, :-1]) >= min_rise
+    wpair = (good[:, :-1] & good[:, 1:] & rising).to(f64)  # (P, N-1, C)
     if bool((wpair.sum((0, 1)) <= 0).any()):
         raise ValueError("crf_Mitsunaga1999: no pixel pairs unsaturated in two consecutive frames")
+    if weight is None:
+        wcert = torch.ones_like(wpair)
+    else:
+        cz = certainty(M, weight).to(f64)
+        wcert = (cz[:, :-1] * cz[:, 1:]) ** 2
     logR0 = torch.log(ts[:, :-1] / ts[:, 1:])  # (B, N-1)
     logR = logR0.clone()
     Pa = _powers(M[:, :-1], order)  # (P, N-1, C, K+1)
     Pb = _powers(M[:, 1:], order)
-    ones = torch.ones(C, order + 1, 1, dtype=f64, device=dev)
+    # normalisation: g(pin) = 1 (the paper: pin = 1); pinning mid-grey rules out the
+    # degenerate solution that is ~0 over the data and rises only near M = 1
+    ones = torch.tensor(float(pin), dtype=f64, device=dev) ** torch.arange(order + 1, device=dev)
+    ones = ones.to(f64).view(1, order + 1, 1).expand(C, -1, -1)
     kkt = torch.zeros(C, order + 2, order + 2, dtype=f64, device=dev)
     kkt[:, : order + 1, order + 1 :] = ones
     kkt[:, order + 1 :, : order + 1] = ones.transpose(1, 2)
     rhs = torch.zeros(C, order + 2, 1, dtype=f64, device=dev)
     rhs[:, -1] = 1.0
+    c = None
     for _ in range(iterations):
         R = torch.exp(logR)[bidx]  # (P, N-1)
         d = Pa - R[:, :, None, None] * Pb  # (P, N-1, C, K+1)
         dc = d.permute(2, 0, 1, 3).reshape(C, -1, order + 1)  # (C, P (N-1), K+1)
-        wc = wpair.permute(2, 0, 1).reshape(C, -1, 1)
-        A = (dc * wc).transpose(1, 2) @ dc / wc.sum(1, keepdim=True)
-        kkt[:, : order + 1, : order + 1] = A
-        c = torch.linalg.solve(kkt, rhs)[:, : order + 1, 0]  # (C, K+1)
+        for _ in range(irls if relative else 1):
+            wp = wpair
+            if relative:  # residuals relative to g(M_a): weights 1 / g_prev(M_a)^2
+                ga_prev = M[:, :-1] ** 2.2 if c is None else (Pa * c).sum(-1)
+                wp = wpair / ga_prev.clamp_min(1e-3) ** 2
+            wp = wp * wcert
+            wc = wp.permute(2, 0, 1).reshape(C, -1, 1)
+            A = (dc * wc).transpose(1, 2) @ dc / wc.sum(1, keepdim=True)
+            kkt[:, : order + 1, : order + 1] = A
+            c = torch.linalg.solve(kkt, rhs)[:, : order + 1, 0]  # (C, K+1)
         if not refine_ratios:
             break
         ga = (Pa * c).sum(-1)  # (P, N-1, C)
@@ -202,5 +246,6 @@ def crf_Mitsunaga1999(
     e.scatter_(1, order_idx, torch.exp(log_e))
     zk = torch.linspace(0, 1, levels, dtype=f64, device=dev)
     g = (_powers(zk, order)[None] * c[:, None, :]).sum(-1)  # (C, levels)
+    g = g / g[:, -1:].abs().clamp_min(1e-300)  # report g(1) = 1 whatever the pin
     g = g.clamp_min(0)
     return CameraResponse(g.to(burst.dtype), e[0].to(burst.dtype) if B == 1 else None, method="mitsunaga")

@@ -65,6 +65,10 @@ class CameraResponse(nn.Module):
             exposure_times = torch.as_tensor(exposure_times, dtype=lut.dtype, device=lut.device)
         self.exposure_times = exposure_times
         self.method = method
+        #: optional ``(C, K)`` variance of ``ln g(z) - ln t`` per level (noise model of the
+        #: bracket it was fitted to, e.g. from :func:`~srtorch.photometric.crf_Debevec1997`);
+        #: used by the merge weight ``"noise"``.
+        self.log_variance: torch.Tensor | None = None
 
     @property
     def channels(self) -> int:
@@ -99,7 +103,9 @@ class CameraResponse(nn.Module):
 
     def scaled(self, s: float | torch.Tensor) -> CameraResponse:
         """The same camera with exposures in other units: ``g'(z) = s g(z)``."""
-        return CameraResponse(self.inverse_lut * s, self.exposure_times, self.method)
+        out = CameraResponse(self.inverse_lut * s, self.exposure_times, self.method)
+        out.log_variance = self.log_variance  # a change of units leaves ln-variances unchanged
+        return out
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-ready description: ``inverse_response`` (per channel, ``K`` values of ``g``)."""
