@@ -16,7 +16,7 @@ import argparse
 HELP = "merge a bracket of exposures into an HDR radiance map (EXR), with the camera response"
 
 METHODS = ("debevec", "mitsunaga", "mann", "emor")
-WEIGHTS = ("hat", "debevec", "crf", "debevec_crf", "uniform")
+WEIGHTS = ("hat", "debevec", "crf", "crf2", "debevec_crf", "noise", "uniform")
 
 
 def _color(text: str) -> tuple[int, int, int]:
@@ -46,7 +46,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--weight",
         choices=WEIGHTS,
         default="debevec_crf",
-        help="merge certainty (default: debevec_crf = Debevec's hat times the response slope g/g')",
+        help=(
+            "merge certainty (default: debevec_crf = Debevec's hat times the response slope g/g'; "
+            "noise = inverse of the measured per-level log variance)"
+        ),
     )
     parser.add_argument(
         "--crf-json", metavar="CRF.json", help="write the inverse response g(z) and times here"

@@ -97,3 +97,20 @@ def test_bad_input(frames, tmp_path, capsys):
     assert main(["hdr", "-q", p[0], "-o", str(tmp_path / "x.exr")]) == 2
     assert main(["hdr", "-q", *p, "-o", str(tmp_path / "x.png")]) == 2
     assert main(["hdr", "-q", *p, "-o", str(tmp_path / "x.exr"), "--exposures", "1,2,0,4"]) == 2
+
+
+@pytest.mark.parametrize("weight", ["noise", "crf2"])
+def test_merge_weight_choices_predict_frames(frames, tmp_path, weight):
+    _, paths = frames
+    out, js = tmp_path / "o.exr", tmp_path / "crf.json"
+    args = ["hdr", "-q", *[str(p) for p, _ in paths], "-o", str(out), "--crf-json", str(js)]
+    args += ["--exposures", ",".join(str(t) for _, t in paths), "--weight", weight]
+    assert main(args) == 0
+    rad = read_image(out)
+    assert bool(torch.isfinite(rad).all()) and bool((rad > 0).all())
+    meta = json.loads(js.read_text())
+    crf = CameraResponse(torch.tensor(meta["inverse_response"]))
+    for (p, _), t in zip(paths, meta["exposure_times"]):
+        z = read_image(p)
+        ok = (z > 5 / 255) & (z < 250 / 255)
+        assert float(((crf(rad[None] * t)[0] - z)[ok] * 255).pow(2).mean().sqrt()) < 3.0
