@@ -3,7 +3,10 @@
 Default: an 8-frame burst on a 1000 x 1000 HR grid (1 MP), RGB, ×2, Gaussian PSF
 σ = 1 LR px (13 x 13 on the HR grid) and σ = 0.5 LR px (7 x 7). Timed: ``A`` and
 ``A_adjoint`` with the cached sampling grid (what a solver iteration costs), the
-first call (grid built), and two peers in the same process:
+first call (grid built), and three peers in the same process:
+
+* the one-pass layout used before 2026-12 (all frames in one ``grid_sample`` batch
+  item, which ``grid_sample`` runs on one thread);
 
 * forward: kornia ``warp_perspective`` per frame + ``filter2d`` + slicing (same map);
 * adjoint: the generic autograd adjoint (``torch.func.vjp`` of our ``A``), the
@@ -39,17 +42,41 @@ def bench_one(sigma_lr: float, H, x, F: int, repeats: int, dev) -> dict:
     import kornia
 
     from srtorch.operators import burst_operator, gaussian_psf
+    from srtorch.operators import warp as warp_mod
+    from srtorch.operators.functional.blur import blur_decimate, blur_decimate_adjoint
+    from srtorch.operators.functional.warp import warp_adjoint_with_grid, warp_with_grid
 
     n, S = H.shape[0], x.shape[-1]
     psf = gaussian_psf(sigma_lr * F, device=dev)
     op = burst_operator(H, F, psf, (S, S))
     with torch.no_grad():
         y = op.A(x)
-        t_first = time_call(lambda: burst_operator(H, F, psf, (S, S)).A(x), repeats=1, warmup=0, device=dev)
+
+        def first_call():
+            warp_mod._GRIDS.clear()  # operators for the same H share a grid: force a build
+            return burst_operator(H, F, psf, (S, S)).A(x)
+
+        t_first = time_call(first_call, repeats=1, warmup=0, device=dev)
         t_a = time_call(lambda: op.A(x), repeats=repeats, device=dev)
         t_at = time_call(lambda: op.A_adjoint(y), repeats=repeats, device=dev)
         cpu_a = cpu_time(lambda: op.A(x), repeats) if dev.type == "cpu" else None
         cpu_at = cpu_time(lambda: op.A_adjoint(y), repeats) if dev.type == "cpu" else None
+        # the one-pass layout used before 2026-12 (all frames in one grid_sample batch item,
+        # so one thread; the adjoint copies the frames to zero the identity frame)
+        grid, ident = op.warp.grid(x.dtype, x.device)
+
+        def one_pass_A():
+            z = warp_with_grid(x, grid, n, ident, channel_major=True)
+            return blur_decimate(z, psf, F).transpose(1, 2).contiguous()
+
+        def one_pass_At():
+            return warp_adjoint_with_grid(blur_decimate_adjoint(y, psf, F, (S, S)), grid, (S, S), ident)
+
+        assert torch.allclose(one_pass_A(), y, atol=1e-5)
+        t_a1 = time_call(one_pass_A, repeats=repeats, device=dev)
+        t_at1 = time_call(one_pass_At, repeats=repeats, device=dev)
+        cpu_a1 = cpu_time(one_pass_A, repeats) if dev.type == "cpu" else None
+        cpu_at1 = cpu_time(one_pass_At, repeats) if dev.type == "cpu" else None
         Hinv = torch.linalg.inv(op.warp.H_ref_src[0])
 
         def kornia_fwd():
@@ -75,6 +102,12 @@ def bench_one(sigma_lr: float, H, x, F: int, repeats: int, dev) -> dict:
         "A_first_call_s": t_first,
         "A_cpu_s": cpu_a,
         "A_adjoint_cpu_s": cpu_at,
+        "one_pass_A_s": t_a1,
+        "one_pass_A_adjoint_s": t_at1,
+        "one_pass_A_cpu_s": cpu_a1,
+        "one_pass_A_adjoint_cpu_s": cpu_at1,
+        "one_pass_over_A": t_a1["median_s"] / t_a["median_s"],
+        "one_pass_over_A_adjoint": t_at1["median_s"] / t_at["median_s"],
         "kornia_forward_s": t_k,
         "vjp_adjoint_s": t_vjp,
         "kornia_over_A": t_k["median_s"] / t_a["median_s"],
@@ -110,6 +143,7 @@ def main(argv: list[str] | None = None) -> int:
             f"A^T {r['A_adjoint_s']['median_s']:.3f}s (IQR {r['A_adjoint_s']['iqr_s']:.3f}), "
             f"first A {r['A_first_call_s']['median_s']:.3f}s; CPU time A {r['A_cpu_s']}s, "
             f"A^T {r['A_adjoint_cpu_s']}s; "
+            f"one-pass (before) A {r['one_pass_over_A']:.2f}x, A^T {r['one_pass_over_A_adjoint']:.2f}x; "
             f"kornia fwd {r['kornia_forward_s']['median_s']:.3f}s ({r['kornia_over_A']:.2f}x), "
             f"vjp adjoint {r['vjp_adjoint_s']['median_s']:.3f}s ({r['vjp_over_A_adjoint']:.2f}x)"
         )

@@ -14,12 +14,13 @@ Cases:
   (8 frames at 256x256, 512x512) at x2, plus the 1 MP target case
   (8 x 1000x1000, target < 30 s on 2 cores).
 * ``--quick``: only the small cases (no 1 MP target).
+* ``--target``: only the 1 MP target case (own JSON, ``pipeline_perf_target``).
 * ``--full``: also the 12 MP x 8-frame case (4000x3000, tiled; target: completes
   within 24 GiB peak RSS). Long on 2 cores.
 
 Usage::
 
-    python -m benchmarks.pipeline_perf [--quick | --full] [--timeout S] [--device cuda]
+    python -m benchmarks.pipeline_perf [--quick | --full | --target] [--timeout S] [--device cuda]
 """
 
 from __future__ import annotations
@@ -109,12 +110,17 @@ def main(argv: list[str] | None = None) -> int:
     g = ap.add_mutually_exclusive_group()
     g.add_argument("--quick", action="store_true", help="small cases only")
     g.add_argument("--full", action="store_true", help="also the 12 MP x 8 case")
+    g.add_argument(
+        "--target",
+        action="store_true",
+        help="only the 1 MP target case (JSON: results/pipeline_perf_target.json)",
+    )
     ap.add_argument("--scale", type=int, default=2)
     ap.add_argument("--timeout", type=float, default=1800.0, help="seconds per case (default 1800)")
     ap.add_argument("--device", default="cpu")
     ap.add_argument("--extra", nargs=argparse.REMAINDER, default=[], help="more `srtorch bench` options")
     a = ap.parse_args(argv)
-    cases = SMALL + ([] if a.quick else TARGET) + (FULL if a.full else [])
+    cases = TARGET if a.target else SMALL + ([] if a.quick else TARGET) + (FULL if a.full else [])
     results = []
     for n, w, h in cases:
         r = run_case(n, w, h, a.scale, timeout=a.timeout, device=a.device, extra=a.extra)
@@ -125,7 +131,7 @@ def main(argv: list[str] | None = None) -> int:
         "note": "machine shared with other jobs: wall times are contended; cpu_s is the process CPU time",
         "cases": results,
     }
-    path = save_json("pipeline_perf", payload)
+    path = save_json("pipeline_perf_target" if a.target else "pipeline_perf", payload)
     print(f"saved {path}")
     return 0
 

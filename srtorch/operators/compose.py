@@ -34,7 +34,10 @@ class BurstOperator(Compose):
     """``Compose([M,] D, C, W)`` with a fused strided blur-decimation in ``A`` / ``A_adjoint``.
 
     The result equals applying the factors one by one (and is exactly adjoint);
-    the fusion evaluates the blur only at the kept pixels. Build it with
+    the fusion evaluates the blur only at the kept pixels. With one kernel for all
+    channels the HR frames stay in the warp's ``(B T, C, N / T, H, W)`` layout (``T``
+    groups of frames sampled in parallel, :meth:`Warp.chunks`); only the LR frames
+    are transposed, and the adjoint overwrites its own HR buffer. Build it with
     :func:`burst_operator`. Attributes: ``scale``, ``hr_size``, ``lr_size``,
     ``n_frames``, ``cfa``, ``warp``, ``blur`` (``None`` without a PSF), ``down``, ``mosaic``.
     """
@@ -63,12 +66,24 @@ class BurstOperator(Compose):
     def n_frames(self) -> int:
         return self.warp.n_frames
 
+    def _to_frames(self, z: torch.Tensor, B: int, T: int) -> torch.Tensor:
+        """``(B T, C, N / T, h, w)`` -> ``(B, N, C, h, w)`` (a copy of the LR frames only)."""
+        BT, C, n, h, w = z.shape
+        return z.reshape(B, T, C, n, h, w).transpose(2, 3).reshape(B, T * n, C, h, w)
+
+    def _from_frames(self, y: torch.Tensor, T: int) -> torch.Tensor:
+        """``(B, N, C, h, w)`` -> ``(B T, C, N / T, h, w)`` (inverse of :meth:`_to_frames`)."""
+        B, N, C, h, w = y.shape
+        return y.reshape(B, T, N // T, C, h, w).transpose(2, 3).reshape(B * T, C, N // T, h, w)
+
     def A(self, x: torch.Tensor) -> torch.Tensor:  # noqa: N802
         psf = None if self.blur is None else self.blur.psf
         if psf is not None and psf.ndim == 2:
-            # one kernel for all channels: blur the warp's (B, C, N, h, w) layout directly
-            y = blur_decimate(self.warp.A_channel_major(x), psf, self.scale, self.blur.border)
-            y = y.transpose(1, 2).contiguous()
+            # one kernel for all channels: blur the warp's (B T, C, N / T, H, W) layout
+            # directly (the strided convolution evaluates the blur at the kept pixels only)
+            T = self.warp.chunks(x)
+            z = blur_decimate(self.warp.A_chunks(x, T), psf, self.scale, self.blur.border)
+            y = self._to_frames(z, x.shape[0], T)
         elif psf is None:
             y = self.down.A(self.warp.A(x))
         else:
@@ -86,9 +101,16 @@ class BurstOperator(Compose):
         if self.mosaic is not None:
             y = self.mosaic.A_adjoint(y)
         if self.blur is None:
-            y = self.down.A_adjoint(y)
-        else:
-            y = blur_decimate_adjoint(y, self.blur.psf, self.scale, self.hr_size, self.blur.border)
+            return self.warp.A_adjoint(self.down.A_adjoint(y))
+        if self.blur.psf.ndim == 2:
+            # transposed layout first (LR, cheap), then the HR frames come out in the
+            # layout the warp's adjoint reads, and are ours to overwrite
+            T = self.warp.chunks(y)
+            z = blur_decimate_adjoint(
+                self._from_frames(y, T), self.blur.psf, self.scale, self.hr_size, self.blur.border
+            )
+            return self.warp.A_adjoint_chunks(z, T, overwrite=True)
+        y = blur_decimate_adjoint(y, self.blur.psf, self.scale, self.hr_size, self.blur.border)
         return self.warp.A_adjoint(y)
 
     def in_shape(self, y: torch.Tensor) -> tuple[int, ...]:

@@ -10,6 +10,8 @@ Convention:
 
 from __future__ import annotations
 
+import weakref
+
 import torch
 
 from srtorch.core.checks import ShapeError, check_shape
@@ -18,11 +20,47 @@ from srtorch.operators.functional.warp import (
     homography_grid,
     identity_frames,
     normalize_homographies,
+    warp_adjoint_chunks,
     warp_adjoint_with_grid,
+    warp_chunks,
     warp_with_grid,
 )
 
 __all__ = ["Warp"]
+
+#: grids alive in some Warp, by content of (H, sizes, dtype, device): operators rebuilt for the
+#: same homographies (one per solve of an IRLS loop, one per solver call) share one grid
+_GRIDS: dict[tuple, tuple[weakref.ref, torch.Tensor | None]] = {}
+
+
+def _shared_grid(
+    H: torch.Tensor, hr_size: tuple[int, int], out_size: tuple[int, int], dtype: torch.dtype
+) -> tuple[torch.Tensor, torch.Tensor | None]:
+    """``(grid, identity mask)`` for ``H``, reusing a grid another live operator already holds.
+
+    Only weak references are kept: a grid is freed with the last operator that uses it.
+    """
+    key = (
+        tuple(H.detach().flatten().tolist()),
+        tuple(H.shape),
+        hr_size,
+        tuple(out_size),
+        H.dtype,
+        dtype,
+        str(H.device),
+    )
+    hit = _GRIDS.get(key)
+    if hit is not None:
+        g = hit[0]()
+        if g is not None:
+            return g, hit[1]
+    with torch.no_grad():
+        g = homography_grid(H, hr_size, out_size, dtype=dtype)
+        ident = identity_frames(H, hr_size, out_size)
+    for k in [k for k, v in _GRIDS.items() if v[0]() is None]:
+        del _GRIDS[k]
+    _GRIDS[key] = (weakref.ref(g), ident)
+    return g, ident
 
 
 class Warp(LinearOperator):
@@ -36,6 +74,10 @@ class Warp(LinearOperator):
         cache_grid: keep the sampling grid between calls (``2 N h w`` numbers) while
             ``H_ref_src`` is unchanged and not being differentiated; solvers call
             ``A`` / ``A_adjoint`` many times with the same homographies.
+        frame_chunks: how many groups of frames one shared homography batch is cut into
+            for :meth:`A_chunks` / :meth:`A_adjoint_chunks` (``None``: automatic, see
+            :meth:`chunks`). ``grid_sample`` parallelises over its batch only, so a
+            single image warped into ``N`` frames would otherwise run on one thread.
 
     Example:
         >>> H = torch.eye(3).repeat(2, 1, 1); H[1, 0, 2] = 0.5
@@ -51,12 +93,14 @@ class Warp(LinearOperator):
         out_size: tuple[int, int] | None = None,
         *,
         cache_grid: bool = True,
+        frame_chunks: int | None = None,
     ) -> None:
         super().__init__()
         self.register_buffer("H_ref_src", normalize_homographies(H_ref_src))
         self.hr_size = (int(hr_size[0]), int(hr_size[1]))
         self.out_size = tuple(out_size) if out_size is not None else self.hr_size
         self.cache_grid = cache_grid
+        self.frame_chunks = frame_chunks
         self._grid_cache: tuple[tuple, tuple[torch.Tensor, torch.Tensor | None]] | None = None
 
     def grid(self, dtype: torch.dtype, device: torch.device) -> tuple[torch.Tensor, torch.Tensor | None]:
@@ -68,10 +112,7 @@ class Warp(LinearOperator):
             return g, identity_frames(H, self.hr_size, self.out_size)
         key = (self.H_ref_src.data_ptr(), self.H_ref_src._version, H.device, H.dtype, dtype)
         if self._grid_cache is None or self._grid_cache[0] != key:
-            with torch.no_grad():
-                g = homography_grid(H, self.hr_size, self.out_size, dtype=dtype)
-                ident = identity_frames(H, self.hr_size, self.out_size)
-            self._grid_cache = (key, (g, ident))
+            self._grid_cache = (key, _shared_grid(H, self.hr_size, self.out_size, dtype))
         return self._grid_cache[1]
 
     def _apply(self, fn, recurse=True):  # .to() / .cuda() / .double(): drop the cached grid
@@ -94,6 +135,52 @@ class Warp(LinearOperator):
                 raise ShapeError(f"x has {x.shape[0]} batch items but H_ref_src has {grid.shape[0]}")
             grid = grid.expand(x.shape[0], *grid.shape[1:])
         return warp_with_grid(x, grid, self.n_frames, ident, channel_major=True)
+
+    def chunks(self, x: torch.Tensor) -> int:
+        """Frame groups ``T`` for an input like ``x``: a divisor of ``N``, at most the torch threads.
+
+        ``1`` (no split) for batched inputs (``grid_sample`` already runs over the
+        batch), off the CPU, or when ``N`` has no suitable divisor. The result does not
+        depend on ``T`` except for the summation order of the adjoint.
+        """
+        N = self.n_frames
+        if self.frame_chunks is not None:
+            t = int(self.frame_chunks)
+            if t < 1 or N % t:
+                raise ValueError(f"frame_chunks must divide the {N} frames, got {t}")
+            return t if x.shape[0] == 1 else 1
+        if x.shape[0] != 1 or x.device.type != "cpu":
+            return 1
+        t = min(torch.get_num_threads(), N)
+        while t > 1 and N % t:
+            t -= 1
+        return max(t, 1)
+
+    def A_chunks(self, x: torch.Tensor, chunks: int) -> torch.Tensor:  # noqa: N802
+        """``A x`` in the layout ``(B T, C, N / T, h, w)`` (frame ``k`` at ``[k // (N/T), :, k % (N/T)]``).
+
+        ``T = chunks`` (from :meth:`chunks`; ``T = 1`` is :meth:`A_channel_major`).
+        """
+        if chunks == 1:
+            return self.A_channel_major(x)
+        check_shape(x, "B C H W", name="x", B=1, H=self.hr_size[0], W=self.hr_size[1])
+        grid, ident = self.grid(x.dtype, x.device)
+        return warp_chunks(x, grid, self.n_frames, chunks, ident)
+
+    def A_adjoint_chunks(  # noqa: N802
+        self, z: torch.Tensor, chunks: int, *, overwrite: bool = False
+    ) -> torch.Tensor:
+        """Adjoint of :meth:`A_chunks`: ``(B T, C, N / T, h, w)`` -> ``(B, C, H, W)``.
+
+        ``overwrite=True`` lets it zero the identity frames of ``z`` in place (a tensor
+        the caller owns and no longer needs) instead of copying it.
+        """
+        N, T = self.n_frames, chunks
+        check_shape(z, "BT C n h w", name="z", n=N // T, h=self.out_size[0], w=self.out_size[1])
+        grid, ident = self.grid(z.dtype, z.device)
+        if T == 1 and grid.shape[0] not in (1, z.shape[0]):
+            raise ShapeError(f"z has {z.shape[0]} batch items but H_ref_src has {grid.shape[0]}")
+        return warp_adjoint_chunks(z, grid, self.hr_size, T, ident, overwrite=overwrite)
 
     def A_adjoint(self, y: torch.Tensor) -> torch.Tensor:  # noqa: N802
         check_shape(y, "B N C h w", name="y", N=self.n_frames, h=self.out_size[0], w=self.out_size[1])

@@ -182,7 +182,7 @@ def irradiance_domain_sr(
     """
     from srtorch.photometric.tonemap import tonemap_gamma, tonemap_reinhard
     from srtorch.pipelines.burst_sr import certainty_weights
-    from srtorch.solvers import super_resolve
+    from srtorch.pipelines.robust import sr_stage
 
     s = check_shape(frames, "N C h w", name="frames")
     N, C = s["N"], s["C"]
@@ -217,39 +217,24 @@ def irradiance_domain_sr(
         "robust_weights": None,
         "robust_dropped": [],
     }
-    if robust and N > 1:
-        from srtorch.pipelines.robust import robust_super_resolve
-
-        # residuals of dark frames are amplified in radiance: compare in the reference's intensities
-        res, rw, rinfo = robust_super_resolve(
-            rn[None],
-            Hs,
-            scale,
-            weights=W[None],
-            reference=reference,
-            method=method,
-            psf=psf,
-            x0=x0,
-            callback=callback,
-            **(robust_options or {}),
-            **sr_options,
-        )
-        out["robust_weights"], out["robust_dropped"] = rw[0], rinfo["dropped"][0]
-        out["weights"] = W * rw[0]
-    else:
-        res = super_resolve(
-            rn[None],
-            Hs,
-            scale,
-            psf=psf,
-            method=method,
-            weights=W[None],
-            reference=reference,
-            x0=x0,
-            callback=callback,
-            **sr_options,
-        )
-        out["weights"] = W
+    # residuals of dark frames are amplified in radiance: compare in the reference's intensities
+    res, rw, rinfo = sr_stage(
+        rn,
+        Hs,
+        scale,
+        W,
+        reference=reference,
+        method=method,
+        psf=psf,
+        robust=robust and N > 1,
+        robust_options=robust_options,
+        x0=x0,
+        callback=callback,
+        **sr_options,
+    )
+    if rw is not None:
+        out["robust_weights"], out["robust_dropped"] = rw, rinfo["dropped"][0]
+    out["weights"] = W if rw is None else W * rw
     q = (res.x[0] * norm).clamp_min(0)
     out["sr"] = res
     out["radiance"] = q

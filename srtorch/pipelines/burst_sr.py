@@ -422,7 +422,7 @@ def intensity_domain_sr(
         >>> res.x.shape, ex["model"].model
         (torch.Size([1, 1, 24, 24]), 'none')
     """
-    from srtorch.solvers import super_resolve
+    from srtorch.pipelines.robust import sr_stage
 
     check_shape(frames, "N C h w", name="frames")
     pm = (
@@ -434,36 +434,21 @@ def intensity_domain_sr(
     W = certainty_weights(frames, weights) if isinstance(weights, str) else weights.to(frames.dtype)
     Hs = H_ref_src.to(frames.dtype)
     extras: dict[str, Any] = {"model": pm, "mapped": mapped, "robust_weights": None, "robust_info": None}
-    if robust:
-        from srtorch.pipelines.robust import robust_super_resolve
-
-        res, rw, rinfo = robust_super_resolve(
-            mapped[None],
-            Hs,
-            scale,
-            weights=W[None],
-            reference=reference,
-            method=method,
-            psf=psf,
-            callback=callback,
-            **(robust_options or {}),
-            **sr_options,
-        )
-        extras["robust_weights"], extras["robust_info"] = rw[0], rinfo
-        extras["weights"] = W * rw[0]
-    else:
-        res = super_resolve(
-            mapped[None],
-            Hs,
-            scale,
-            psf=psf,
-            method=method,
-            weights=W[None],
-            reference=reference,
-            callback=callback,
-            **sr_options,
-        )
-        extras["weights"] = W
+    res, rw, rinfo = sr_stage(
+        mapped,
+        Hs,
+        scale,
+        W,
+        reference=reference,
+        method=method,
+        psf=psf,
+        robust=robust,
+        robust_options=robust_options,
+        callback=callback,
+        **sr_options,
+    )
+    extras["robust_weights"], extras["robust_info"] = rw, rinfo
+    extras["weights"] = W if rw is None else W * rw
     return res, extras
 
 

@@ -21,6 +21,12 @@ of the photometrically mapped frames:
 A frame with more than ``max_outlier_fraction`` of its pixels rejected is dropped
 as a whole (e.g. a misregistered frame).
 
+Cost: the solves before the last one only feed the re-weighting, so they run
+``round_iter`` (2) iterations each, warm-started from the previous estimate; the
+last solve runs the full ``max_iter`` from the initial estimate. On the
+moving-object benchmark this gives the same result as three full solves (RMSE
+within 0.1 %) at about half the cost (``benchmarks/results/pipeline.md``).
+
 Convention:
     Frames ``(B, N, C, h, w)`` already mapped into the reference's tonal range;
     weights ``(B, N, 1, h, w)`` in [0, 1]; ``H_ref_src`` in LR pixels.
@@ -35,7 +41,7 @@ import torch.nn.functional as Fnn
 
 from srtorch.core.checks import check_shape
 
-__all__ = ["reference_difference_weights", "residual_weights", "robust_super_resolve"]
+__all__ = ["reference_difference_weights", "residual_weights", "robust_super_resolve", "sr_stage"]
 
 
 def _magnitude(r: torch.Tensor, valid: torch.Tensor | None) -> torch.Tensor:
@@ -185,6 +191,9 @@ def robust_super_resolve(
     relative: bool = False,
     x0: torch.Tensor | None = None,
     callback: Any = None,
+    round_iter: int | None = 2,
+    warm_start: bool = True,
+    final_warm: bool = False,
     **sr_options: Any,
 ):
     """IRLS super-resolution: solve, re-weight the disagreeing pixels, solve again.
@@ -203,8 +212,16 @@ def robust_super_resolve(
         initial: start from :func:`reference_difference_weights` (else from all ones).
         relative: residuals relative to the prediction, ``r / (|H_i x| + 0.1)`` (for
             radiance, whose errors grow with the value).
-        x0: initial estimate of the first solve.
+        x0: initial estimate of the first solve (and of the last, see ``final_warm``).
         callback: per-iteration callback of the solver.
+        round_iter: iterations of each solve *before* the last one (those only feed the
+            re-weighting); ``None``: the full ``max_iter`` each (the behaviour before
+            2026-12, three full solves). The last solve always runs ``max_iter``.
+        warm_start: each re-weighting solve starts from the previous estimate (so a
+            few iterations suffice) instead of from ``x0``.
+        final_warm: the last solve starts from the previous estimate too (default: from
+            ``x0``, so that the result is the ``max_iter``-iteration solution with the
+            final weights, as without warm starts).
 
     Returns:
         ``(SRResult, robust_weights (B, N, 1, h, w), info)``; ``info`` holds per-round
@@ -236,10 +253,30 @@ def robust_super_resolve(
         else psf
     )
     op = make_operator(Hs, F, k, (F * h, F * w), dtype=frames.dtype, device=frames.device)
+    # build the sampling grid once: every solve below builds an operator for the same
+    # homographies, and those share the grid this operator holds (see srtorch.operators.warp)
+    op.warp.grid(frames.dtype, frames.device)
     margin = 1.0 if k is None else float(max(k.shape[-2] // 2, k.shape[-1] // 2)) + 1.0
     cov = coverage_mask(Hs, (h, w), (F * h, F * w), F, margin).to(frames.dtype)
     res = None
+    final_iter = sr_options.pop("max_iter", None)
+    x_prev = None
     for rnd in range(iterations + 1):
+        last = rnd == iterations
+        opts = dict(sr_options)
+        start = x0
+        if last:
+            if final_iter is not None:
+                opts["max_iter"] = final_iter
+            if final_warm and x_prev is not None:
+                start = x_prev
+        else:
+            if round_iter is not None:
+                opts["max_iter"] = round_iter
+            elif final_iter is not None:
+                opts["max_iter"] = final_iter
+            if warm_start and x_prev is not None:
+                start = x_prev
         frac = ((rw < 0.5).to(frames.dtype) * cov).flatten(2).sum(-1) / cov.flatten(2).sum(-1).clamp_min(1)
         drop = frac > max_outlier_fraction
         drop[:, reference] = False
@@ -253,11 +290,12 @@ def robust_super_resolve(
             method=method,
             weights=base * rw,
             reference=reference,
-            x0=x0,
+            x0=start,
             callback=callback,
-            **sr_options,
+            **opts,
         )
-        if rnd == iterations:
+        x_prev = res.x
+        if last:
             break
         with torch.no_grad():
             pred = op.A(res.x)
@@ -270,3 +308,71 @@ def robust_super_resolve(
         rw = torch.where(drop.view(B, N, 1, 1, 1), torch.zeros_like(rw_new), rw_new)
     info["dropped"] = [[i for i in range(N) if bool(drop[b, i])] for b in range(B)]
     return res, rw, info
+
+
+def sr_stage(
+    frames: torch.Tensor,
+    H_ref_src: torch.Tensor,
+    scale: int,
+    weights: torch.Tensor,
+    *,
+    reference: int = 0,
+    method: str = "sd",
+    psf: Any = 1.0,
+    robust: bool = False,
+    robust_options: dict[str, Any] | None = None,
+    x0: torch.Tensor | None = None,
+    callback: Any = None,
+    **sr_options: Any,
+) -> tuple[Any, torch.Tensor | None, dict[str, Any] | None]:
+    """The SR stage of the pipelines: :func:`robust_super_resolve` or one plain solve.
+
+    Args:
+        frames: ``(N, C, h, w)`` frames in the solver's domain (mapped intensities or
+            normalised radiance), all used.
+        H_ref_src: ``(N, 3, 3)`` LR homographies.
+        scale: factor ``F``.
+        weights: ``(N, C|1, h, w)`` certainty.
+        reference, method, psf, x0, callback, sr_options: as :func:`srtorch.solvers.super_resolve`.
+        robust: IRLS robust re-weighting (else one weighted solve).
+        robust_options: options of :func:`robust_super_resolve`.
+
+    Returns:
+        ``(SRResult, robust weights (N, 1, h, w) or None, robust info or None)``.
+
+    Example:
+        >>> f = torch.full((3, 1, 10, 10), 0.5)
+        >>> res, rw, info = sr_stage(f, torch.eye(3).repeat(3, 1, 1), 2, torch.ones_like(f), max_iter=2)
+        >>> res.x.shape, rw is None
+        (torch.Size([1, 1, 20, 20]), True)
+    """
+    from srtorch.solvers import super_resolve
+
+    if robust:
+        res, rw, info = robust_super_resolve(
+            frames[None],
+            H_ref_src,
+            scale,
+            weights=weights[None],
+            reference=reference,
+            method=method,
+            psf=psf,
+            x0=x0,
+            callback=callback,
+            **(robust_options or {}),
+            **sr_options,
+        )
+        return res, rw[0], info
+    res = super_resolve(
+        frames[None],
+        H_ref_src,
+        scale,
+        psf=psf,
+        method=method,
+        weights=weights[None],
+        reference=reference,
+        x0=x0,
+        callback=callback,
+        **sr_options,
+    )
+    return res, None, None

@@ -106,6 +106,19 @@ def _bview(s: torch.Tensor, like: torch.Tensor) -> torch.Tensor:
     return s.view(-1, *([1] * (like.dim() - 1)))
 
 
+def _dot(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
+    """Per-burst inner products ``<a_b, b_b>`` ``(B,)`` without a product buffer (one burst).
+
+    BLAS accumulation: about 1e-5 relative error in float32 for tens of millions of
+    terms (``sum(a * b)`` is more accurate and 4x slower); used for step lengths, whose
+    optimum is flat, not for reported costs.
+    """
+    grad = torch.is_grad_enabled() and (a.requires_grad or b.requires_grad)
+    if grad or a.shape[0] != 1 or a.shape != b.shape:
+        return _bsum(a * b)
+    return torch.dot(a.reshape(-1), b.reshape(-1)).reshape(1)
+
+
 def data_cost(r: torch.Tensor, w: torch.Tensor | None) -> torch.Tensor:
     """``½ Σ w r²`` per burst, ``(B,)``."""
     return 0.5 * _bsum(r * r if w is None else w * r * r)
@@ -126,12 +139,23 @@ def check_weights_shape(weights: torch.Tensor, like: torch.Tensor, like_name: st
     check_tensor(weights, "weights")
     if weights.dim() != 5:
         raise ShapeError(f"weights must have shape (B, N, C|1, h, w), got {tuple(weights.shape)}")
-    try:
-        torch.broadcast_shapes(weights.shape, like.shape)
-    except RuntimeError:
+    if _broadcast(tuple(weights.shape), tuple(like.shape)) is None:
         raise ShapeError(
             f"weights {tuple(weights.shape)} do not broadcast against {like_name} {tuple(like.shape)}"
-        ) from None
+        )
+
+
+def _broadcast(a: tuple[int, ...], b: tuple[int, ...]) -> tuple[int, ...] | None:
+    """Broadcast shape of two shapes, or ``None`` (plain Python: ``torch.broadcast_shapes``
+    imports sympy on its first call, about a second)."""
+    n = max(len(a), len(b))
+    a, b = (1,) * (n - len(a)) + a, (1,) * (n - len(b)) + b
+    out = []
+    for u, v in zip(a, b):
+        if u != v and 1 not in (u, v):
+            return None
+        out.append(v if u == 1 else u)
+    return tuple(out)
 
 
 def prepare(
@@ -169,7 +193,7 @@ def prepare(
     check_finite(x0, "x0 (initial estimate)")
     if weights is not None:
         check_weights_shape(weights, y, "y")
-        if torch.broadcast_shapes(weights.shape, y.shape) != y.shape:
+        if _broadcast(tuple(weights.shape), tuple(y.shape)) != tuple(y.shape):
             raise ShapeError(f"weights {tuple(weights.shape)} are larger than y {tuple(y.shape)}")
         check_finite(weights, "weights")
         if bool((weights < 0).any()):

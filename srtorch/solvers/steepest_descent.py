@@ -32,6 +32,7 @@ from srtorch.solvers._loop import (
     SRResult,
     _bsum,
     _bview,
+    _dot,
     data_cost,
     grad_mode,
     prepare,
@@ -99,20 +100,27 @@ def sr_steepest_descent_Gevrekci2009(
         Ax = op.A(x)
         for _ in loop:
             r = y - Ax
-            c = data_cost(r, w)
-            Phi = op.A_adjoint(r if w is None else w * r)  # (3.11)
+            wr = r if w is None else w * r
+            c = 0.5 * _bsum(wr * r)
+            Phi = op.A_adjoint(wr)  # (3.11)
+            del wr
             APhi = op.A(Phi)
-            num = _bsum(Phi * Phi)
-            den = _bsum(APhi * APhi if w is None else w * APhi * APhi)
+            num = _dot(Phi, Phi)
+            den = _dot(APhi if w is None else w * APhi, APhi)
             ok = den > 0
             gamma = torch.where(ok, num / torch.where(ok, den, torch.ones_like(den)), torch.zeros_like(num))
             x_new = x + _bview(gamma, x) * Phi  # (3.9) with the exact step (3.10)
-            Ax = Ax + _bview(gamma, Ax) * APhi
+            if differentiable:
+                Ax = Ax + _bview(gamma, Ax) * APhi
+            else:  # the product A Phi updates A x: no extra operator call, no new buffer
+                Ax.addcmul_(_bview(gamma, Ax), APhi)
+            del APhi
             stop = loop.step(x, x_new, cost=c, step=gamma)
             x = x_new
             if stop:
                 break
-        final = data_cost(y - Ax, w)
+        r = y - Ax
+        final = data_cost(r, w)
     return loop.result(x, final_cost=final)
 
 

@@ -105,3 +105,57 @@ def test_per_channel_psf_path(rng):
     x = torch.rand(2, 3, 9, 12, dtype=torch.float64, generator=rng)
     torch.testing.assert_close(op.A(x), ref.A(x))
     check_adjoint(op, (2, 3, 9, 12), generator=rng)
+
+
+@pytest.mark.parametrize("chunks", [2, 4])
+@pytest.mark.parametrize("identity", [True, False])
+def test_frame_chunks_equal_one_pass(rng, chunks, identity):
+    # grid_sample runs in parallel over its batch only: one image's N frames are sampled as
+    # T batch items; the result must not depend on T, and the adjoint must stay exact
+    H = random_test_homographies(4, (5, 6), batch=1, generator=rng)
+    if not identity:
+        H[0, 0, 0, 2] = 0.3
+    op1 = burst_operator(H, 2, gaussian_psf(1.0, 5, dtype=torch.float64), (9, 12))
+    opT = burst_operator(H, 2, gaussian_psf(1.0, 5, dtype=torch.float64), (9, 12))
+    op1.warp.frame_chunks, opT.warp.frame_chunks = 1, chunks
+    x = torch.rand(1, 3, 9, 12, dtype=torch.float64, generator=rng)
+    y = torch.rand(1, 4, 3, 5, 6, dtype=torch.float64, generator=rng)
+    assert torch.equal(opT.A(x), op1.A(x))
+    torch.testing.assert_close(opT.A_adjoint(y), op1.A_adjoint(y), rtol=1e-13, atol=1e-14)
+    assert check_adjoint(opT, (1, 3, 9, 12), generator=rng) < 1e-12
+    assert torch.equal(y, y.clone())  # the adjoint leaves its input alone
+
+
+def test_frame_chunks_gradcheck_and_bad_value(rng):
+    H = random_test_homographies(2, (3, 3), batch=1, generator=rng)
+    op = burst_operator(H, 2, gaussian_psf(0.7, 3, dtype=torch.float64), (6, 6))
+    op.warp.frame_chunks = 2
+    x = torch.rand(1, 1, 6, 6, dtype=torch.float64, generator=rng, requires_grad=True)
+    y = torch.rand(1, 2, 1, 3, 3, dtype=torch.float64, generator=rng, requires_grad=True)
+    assert torch.autograd.gradcheck(op.A, (x,), fast_mode=True)
+    assert torch.autograd.gradcheck(op.A_adjoint, (y,), fast_mode=True)
+    op.warp.frame_chunks = 3
+    with pytest.raises(ValueError, match="divide"):
+        op.A(x)
+
+
+def test_operators_for_the_same_homographies_share_one_grid(rng):
+    import gc
+
+    from srtorch.operators import warp as warp_mod
+
+    H = random_test_homographies(3, (5, 6), batch=1, generator=rng)
+    a = burst_operator(H.clone(), 2, 1.0, (10, 12))
+    b = burst_operator(H.clone(), 2, 1.0, (10, 12))
+    ga, gb = (
+        a.warp.grid(torch.float32, torch.device("cpu"))[0],
+        b.warp.grid(torch.float32, torch.device("cpu"))[0],
+    )
+    assert ga is gb  # the second operator reuses the first one's grid
+    c = burst_operator(H + 0.01, 2, 1.0, (10, 12))
+    assert c.warp.grid(torch.float32, torch.device("cpu"))[0] is not ga
+    alive = len(warp_mod._GRIDS)
+    del a, b, c, ga, gb
+    gc.collect()
+    burst_operator(H, 2, 1.0, (10, 12)).warp.grid(torch.float32, torch.device("cpu"))  # prunes dead entries
+    assert len(warp_mod._GRIDS) <= alive

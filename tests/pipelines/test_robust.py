@@ -75,3 +75,52 @@ def test_reference_difference_weights_shape():
     y = torch.rand(2, 3, 3, 12, 12)
     w = reference_difference_weights(y, torch.eye(3).repeat(3, 1, 1), reference=1)
     assert w.shape == (2, 3, 1, 12, 12) and float(w[:, 1].min()) == 1.0
+
+
+def _moving_burst():
+    g = torch.Generator().manual_seed(7)
+    crf = knee_response(1)
+    obj = {"size": 6, "value": [0.95], "path": [(4, 4), (22, 20)]}
+    sb = synthetic_photometric_burst(
+        crf.inverse(textured_scene(g, 1, 32)),
+        2,
+        [1.0] * 4,
+        crf,
+        psf_sigma=PSF,
+        moving_object=obj,
+        generator=g,
+    )
+    return sb
+
+
+def test_cheap_reweighting_rounds_match_full_solves():
+    # the solves before the last only feed the weights: 2 warm-started iterations each give
+    # the weights (and result) of full cold solves; the last solve always runs max_iter
+    sb = _moving_burst()
+    y, H = sb.frames[None], sb.H_ref_src.float()
+    seen = []
+
+    def count(k, x, info):
+        seen.append(k)
+
+    full, w_full, _ = robust_super_resolve(y, H, 2, psf=PSF, max_iter=8, round_iter=None, warm_start=False)
+    fast, w_fast, _ = robust_super_resolve(y, H, 2, psf=PSF, max_iter=8, callback=count)
+    assert seen.count(1) == 3 and len(seen) == 2 + 2 + 8  # rounds of 2, 2, then 8 iterations
+    assert fast.iterations == 8
+    assert float((w_full - w_fast).abs().mean()) < 0.02
+    rmse = float((full.x - fast.x).pow(2).mean().sqrt())
+    assert rmse < 0.01 * float(full.x.abs().mean())
+
+
+def test_sr_stage_plain_and_robust_agree_on_a_static_burst():
+    from srtorch.pipelines.robust import sr_stage
+
+    g = torch.Generator().manual_seed(8)
+    crf = knee_response(1)
+    sb = synthetic_photometric_burst(crf.inverse(textured_scene(g, 1, 24)), 2, [1.0] * 3, crf, generator=g)
+    W = torch.ones_like(sb.frames)
+    plain, rw0, info0 = sr_stage(sb.frames, sb.H_ref_src.float(), 2, W, psf=PSF, max_iter=4)
+    rob, rw, info = sr_stage(sb.frames, sb.H_ref_src.float(), 2, W, psf=PSF, max_iter=4, robust=True)
+    assert rw0 is None and info0 is None
+    assert rw.shape == (3, 1, *sb.frames.shape[-2:]) and info["dropped"] == [[]]
+    assert float((plain.x - rob.x).abs().mean()) < 0.01

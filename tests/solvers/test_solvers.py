@@ -394,3 +394,23 @@ def test_singular_homography_refused():
     H[2] = 0.0
     with pytest.raises(ValueError, match=r"frame\(s\) \[2\] is singular"):
         super_resolve(torch.rand(1, 3, 1, 8, 8), H, 2, max_iter=1)
+
+
+@pytest.mark.parametrize("B", [1, 2])
+def test_sd_fast_path_matches_autograd_path(rng, B):
+    # the no-grad path updates A x in place and takes BLAS inner products for the step;
+    # it must follow the same iterates as the plain (differentiable) formulas
+    from srtorch.operators import burst_operator
+    from srtorch.operators.registry import random_test_homographies
+    from srtorch.solvers.steepest_descent import sr_steepest_descent_Gevrekci2009 as sd
+
+    H = random_test_homographies(4, (6, 7), batch=B, generator=rng)
+    op = burst_operator(H, 2, 1.0, (12, 14))
+    y = torch.rand(B, 4, 3, 6, 7, generator=rng)
+    w = (torch.rand(B, 4, 1, 6, 7, generator=rng) > 0.2).float()
+    x0 = torch.rand(B, 3, 12, 14, generator=rng)
+    fast = sd(op, y, x0, weights=w, max_iter=6, tol=0)
+    slow = sd(op, y, x0, weights=w, max_iter=6, tol=0, differentiable=True)
+    torch.testing.assert_close(fast.x, slow.x.detach(), rtol=1e-4, atol=1e-5)
+    assert all(b < a for a, b in zip(fast.history["cost"], fast.history["cost"][1:]))
+    assert fast.final_cost < fast.history["cost"][-1]

@@ -295,10 +295,23 @@ def blur_decimate_adjoint(
     wts = _weights(psf, C, L, y.dtype, y.device)
     pads = _pads(psf)
     kh, kw = psf.shape[-2:]
-    Hp, Wp = H + kh - 1, W + kw - 1
-    # conv_transpose2d returns (h - 1) F + k + output_padding; the padded HR size needs
-    # output_padding = H - 1 - (h - 1) F, which lies in [0, F - 1] because h = ceil(H / F)
+    top, bottom, left, right = pads
+    # conv_transpose2d returns (h - 1) F - 2 p + k + output_padding; H - 1 - (h - 1) F lies
+    # in [0, F - 1] because h = ceil(H / F)
     op_h, op_w = H - 1 - (h - 1) * factor, W - 1 - (w - 1) * factor
+    if border == "zero" and top == bottom and left == right:
+        # symmetric zero border: the transposed convolution crops it itself (contiguous output)
+        z = F.conv_transpose2d(
+            y.reshape(1, L * C, h, w),
+            wts,
+            stride=factor,
+            padding=(top, left),
+            groups=L * C,
+            output_padding=(op_h, op_w),
+        )
+        return z.reshape(*lead, C, H, W)
+    Hp, Wp = H + kh - 1, W + kw - 1
+    # without padding the output is the padded HR size (h - 1) F + k + output_padding
     z = F.conv_transpose2d(
         y.reshape(1, L * C, h, w), wts, stride=factor, groups=L * C, output_padding=(op_h, op_w)
     )

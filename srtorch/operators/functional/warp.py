@@ -28,7 +28,9 @@ __all__ = [
     "identity_frames",
     "normalize_homographies",
     "scale_homography",
+    "warp_adjoint_chunks",
     "warp_adjoint_with_grid",
+    "warp_chunks",
     "warp_homography",
     "warp_homography_adjoint",
     "warp_with_grid",
@@ -299,4 +301,118 @@ def warp_adjoint_with_grid(
     gx, _ = torch.ops.aten.grid_sampler_2d_backward(
         g_out.contiguous(), shape_ref, grid, 0, 0, True, [True, False]
     )
+    return gx if copied is None else gx + copied
+
+
+def warp_chunks(
+    x: torch.Tensor,
+    grid: torch.Tensor,
+    n_frames: int,
+    chunks: int,
+    identity: torch.Tensor | None = None,
+) -> torch.Tensor:
+    """:func:`warp_with_grid` of one image into ``N`` frames, as ``T = chunks`` batch items.
+
+    ``grid_sample`` parallelises over its batch only; the ``N`` frames of a single
+    image (``B = 1``) are therefore sampled as ``T`` batch items of ``N / T`` frames
+    each, from the same (expanded, not copied) image. Every output pixel is computed
+    exactly as by :func:`warp_with_grid`.
+
+    Args:
+        x: ``(1, C, H, W)`` (any ``B`` when ``chunks == 1``).
+        grid: ``(1, N h, w, 2)`` (or ``(B, N h, w, 2)`` when ``chunks == 1``).
+        n_frames: ``N``; ``chunks`` must divide it.
+        chunks: ``T``.
+        identity: optional ``(1, N)`` mask of frames copied exactly.
+
+    Returns:
+        ``(B T, C, N / T, h, w)``: frame ``k`` at ``[k // (N / T), :, k % (N / T)]``.
+
+    Example:
+        >>> H = torch.eye(3).repeat(1, 4, 1, 1); H[0, :, 0, 2] = torch.tensor([0.0, 0.5, 1.0, 1.5])
+        >>> x = torch.rand(1, 2, 5, 6)
+        >>> g = homography_grid(H, (5, 6), (5, 6))
+        >>> z = warp_chunks(x, g, 4, 2)
+        >>> ref = warp_with_grid(x, g, 4, channel_major=True)[0]  # (C, N, h, w)
+        >>> z.shape, bool(torch.equal(z.transpose(0, 1).reshape(2, 4, 5, 6), ref))
+        (torch.Size([2, 2, 2, 5, 6]), True)
+    """
+    T, N = int(chunks), int(n_frames)
+    if T == 1:
+        if grid.shape[0] != x.shape[0]:
+            grid = grid.expand(x.shape[0], *grid.shape[1:])
+        return warp_with_grid(x, grid, N, identity, channel_major=True)
+    if x.shape[0] != 1 or grid.shape[0] != 1 or N % T:
+        raise ShapeError(f"chunked warp needs one image and T | N, got B={x.shape[0]}, N={N}, T={T}")
+    C = x.shape[1]
+    h, w = grid.shape[1] // N, grid.shape[2]
+    n = N // T
+    out = F.grid_sample(
+        x.expand(T, *x.shape[1:]),
+        grid.to(x.dtype).reshape(T, n * h, w, 2),
+        mode="bilinear",
+        padding_mode="zeros",
+        align_corners=True,
+    ).reshape(T, C, n, h, w)
+    if identity is not None:
+        for _, k in _pairs(identity[:1], 1, N):
+            out[k // n, :, k % n] = x[0]
+    return out
+
+
+def warp_adjoint_chunks(
+    z: torch.Tensor,
+    grid: torch.Tensor,
+    in_size: tuple[int, int],
+    chunks: int,
+    identity: torch.Tensor | None = None,
+    *,
+    overwrite: bool = False,
+) -> torch.Tensor:
+    """Exact adjoint of :func:`warp_chunks`: ``(B T, C, N / T, h, w)`` -> ``(B, C, H, W)``.
+
+    Each chunk is scattered back by ``grid_sample``'s input gradient (in parallel over
+    the chunks) and the chunks are summed. Identity frames are added directly (they
+    were copied); ``overwrite=True`` allows zeroing them in ``z`` in place.
+
+    Example:
+        >>> H = torch.eye(3, dtype=torch.float64).repeat(1, 4, 1, 1); H[0, 1:, 0, 2] = 0.3
+        >>> g = homography_grid(H, (5, 6), (5, 6))
+        >>> ident = identity_frames(H, (5, 6), (5, 6))
+        >>> x = torch.rand(1, 2, 5, 6, dtype=torch.float64)
+        >>> z = torch.rand(2, 2, 2, 5, 6, dtype=torch.float64)
+        >>> lhs = (warp_chunks(x, g, 4, 2, ident) * z).sum()
+        >>> bool(torch.isclose(lhs, (x * warp_adjoint_chunks(z, g, (5, 6), 2, ident)).sum(), rtol=1e-12))
+        True
+    """
+    T = int(chunks)
+    BT, C, n, h, w = z.shape
+    B = BT // T
+    N = n * T
+    Hh, Wh = in_size
+    grid = grid.to(z.dtype)
+    if T == 1:
+        if grid.shape[0] != B:
+            grid = grid.expand(B, *grid.shape[1:])
+    else:
+        grid = grid.reshape(T, n * h, w, 2)
+    pairs = _pairs(identity, B, N) if identity is not None else []
+    copied = None
+    if pairs:
+        if not overwrite or (z.requires_grad and torch.is_grad_enabled()):
+            z = z.clone()
+        copied = z.new_zeros(B, C, Hh, Wh)
+        for b, k in pairs:
+            if T == 1:
+                copied[b] = copied[b] + z[b, :, k]
+                z[b, :, k] = 0
+            else:  # B == 1
+                copied[0] = copied[0] + z[k // n, :, k % n]
+                z[k // n, :, k % n] = 0
+    shape_ref = z.new_zeros(BT, C, Hh, Wh)  # a real zero tensor (see warp_adjoint_with_grid)
+    gx, _ = torch.ops.aten.grid_sampler_2d_backward(
+        z.reshape(BT, C, n * h, w), shape_ref, grid, 0, 0, True, [True, False]
+    )
+    if T > 1:
+        gx = gx.sum(0, keepdim=True)
     return gx if copied is None else gx + copied
