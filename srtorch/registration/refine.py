@@ -2,11 +2,16 @@
 
 Forward-compositional Gauss-Newton (Lucas & Kanade 1981; Baker & Matthews, IJCV 2004,
 doi:10.1023/B:VISI.0000011205.11775.fd) on the 8 homography parameters, solved jointly with a
-polynomial intensity mapping ``ref(H x) ~ sum_k a_k src(x)^k`` (degree 1 = the gain/offset
-invariance of ECC, Evangelidis & Psarakis, PAMI 2008; degree 3 also absorbs the nonlinear
-intensity mapping function between exposures of SPEC §1). Pixels clipped in either frame
-(outside ``clip``) carry no geometric information and get zero weight; a Huber IRLS weight
-limits outliers. Coarse-to-fine over an optional pyramid.
+polynomial intensity mapping per colour channel ``ref_c(H x) ~ sum_k a_ck src_c(x)^k`` (degree 1 =
+the gain/offset invariance of ECC, Evangelidis & Psarakis, PAMI 2008; higher degrees absorb the
+nonlinear intensity mapping function between exposures of SPEC §1). The mapping is fitted per
+channel because a camera response acts per channel: the luma of one exposure is *not* a function
+of the luma of another (it depends on the colour), and matching luma biases the geometry on
+colourful scenes. Pixels clipped in a channel of either frame (outside ``clip``) carry no
+geometric information there and get zero weight; a Huber IRLS weight limits outliers.
+Coarse-to-fine over a pyramid; at each level the cost is evaluated on at most ``max_points`` of
+the most textured source pixels (warping only those, with the reference's gradients warped
+by the chain rule), which bounds the cost per iteration independently of the image size.
 """
 
 from __future__ import annotations
@@ -19,7 +24,7 @@ from kornia.filters import gaussian_blur2d, spatial_gradient
 
 from srtorch.core.checks import check_shape
 
-__all__ = ["RefineResult", "refine_homography"]
+__all__ = ["RefineResult", "auto_levels", "refine_homography"]
 
 
 @dataclass
@@ -43,6 +48,19 @@ class RefineResult:
     valid_fraction: float
 
 
+def auto_levels(size_hw: tuple[int, int], min_size: int = 160) -> int:
+    """Pyramid levels such that the coarsest level's short side stays ``>= min_size`` (at least 1).
+
+    Example:
+        >>> auto_levels((192, 192)), auto_levels((1000, 1000)), auto_levels((512, 768))
+        (1, 3, 2)
+    """
+    n, s = 1, min(size_hw)
+    while s // 2 >= min_size:
+        n, s = n + 1, s // 2
+    return n
+
+
 def _corners_shift(Ha: torch.Tensor, Hb: torch.Tensor, h: int, w: int) -> float:
     c = torch.tensor(
         [[0, 0, 1], [w - 1, 0, 1], [w - 1, h - 1, 1], [0, h - 1, 1]], dtype=Ha.dtype, device=Ha.device
@@ -59,100 +77,126 @@ def _blur(x: torch.Tensor, sigma: float) -> torch.Tensor:
     return gaussian_blur2d(x, (ks, ks), (sigma, sigma))
 
 
+def _erode(mask: torch.Tensor, size: int) -> torch.Tensor:
+    p = size // 2
+    return -F.max_pool2d(-mask, size, stride=1, padding=p)
+
+
+def _sample(img: torch.Tensor, px: torch.Tensor, py: torch.Tensor) -> torch.Tensor:
+    """Bilinear samples ``(Ch, K)`` of ``img (1, Ch, H, W)`` at pixel coordinates (align_corners=True)."""
+    h, w = img.shape[-2:]
+    grid = torch.stack([2 * px / max(w - 1, 1) - 1, 2 * py / max(h - 1, 1) - 1], dim=1).to(img.dtype)
+    return F.grid_sample(img, grid.view(1, 1, -1, 2), mode="bilinear", align_corners=True)[0, :, 0]
+
+
+def _ref_stack(ref: torch.Tensor, ref_ok: torch.Tensor) -> torch.Tensor:
+    """``(1, 4C, H, W)``: the reference, its Sobel gradients (x then y, per pixel) and its valid mask.
+
+    The mask is eroded by 3x3: the gradient and the bilinear sampling see a 1-px neighbourhood.
+    """
+    g = spatial_gradient(ref, mode="sobel", normalized=True)[0]  # (C, 2, H, W)
+    ok = _erode((ref_ok > 0.999).to(ref.dtype), 3)[0]
+    return torch.cat([ref[0], g[:, 0], g[:, 1], ok], dim=0)[None]
+
+
 def _level_gn(
-    ref_s: torch.Tensor,
-    ref_raw: torch.Tensor,
-    src_raw: torch.Tensor,
+    ref_stack: torch.Tensor,
+    src: torch.Tensor,
+    src_ok: torch.Tensor,
     H: torch.Tensor,
-    wmask: torch.Tensor,
-    ref_ok: torch.Tensor,
     iterations: int,
     degree: int,
     tol: float,
     huber: float,
     damping: float,
-    presmooth: float,
+    max_points: int,
     noise_weights: bool = True,
 ) -> tuple[torch.Tensor, bool, int, float, float]:
-    """Gauss-Newton at one level, alternating the intensity mapping fit and the geometric step.
+    """Gauss-Newton at one level on a subsample of textured source pixels.
 
-    The mapping ``P`` is fitted on the raw frames (``ref_raw(H x) ~ P(src_raw(x))``), then the
-    mapped source is smoothed, ``t = K * P(src)``, and matched to the smoothed reference
-    ``ref_s(H x)``: smoothing after the (nonlinear) mapping keeps edges unbiased.
+    Each iteration warps the sample points into the reference, samples the reference and its
+    gradient there (``ref_stack``, see :func:`_ref_stack`), refits the per-channel mapping
+    ``P_c`` on the valid samples and takes one weighted Gauss-Newton step on
+    ``ref_c(H x) - P_c(src_c(x))`` (gradient by the chain rule through ``H``).
     """
-    h, w = src_raw.shape[-2:]
-    hr, wr = ref_s.shape[-2:]
-    dev, dt = src_raw.device, src_raw.dtype
-    yy, xx = torch.meshgrid(
-        torch.arange(h, device=dev, dtype=torch.float64),
-        torch.arange(w, device=dev, dtype=torch.float64),
-        indexing="ij",
-    )
+    C, h, w = src.shape[1:]
+    hr, wr = ref_stack.shape[-2:]
+    dev = src.device
+    f64 = torch.float64
+    # sample points: valid source pixels away from the border, the most textured first
+    cand = src_ok.any(dim=1)[0].clone()
+    cand[:2], cand[-2:], cand[:, :2], cand[:, -2:] = False, False, False, False
+    flat = torch.nonzero(cand.flatten()).squeeze(1)
+    n_cand = int(flat.numel())
+    if n_cand < 16 * (8 + degree + 1):
+        return H, False, 0, float("nan"), n_cand / (h * w)
+    if n_cand > max_points:
+        gsum = src[0].sum(dim=0)
+        gm = torch.zeros_like(gsum)
+        gm[1:-1, 1:-1] = (gsum[1:-1, 2:] - gsum[1:-1, :-2]).abs() + (gsum[2:, 1:-1] - gsum[:-2, 1:-1]).abs()
+        flat = flat[torch.topk(gm.flatten()[flat], max_points, sorted=False).indices]
+        flat = flat.sort().values
+    ys = (flat // w).to(f64)
+    xs = (flat % w).to(f64)
+    s = src[0].flatten(1)[:, flat].T.to(f64)  # (K, C)
+    s_ok = src_ok[0].flatten(1)[:, flat].T  # (K, C)
+    t = 2 * s - 1  # better conditioned basis than s^k
+    phi = torch.stack([t**k for k in range(degree + 1)], dim=-1)  # (K, C, D)
+    dphi = torch.stack([k * t ** max(k - 1, 0) * 2 for k in range(degree + 1)], dim=-1)
+    phi_c = phi.permute(1, 0, 2)  # (C, K, D)
     cx, cy, sc = (w - 1) / 2, (h - 1) / 2, max(h, w) / 2
-    T = torch.tensor(
-        [[1 / sc, 0, -cx / sc], [0, 1 / sc, -cy / sc], [0, 0, 1]], dtype=torch.float64, device=dev
-    )
+    T = torch.tensor([[1 / sc, 0, -cx / sc], [0, 1 / sc, -cy / sc], [0, 0, 1]], dtype=f64, device=dev)
     Tinv = torch.linalg.inv(T)
-    xn = ((xx - cx) / sc).flatten().to(dt)
-    yn = ((yy - cy) / sc).flatten().to(dt)
-    pts = torch.stack([xx.flatten(), yy.flatten(), torch.ones_like(xx.flatten())], dim=1)  # (P, 3)
-    s = src_raw.flatten()
-    phi = torch.stack([s**k for k in range(degree + 1)], dim=1).to(torch.float64)  # (P, D)
+    xn, yn = (xs - cx) / sc, (ys - cy) / sc
+    b = torch.stack([xn, yn, torch.ones_like(xn)], dim=1)[:, None, :]  # (K, 1, 3)
+    pts = torch.stack([xs, ys, torch.ones_like(xs)], dim=1)
+    eye = torch.eye(degree + 1, dtype=f64, device=dev)
     sigma_r = None
     converged, it, rms, vfrac = False, 0, float("nan"), 0.0
     for it in range(1, iterations + 1):
         q = pts @ H.T
+        z = q[:, 2:3]
         px, py = q[:, 0] / q[:, 2], q[:, 1] / q[:, 2]
-        grid = torch.stack([2 * px / max(wr - 1, 1) - 1, 2 * py / max(hr - 1, 1) - 1], dim=1).to(dt)
-        grid4 = grid.view(1, h, w, 2)
-        rw = F.grid_sample(ref_s, grid4, mode="bilinear", align_corners=True)
-        rw_raw = (
-            F.grid_sample(ref_raw, grid4, mode="bilinear", align_corners=True).flatten().to(torch.float64)
-        )
-        okw = F.grid_sample(ref_ok, grid4, mode="bilinear", align_corners=True) > 0.999
+        smp = _sample(ref_stack, px, py).T.to(f64)  # (K, 4C)
+        v, gu, gv, okr = smp[:, :C], smp[:, C : 2 * C], smp[:, 2 * C : 3 * C], smp[:, 3 * C :]
         inside = (px >= 1) & (px <= wr - 2) & (py >= 1) & (py <= hr - 2)
-        g = spatial_gradient(rw, mode="sobel", normalized=True)[0, 0]  # (2, h, w)
-        gx, gy = g[0].flatten(), g[1].flatten()
-        valid = inside & okw.flatten() & wmask.flatten()
-        # erode: gradients of the warped image are unreliable next to invalid pixels
-        valid = (-F.max_pool2d(-valid.to(dt).view(1, 1, h, w), 5, stride=1, padding=2)).flatten() > 0.5
-        vfrac = float(valid.to(torch.float64).mean())
-        if int(valid.sum()) < 16 * (8 + degree + 1):
+        valid = s_ok & (okr > 0.999) & inside[:, None]  # (K, C)
+        nv = int(valid.sum())
+        vfrac = float(valid.any(dim=1).to(f64).mean()) * n_cand / (h * w)
+        if nv < 16 * (8 + degree + 1):
             return H, False, it, float("nan"), vfrac
-        # 1. intensity mapping on the raw frames (weighted least squares)
-        pv = phi[valid]
-        a = torch.linalg.lstsq(pv, rw_raw[valid][:, None]).solution[:, 0]
-        target = _blur((phi @ a).to(dt).view(1, 1, h, w), presmooth).flatten()
-        # noise of the mapped source grows with the slope of the mapping: weight 1 / (1 + P'(s)^2)
-        slope = sum(k * a[k] * s[valid].to(torch.float64) ** (k - 1) for k in range(1, degree + 1))
-        w_noise = 1.0 / (1.0 + slope**2) if noise_weights else torch.ones_like(slope)
-        # 2. geometric Gauss-Newton step on the smoothed frames
-        e = (rw.flatten() - target)[valid].to(torch.float64)
-        gxs, gys = gx * sc, gy * sc
-        d = gxs * xn + gys * yn
-        G = torch.stack([gxs * xn, gxs * yn, gxs, gys * xn, gys * yn, gys, -d * xn, -d * yn], dim=1)
-        J = G[valid].to(torch.float64)
-        wts = torch.ones_like(e)
+        vm = valid.to(f64).T[:, :, None]  # (C, K, 1)
+        # 1. per-channel intensity mapping, least squares on the valid samples (normal equations)
+        pw = phi_c * vm
+        a = torch.linalg.solve(pw.transpose(1, 2) @ phi_c + 1e-9 * eye, pw.transpose(1, 2) @ v.T[:, :, None])
+        a = a[:, :, 0]  # (C, D)
+        target = (phi * a[None]).sum(-1)
+        slope = (dphi * a[None]).sum(-1)
+        # 2. geometric step: d ref(H(x)) / dx by the chain rule, then the homography Jacobian
+        u, vv = px[:, None], py[:, None]
+        gx = (gu * (H[0, 0] - u * H[2, 0]) + gv * (H[1, 0] - vv * H[2, 0])) * (sc / z)
+        gy = (gu * (H[0, 1] - u * H[2, 1]) + gv * (H[1, 1] - vv * H[2, 1])) * (sc / z)
+        d = gx * xn[:, None] + gy * yn[:, None]
+        J = torch.cat([gx[..., None] * b, gy[..., None] * b, -d[..., None] * b[..., :2]], dim=-1)[valid]
+        e = (v - target)[valid]
+        wn = 1.0 / (1.0 + slope[valid] ** 2) if noise_weights else torch.ones_like(e)
+        en = e * wn.sqrt()
+        wts = wn
         if sigma_r is not None and huber > 0:
             thr = huber * sigma_r
-            en = e * w_noise.sqrt()
-            wts = torch.where(en.abs() <= thr, torch.ones_like(e), thr / en.abs().clamp_min(1e-12))
-        wts = wts * w_noise
+            wts = wn * torch.where(en.abs() <= thr, torch.ones_like(e), thr / en.abs().clamp_min(1e-12))
         Jw = J * wts[:, None]
         A = Jw.T @ J
-        A = A + damping * torch.diag(torch.diagonal(A)) + 1e-12 * torch.eye(8, dtype=A.dtype, device=dev)
+        A = A + damping * torch.diag(torch.diagonal(A)) + 1e-12 * torch.eye(8, dtype=f64, device=dev)
         try:
             dp = torch.linalg.solve(A, -(Jw.T @ e))
         except RuntimeError:
             return H, False, it, float("nan"), vfrac
-        en = e * w_noise.sqrt()
-        mad = (en - en.median()).abs().median()
-        sigma_r = float(1.4826 * mad) + 1e-6
+        sub = en[:: max(1, en.numel() // 20000)]  # robust scale from a strided subset
+        sigma_r = float(1.4826 * (sub - sub.median()).abs().median()) + 1e-6
         rms = float(((wts * e**2).sum() / wts.sum()).sqrt())
         D = torch.tensor(
-            [[1 + dp[0], dp[1], dp[2]], [dp[3], 1 + dp[4], dp[5]], [dp[6], dp[7], 1.0]],
-            dtype=torch.float64,
-            device=dev,
+            [[1 + dp[0], dp[1], dp[2]], [dp[3], 1 + dp[4], dp[5]], [dp[6], dp[7], 1.0]], dtype=f64, device=dev
         )
         H_new = H @ (Tinv @ D @ T)
         H_new = H_new / H_new[2, 2]
@@ -172,7 +216,7 @@ def refine_homography(
     H_ref_src: torch.Tensor,
     *,
     iterations: int = 30,
-    levels: int = 1,
+    levels: int | None = 1,
     degree: int = 5,
     clip: tuple[float, float] = (0.02, 0.98),
     presmooth: float = 0.0,
@@ -183,29 +227,37 @@ def refine_homography(
     max_change: float = 8.0,
     min_valid: float = 0.05,
     damping: float = 1e-6,
+    max_points: int = 60_000,
+    fine_iterations: int | None = None,
+    clip_margin: int = 2,
+    reference_cache: dict | None = None,
 ) -> RefineResult:
-    r"""Refine ``H_ref_src`` so that ``ref(H x)`` matches ``P(src(x))`` for a polynomial ``P``.
+    r"""Refine ``H_ref_src`` so that ``ref_c(H x)`` matches ``P_c(src_c(x))`` for polynomials ``P_c``.
 
-    Minimises :math:`\sum_x w(x)\,\rho\big(\mathrm{ref}(H x) - \sum_{k=0}^{d} a_k\,\mathrm{src}(x)^k\big)`
-    over the homography (forward-compositional Gauss-Newton, normalised coordinates) and the
-    coefficients ``a`` jointly. ``w`` is 0 where ``src`` or the warped ``ref`` is outside
-    ``clip`` (saturated / black: no information) or outside the masks; ``rho`` is Huber with
-    threshold ``huber`` x the robust residual scale (0 = least squares).
+    Minimises :math:`\sum_{x,c} w_c(x)\,\rho\big(\mathrm{ref}_c(H x) - \sum_{k=0}^{d} a_{ck}\,
+    \mathrm{src}_c(x)^k\big)` over the homography (forward-compositional Gauss-Newton, normalised
+    coordinates) and the coefficients ``a`` (refitted every iteration). ``w_c`` is 0 where
+    channel ``c`` of ``src`` or of the warped ``ref`` is outside ``clip`` (saturated / black: no
+    information) or outside the masks (source pixels also within ``clip_margin`` of those),
+    and ``1 / (1 + P_c'^2)`` otherwise (the noise of the mapped source grows with the
+    mapping's slope); ``rho`` is Huber with threshold ``huber`` x
+    the robust residual scale (0 = least squares). Each level uses at most ``max_points`` source
+    pixels (the largest gradients).
 
     Convention:
-        ``H_ref_src`` maps src pixel coords to ref pixel coords (3x3); images ``(1, 1, H, W)``
-        grey on [0, 1]; the result is float64.
+        ``H_ref_src`` maps src pixel coords to ref pixel coords (3x3); images ``(1, C, H, W)``
+        (same C, e.g. grey or RGB) on [0, 1]; the result is float64. Pyramid: coarse pixel ``i``
+        sits at fine ``2 i + 0.5``.
 
     Args:
         ref: reference frame.
         src: source frame (any exposure).
         H_ref_src: initial ``(3, 3)`` estimate (e.g. from features + RANSAC).
         iterations: Gauss-Newton iterations per level.
-        levels: pyramid levels (1 = full resolution only).
+        levels: pyramid levels (1 = full resolution only; ``None`` = :func:`auto_levels`).
         degree: degree of the intensity mapping polynomial.
-        clip: intensities outside this range (in either frame) are ignored.
-        presmooth: Gaussian sigma applied to the reference and the mapped source (0 = off, the default:
-            with a nonlinear intensity mapping it costs accuracy).
+        clip: intensities outside this range (per channel, in either frame) are ignored.
+        presmooth: Gaussian sigma applied to both frames first (0 = off, the default).
         huber: Huber threshold in robust standard deviations (0 = off).
         mask_src: optional ``(H, W)`` valid region of ``src``.
         mask_ref: optional ``(H, W)`` valid region of ``ref``.
@@ -213,6 +265,14 @@ def refine_homography(
         max_change: reject the refinement if it moves a corner farther than this from the start.
         min_valid: reject if fewer than this fraction of src pixels took part.
         damping: Levenberg-Marquardt damping of the normal equations.
+        max_points: source pixels used per level (the most textured ones).
+        fine_iterations: iterations at the finest level when ``levels > 1`` (``None`` = ``iterations``).
+        clip_margin: source pixels within this many pixels (per level) of a clipped / masked one
+            are ignored too: next to clipping the mapping is steepest and least reliable
+            (2 chosen on held-out Kodak bursts, kodim13-18: 0.031 -> 0.025 LR px with exposure steps).
+        reference_cache: optional dict, reused across calls with the same ``ref`` (and options):
+            holds the reference's pyramid and gradients (a burst refines every frame against one
+            reference).
 
     Returns:
         :class:`RefineResult`.
@@ -227,61 +287,55 @@ def refine_homography(
         >>> [round(v, 2) for v in res.H_ref_src[:2, 2].tolist()]
         [0.3, -0.2]
     """
-    check_shape(ref, "1 1 H W", name="ref")
-    check_shape(src, "1 1 H W", name="src")
+    check_shape(ref, "1 C H W", name="ref")
+    check_shape(src, "1 C H W", name="src")
+    if ref.shape[1] != src.shape[1]:
+        raise ValueError(f"ref and src must have the same channels, got {ref.shape[1]} and {src.shape[1]}")
     H0 = H_ref_src.to(device=src.device, dtype=torch.float64)
     if not bool(torch.isfinite(H0).all()):
         raise ValueError("H_ref_src must be finite")
     dt = src.dtype
-    ref_ok = ((ref > clip[0]) & (ref < clip[1])).to(dt)
-    src_ok = (src > clip[0]) & (src < clip[1])
-    if mask_ref is not None:
-        ref_ok = ref_ok * mask_ref.reshape(ref_ok.shape).to(dt)
-    if mask_src is not None:
-        src_ok = src_ok & mask_src.reshape(src_ok.shape).bool()
-    # pixels whose smoothed value or gradient sees the padding or a clipped pixel carry false
-    # content: erode the valid masks by the smoothing radius and drop a margin at the borders
+    if levels is None:
+        levels = auto_levels(tuple(src.shape[-2:]))
     rad = int(round(3 * presmooth)) if presmooth > 0 else 0
-    margin = rad + 2
-    src_ok = src_ok.to(dt)
-    if rad > 0:
-        ref_ok = -F.max_pool2d(-ref_ok, 2 * rad + 1, stride=1, padding=rad)
-        src_ok = -F.max_pool2d(-src_ok, 2 * rad + 1, stride=1, padding=rad)
-    for ok in (ref_ok, src_ok):
-        ok[..., :margin, :] = 0
-        ok[..., -margin:, :] = 0
-        ok[..., :, :margin] = 0
-        ok[..., :, -margin:] = 0
-    ref_s = _blur(ref, presmooth)
-    # pyramid: coarse pixel i sits at fine 2 i + 0.5
-    pyr = [(ref_s, ref, src, ref_ok, src_ok)]
-    for _ in range(levels - 1):
-        rs, r, s, ro, so = pyr[-1]
-        if min(s.shape[-2:]) < 32 or min(r.shape[-2:]) < 32:
-            break
-        pyr.append(tuple(F.avg_pool2d(t, 2) for t in (rs, r, s, ro, so)))
+
+    def prepare(x, mask):  # smoothed values next to clipped pixels mix in false content: erode
+        ok = ((x > clip[0]) & (x < clip[1])).to(dt)
+        if mask is not None:
+            ok = ok * mask.reshape(x.shape[-2:]).to(dt)
+        if rad > 0:
+            ok, x = _erode(ok, 2 * rad + 1), _blur(x, presmooth)
+        pyr = [(x, ok)]
+        for _ in range(levels - 1):
+            if min(pyr[-1][0].shape[-2:]) < 32:
+                break
+            pyr.append(tuple(F.avg_pool2d(t, 2) for t in pyr[-1]))
+        return pyr
+
+    key = (levels, tuple(clip), float(presmooth), tuple(ref.shape), mask_ref is None)
+    if reference_cache is not None and mask_ref is None and reference_cache.get("key") == key:
+        ref_pyr = reference_cache["stacks"]
+    else:
+        ref_pyr = [_ref_stack(r, ro) for r, ro in prepare(ref, mask_ref)]
+        if reference_cache is not None and mask_ref is None:
+            reference_cache.clear()
+            reference_cache.update(key=key, stacks=ref_pyr)
+    src_pyr = prepare(src, mask_src)
+    nl = min(len(ref_pyr), len(src_pyr))
     S = torch.tensor([[2.0, 0, 0.5], [0, 2.0, 0.5], [0, 0, 1]], dtype=torch.float64, device=src.device)
     Sinv = torch.linalg.inv(S)
-    nl = len(pyr)
     H = H0
     for _ in range(nl - 1):
         H = Sinv @ H @ S
     converged, it, rms, vfrac = False, 0, float("nan"), 0.0
     for lev in range(nl - 1, -1, -1):
-        rs, r, s, ro, so = pyr[lev]
+        s, so = src_pyr[lev]
+        so = (so > 0.999).to(dt)
+        if clip_margin > 0:
+            so = _erode(so, 2 * clip_margin + 1)
+        n_it = iterations if (lev > 0 or nl == 1 or fine_iterations is None) else fine_iterations
         H, converged, it, rms, vfrac = _level_gn(
-            rs if lev == 0 else r,
-            r,
-            s,
-            H,
-            so > 0.999,
-            (ro > 0.999).to(dt),
-            iterations,
-            degree,
-            tol * 2.0**-lev,
-            huber,
-            damping,
-            presmooth if lev == 0 else 0.0,
+            ref_pyr[lev], s, so > 0.5, H, n_it, degree, tol * 2.0**-lev, huber, damping, max_points
         )
         if lev > 0:
             H = S @ H @ Sinv

@@ -2,11 +2,14 @@
 
 Pipeline per frame pair: features (CIFT-Harris by default) -> putative matches by NCC inside
 a search window -> sub-pixel refinement -> RANSAC homography (batched 4-point DLT) -> refit on
-the inliers -> intensity-based refinement (Gauss-Newton with a polynomial intensity mapping
-and clipped pixels ignored). For an exposure-diverse burst the reference is taken from the
+the inliers, all on a pyramid level of at most ``feature_max_size`` px (400: 1 MP frames are
+matched at 250 x 250) -> intensity-based refinement at full resolution, coarse to fine
+(Gauss-Newton with a per-channel polynomial intensity mapping on the colour frames, clipped
+pixels ignored). For an exposure-diverse burst the reference is taken from the
 middle of the tonal range, frames are registered to their neighbour in exposure order and
 the homographies chained, and each chained estimate is then refined directly against the
-reference. A frame that fails an acceptance rule is reported and left out, never merged.
+reference (whose pyramid and gradients are computed once per burst). A frame that fails an
+acceptance rule is reported and left out, never merged.
 """
 
 from __future__ import annotations
@@ -15,6 +18,7 @@ import math
 from dataclasses import dataclass, field
 
 import torch
+import torch.nn.functional as F
 
 from srtorch.core.checks import BurstError, check_choice, check_finite, check_shape, check_tensor
 from srtorch.features.detect import detect_keypoints, to_gray
@@ -148,12 +152,16 @@ def register_pair(
     min_inliers: int = 12,
     min_inlier_ratio: float = 0.1,
     refine: bool = True,
-    refine_levels: int = 1,
+    refine_levels: int | None = None,
     refine_iterations: int = 30,
     refine_degree: int = 5,
     clip: tuple[float, float] = (0.02, 0.98),
     acceptance: dict | None = None,
     keypoints_ref: torch.Tensor | None = None,
+    keypoints_src: torch.Tensor | None = None,
+    feature_max_size: int | None = 400,
+    refine_max_points: int = 60_000,
+    reference_cache: dict | None = None,
     generator: torch.Generator | None = None,
 ) -> PairRegistration:
     """Estimate ``H_ref_src`` between two frames (features, NCC, RANSAC, refit, intensity refinement).
@@ -178,12 +186,22 @@ def register_pair(
         min_inliers: acceptance: minimum number of inliers.
         min_inlier_ratio: acceptance: minimum inliers / putative matches.
         refine: run the intensity-based refinement.
-        refine_levels: pyramid levels of the refinement.
+        refine_levels: pyramid levels of the refinement (``None`` = automatic, coarsest short
+            side >= 160 px).
         refine_iterations: Gauss-Newton iterations per level.
         refine_degree: degree of the intensity mapping polynomial.
         clip: intensities treated as clipped (ignored by the refinement).
         acceptance: keyword arguments of :func:`check_homography`.
-        keypoints_ref: precomputed ``(K, 2)`` points of ``ref`` (saves a detection in bursts).
+        keypoints_ref: precomputed ``(K, 2)`` points of ``ref`` at the feature level (saves a
+            detection in bursts; see ``feature_max_size``).
+        keypoints_src: the same for ``src``.
+        feature_max_size: for ``"ncc"``, detection, NCC matching and RANSAC run on the frames
+            box-downsampled by ``2^k`` (the smallest ``k`` with the longer side ``<= feature_max_size``;
+            ``None`` = full resolution); ``search`` is scaled accordingly and the intensity
+            refinement restores full-resolution accuracy.
+        refine_max_points: source pixels (the most textured) used per refinement level.
+        reference_cache: dict reused across calls with the same ``ref`` (see
+            :func:`~srtorch.registration.refine.refine_homography`).
         generator: seeds RANSAC.
 
     Returns:
@@ -199,23 +217,32 @@ def register_pair(
         (True, [-2.0, -1.0])
     """
     check_choice(matcher, MATCHERS, "matcher")
-    rg, sg = (_as_gray_1(x, n) for x, n in ((ref, "ref"), (src, "src")))
+    rc, sc = (_as_frame_1(x, n) for x, n in ((ref, "ref"), (src, "src")))
+    if rc.shape[1] != sc.shape[1]:
+        rc, sc = to_gray(rc), to_gray(sc)
+    rg, sg = to_gray(rc), to_gray(sc)
     nan = torch.full((3, 3), float("nan"), dtype=torch.float64, device=sg.device)
     if matcher == "ncc":
+        k = feature_level(tuple(sg.shape[-2:]), feature_max_size)
+        S, Sinv = _level_scale(k, sg.device)
+        rk, sk = downsample(rg, k), downsample(sg, k)
         if keypoints_ref is None:
-            keypoints_ref = detect_keypoints(rg, detector, threshold_rel=1e-3, top_n=top_n)[0].points
-        kp_s = detect_keypoints(sg, detector, threshold_rel=1e-3, top_n=top_n)[0].points
+            keypoints_ref = detect_keypoints(rk, detector, threshold_rel=1e-3, top_n=top_n)[0].points
+        kp_s = keypoints_src
+        if kp_s is None:
+            kp_s = detect_keypoints(sk, detector, threshold_rel=1e-3, top_n=top_n)[0].points
         m = ncc_match(
-            rg,
-            sg,
+            rk,
+            sk,
             keypoints_ref,
             kp_s,
-            H_ref_src=H_init,
+            H_ref_src=None if H_init is None else Sinv @ H_init.to(torch.float64) @ S,
             radius=window,
-            search=search,
+            search=max(search / 2**k, 4.0),
             threshold=ncc_threshold,
         )
     else:
+        k, S, Sinv = 0, None, None
         m = _sift_matches(rg, sg)
     n_m = len(m)
     if n_m < max(4, min_inliers):
@@ -226,35 +253,82 @@ def register_pair(
     n_in = int(inl.sum())
     if n_in < min_inliers or n_in < min_inlier_ratio * n_m:
         return PairRegistration(nan, False, f"failed: too few inliers ({n_in} of {n_m} matches)", n_m, n_in)
+    if k > 0:
+        H = S @ H @ Sinv
+        H = H / H[2, 2]
     why = check_homography(H, tuple(sg.shape[-2:]), **(acceptance or {}))
     if why is not None:
         return PairRegistration(nan, False, f"failed: {why}", n_m, n_in)
     refined = False
     if refine:
         res = refine_homography(
-            rg, sg, H, levels=refine_levels, iterations=refine_iterations, degree=refine_degree, clip=clip
+            rc,
+            sc,
+            H,
+            levels=refine_levels,
+            iterations=refine_iterations,
+            degree=refine_degree,
+            clip=clip,
+            max_points=refine_max_points,
+            reference_cache=reference_cache,
         )
         if res.accepted:
             H, refined = res.H_ref_src, True
     return PairRegistration(H, True, "ok", n_m, n_in, refined)
 
 
-def _as_gray_1(x: torch.Tensor, name: str) -> torch.Tensor:
+def feature_level(size_hw: tuple[int, int], max_size: int | None) -> int:
+    """Pyramid level ``k`` of the feature stage: smallest with ``max(h, w) / 2^k <= max_size``.
+
+    Example:
+        >>> feature_level((192, 192), 400), feature_level((1000, 1000), 400), feature_level((768, 512), None)
+        (0, 2, 0)
+    """
+    if max_size is None:
+        return 0
+    k, s = 0, max(size_hw)
+    while s > max_size and min(size_hw) >> (k + 1) >= 64:
+        k, s = k + 1, s / 2
+    return k
+
+
+def downsample(x: torch.Tensor, k: int) -> torch.Tensor:
+    """Box-filter ``x (B, C, H, W)`` down by ``2^k``.
+
+    Convention:
+        coarse pixel ``i`` sits at fine ``2^k i + (2^k - 1) / 2``.
+    """
+    return x if k == 0 else F.avg_pool2d(x, 2**k)
+
+
+def _level_scale(k: int, device) -> tuple[torch.Tensor, torch.Tensor]:
+    """``S`` mapping level-``k`` pixel coordinates to full resolution, and its inverse."""
+    f = float(2**k)
+    o = (f - 1) / 2
+    S = torch.tensor([[f, 0, o], [0, f, o], [0, 0, 1]], dtype=torch.float64, device=device)
+    return S, torch.linalg.inv(S)
+
+
+def _as_frame_1(x: torch.Tensor, name: str) -> torch.Tensor:
     check_tensor(x, name)
     if x.dim() == 3:
         x = x[None]
     if x.dim() != 4 or x.shape[0] != 1:
         check_shape(x, "1 C H W", name=name)
+    if x.shape[1] not in (1, 3):
+        to_gray(x)  # raises the shape error
     check_finite(x, name)
-    return to_gray(x)
+    return x
 
 
 def _tonal_order(gray: torch.Tensor) -> torch.Tensor:
-    """Frame indices sorted by median brightness (ties by index)."""
-    med = gray.flatten(1).median(dim=1).values
-    mean = gray.flatten(1).mean(dim=1)
-    key = med + 1e-3 * mean
-    return torch.argsort(key, stable=True)
+    """Frame indices sorted by mean brightness (ties by index).
+
+    The mean, not the median: every pixel brightens with the exposure, so the mean rises
+    strictly, while the median of a dark frame sits on the black level and orders its
+    neighbours by noise (Memorial's darkest frames: medians 16, 17, 16, 16, 17 / 255).
+    """
+    return torch.argsort(gray.flatten(1).mean(dim=1), stable=True)
 
 
 def register_burst(
@@ -269,12 +343,12 @@ def register_burst(
     """Register every frame of a burst to one reference frame.
 
     Reference: ``reference`` if given, else the frame in the middle of the tonal range (the
-    median of the frames ranked by median brightness). Frames are visited outward from the
+    median of the frames ranked by mean brightness). Frames are visited outward from the
     reference in that ranking; each is matched to its nearest already-registered neighbour
     towards the reference (``chain=True``) or to the reference directly, the homographies are
     chained (``H_ref_src = H_ref_anchor @ H_anchor_src``), and the chained estimate is refined
     by the intensity-based step directly against the reference (``refine_to_reference``).
-    ``chain=None`` chains when the frames' median brightness differs by more than a factor 1.5
+    ``chain=None`` chains when the frames' mean brightness differs by more than a factor 1.5
     across the burst. A frame that fails (too few matches/inliers, insane scale or shift) gets
     ``valid = False``, a NaN homography and a ``"failed: ..."`` status; later frames then use
     the nearest *valid* neighbour.
@@ -344,8 +418,8 @@ def register_burst(
         raise BurstError(f"reference index {reference} out of range for {n} frames")
     reference = reference % n
     if chain is None:
-        med = gray.flatten(1).median(dim=1).values.clamp_min(1e-3)
-        chain = bool(med.max() / med.min() > 1.5)
+        mean = gray.flatten(1).mean(dim=1).clamp_min(1e-3)
+        chain = bool(mean.max() / mean.min() > 1.5)
     dev = frames.device
     H_all = torch.full((n, 3, 3), float("nan"), dtype=torch.float64, device=dev)
     H_all[reference] = torch.eye(3, dtype=torch.float64, device=dev)
@@ -357,16 +431,16 @@ def register_burst(
     anchor = [-1] * n
     detector = pair_options.get("detector", "cift_area")
     top_n = pair_options.get("top_n", 1000)
-    kp_cache: dict[int, torch.Tensor] = {}
-
-    def keypoints(i: int) -> torch.Tensor | None:
-        if pair_options.get("matcher", "ncc") != "ncc":
-            return None
-        if i not in kp_cache:
-            kp_cache[i] = detect_keypoints(gray[i : i + 1], detector, threshold_rel=1e-3, top_n=top_n)[
-                0
-            ].points
-        return kp_cache[i]
+    kps: list[torch.Tensor | None] = [None] * n
+    if pair_options.get("matcher", "ncc") == "ncc":  # all frames' points at once, at the feature level
+        k = feature_level(tuple(gray.shape[-2:]), pair_options.get("feature_max_size", 400))
+        small = downsample(gray, k)
+        step = max(1, (1 << 21) // (small.shape[-1] * small.shape[-2]))
+        for j in range(0, n, step):
+            for t, kp in enumerate(
+                detect_keypoints(small[j : j + step], detector, threshold_rel=1e-3, top_n=top_n)
+            ):
+                kps[j + t] = kp.points
 
     pos = order.index(reference)
     sequence = []
@@ -377,6 +451,8 @@ def register_burst(
     refine_opts = {k: pair_options[k] for k in ("clip",) if k in pair_options}
     opts = dict(pair_options)
     do_refine = opts.pop("refine", True)
+    opts.pop("reference_cache", None)
+    ref_cache: dict = {}
     for p, direction in sequence:
         i = order[p]
         a = reference
@@ -388,12 +464,14 @@ def register_burst(
         anchor[i] = a
         H_init = None
         res = register_pair(
-            gray[a : a + 1],
-            gray[i : i + 1],
+            frames[a : a + 1],
+            frames[i : i + 1],
             H_init=H_init,
-            keypoints_ref=keypoints(a),
+            keypoints_ref=kps[a],
+            keypoints_src=kps[i],
             generator=generator,
             refine=do_refine and not (refine_to_reference and a != reference),
+            reference_cache=ref_cache if a == reference else None,
             **opts,
         )
         n_inl[i] = res.n_inliers
@@ -404,12 +482,14 @@ def register_burst(
         H = H / H[2, 2]
         if do_refine and refine_to_reference and a != reference:
             rr = refine_homography(
-                gray[reference : reference + 1],
-                gray[i : i + 1],
+                frames[reference : reference + 1],
+                frames[i : i + 1],
                 H,
-                levels=opts.get("refine_levels", 1),
+                levels=opts.get("refine_levels"),
                 iterations=opts.get("refine_iterations", 30),
                 degree=opts.get("refine_degree", 5),
+                max_points=opts.get("refine_max_points", 60_000),
+                reference_cache=ref_cache,
                 **refine_opts,
             )
             if rr.accepted:

@@ -114,6 +114,40 @@ class TestRefine:
         res = refine_homography(ref, src, torch.eye(3, dtype=torch.float64))
         assert float(corner_error(res.H_ref_src, H, (112, 128))) < 0.02
 
+    def test_colour_exposure_change_per_channel_mapping(self, rng):
+        # a camera response acts per channel: the luma of one exposure is no function of the
+        # other's luma on a colourful scene; the per-channel mapping stays unbiased
+        scene = torch.cat([_scene(rng) for _ in range(3)], dim=1)
+        H = _homography(0.4, -0.3, deg=0.3)
+        src = _crf(_frame(scene, H), 3.0)
+        start = _homography(0.1, 0.1)
+        res = refine_homography(scene, src, start)
+        assert res.accepted
+        assert float(corner_error(res.H_ref_src, H, (112, 128))) < 0.03
+
+    def test_subsampled_pyramid_matches_full(self, rng):
+        ref = _scene(rng, 224, 256)
+        H = _homography(1.3, -0.8, deg=0.4, size=(224, 256))
+        src = _crf(_frame(ref, H), 0.5)
+        full = refine_homography(ref, src, torch.eye(3, dtype=torch.float64), max_points=10**9)
+        fast = refine_homography(ref, src, torch.eye(3, dtype=torch.float64), levels=None, max_points=8000)
+        for res in (full, fast):
+            assert res.accepted and float(corner_error(res.H_ref_src, H, (224, 256))) < 0.02
+
+    def test_reference_cache_reused(self, rng):
+        ref = _scene(rng)
+        cache: dict = {}
+        Hs = [_homography(0.5, 0.2), _homography(-0.3, 0.6)]
+        for H in Hs:
+            a = refine_homography(ref, _frame(ref, H), torch.eye(3), reference_cache=cache)
+            b = refine_homography(ref, _frame(ref, H), torch.eye(3))
+            torch.testing.assert_close(a.H_ref_src, b.H_ref_src)
+        assert "stacks" in cache
+
+    def test_channel_mismatch(self, rng):
+        with pytest.raises(ValueError, match="same channels"):
+            refine_homography(torch.rand(1, 3, 32, 32), torch.rand(1, 1, 32, 32), torch.eye(3))
+
 
 class TestRegisterPair:
     def test_known_homography_subpixel(self, rng):
@@ -124,6 +158,14 @@ class TestRegisterPair:
         assert out.ok and out.status == "ok" and out.refined
         assert out.n_inliers >= 12
         assert float(corner_error(out.H_ref_src, H, (112, 128))) < 0.02
+
+    def test_features_on_pyramid_level(self, rng):
+        ref = _scene(rng, 224, 256)
+        H = _homography(3.1, -2.2, deg=0.7, s=1.005, size=(224, 256))
+        src = _frame(ref, H)
+        out = register_pair(ref, src, feature_max_size=128, generator=rng)  # features at 112 x 128
+        assert out.ok and out.refined
+        assert float(corner_error(out.H_ref_src, H, (224, 256))) < 0.02
 
     def test_noise_frame_fails(self, rng):
         ref = _scene(rng)
@@ -180,6 +222,14 @@ class TestRegisterBurst:
         assert out.status[2].startswith("failed")
         assert bool(torch.isnan(out.H_ref_src[2]).all())
 
+    def test_tonal_order_by_mean(self):
+        from srtorch.registration.register import _tonal_order
+
+        # dark frames: medians on the black level, the mean still orders them
+        x = torch.full((3, 1, 10, 10), 0.06)
+        x[0, 0, 0, :3], x[1, 0, 0, :6], x[2, 0, 0, :2] = 0.5, 0.5, 0.5
+        assert _tonal_order(x).tolist() == [2, 0, 1]
+
     def test_batched_bursts(self, rng):
         ref = _scene(rng, 96, 96)
         b = torch.cat([ref, torch.roll(ref, (1, 1), (2, 3))])
@@ -194,6 +244,28 @@ class TestRegisterBurst:
             register_burst(torch.rand(2, 1, 32, 32), reference=5)
         with pytest.raises(ShapeError):
             register_burst(torch.rand(32, 32))
+
+
+def test_memorial_bracket_registers_consistently(data_dir):
+    """Real exposure bracket (Debevec's Memorial, distributed as registered).
+
+    Before: dark frames ordered by their median (on the black level) were chained in the
+    wrong order (10-20 px corner shifts) and luma refinement was biased on the coloured
+    windows. Frames 0066-0070 still show 0.4-3 px corner shifts (a 0.7 % vertical scale /
+    0.4 degree shear that NCC + RANSAC alone and the intensity refinement agree on to
+    ~0.2 px): probably a real residual deformation of the translation-registered frames,
+    so the bound here is loose.
+    """
+    from srtorch.io import read_image
+
+    names = [f"memorial00{i}.png" for i in (66, 67, 68, 69, 70)]
+    frames = torch.stack([read_image(data_dir / "hdr_memorial" / n) for n in names])
+    out = register_burst(frames, generator=torch.Generator().manual_seed(0))
+    assert bool(out.valid.all()), out.status
+    assert out.reference == 2 and out.anchor == [1, 2, -1, 2, 3]  # chained in exposure order
+    h, w = frames.shape[-2:]
+    err = corner_error(out.H_ref_src, torch.eye(3, dtype=torch.float64).expand(5, 3, 3), (h, w))
+    assert float(err.max()) < 4.0, err
 
 
 @pytest.mark.cuda
