@@ -62,3 +62,34 @@ class EmorResponse:
         """Re-expose a display-encoded image by ``ratio`` (linearise, scale, re-encode, clip, 8-bit)."""
         out = self.forward((self.inverse(z) * ratio).clamp(0, 1))
         return (out * 255).round() / 255 if quantize else out
+
+
+def nonuniform_exposures(
+    crf: EmorResponse, z: torch.Tensor, generator: torch.Generator
+) -> list[torch.Tensor]:
+    """Six re-exposures of ``z`` under smooth *non-uniform* gain fields (ramp + blob), through the CRF.
+
+    Peak gains x2, x2, x4, x4, x8, x8 (each field spans gain^-1 ... gain over the image): linearise
+    with the EMoR response, multiply by the field, re-encode, clip, 8-bit - the dissertation's
+    condition ("non-uniform illumination changes and severe saturation") on a photo whose
+    geometry is fixed (true homography = identity). The fields come from ``generator`` (seed it;
+    the repeatability benchmark uses one generator seeded 1234 over its photos in order).
+    """
+    import math
+
+    g0 = generator
+    h, w = z.shape[-2:]
+    yy, xx = torch.meshgrid(torch.linspace(-1, 1, h), torch.linspace(-1, 1, w), indexing="ij")
+    out = []
+    for amp in (math.log(2), math.log(4), math.log(8)):
+        for _ in range(2):
+            th = float(torch.rand(1, generator=g0)) * 2 * math.pi
+            cx, cy = (torch.rand(2, generator=g0) * 2 - 1).tolist()
+            ramp = xx * math.cos(th) + yy * math.sin(th)
+            blob = torch.exp(-((xx - cx) ** 2 + (yy - cy) ** 2) / 0.3)
+            field = 0.6 * ramp + 0.8 * blob - 0.3
+            field = field / field.abs().max()
+            gain = torch.exp(amp * field)
+            e = crf.inverse(z) * gain.to(z.dtype)
+            out.append((crf.forward(e.clamp(0, 1)) * 255).round() / 255)
+    return out

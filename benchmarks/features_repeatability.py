@@ -6,6 +6,11 @@ Data:
   homography = identity); reference = image 0 vs the other 11; points and counts inside the mask.
 * synthetic exposure changes of Kodak photos: each photo re-exposed x1/8 ... x8 through the
   mean EMoR camera response (linearise, scale, re-encode, clip, 8-bit); reference = the photo.
+* synthetic *non-uniform* illumination changes of Kodak photos (the dissertation's condition:
+  "non-uniform illumination changes and severe saturation"): six smooth gain fields (peak x2, x4,
+  x8) through the same response (``features_common.nonuniform_exposures``); reference = the photo.
+  Held-out split used for the 2026-12-13 figures: variants chosen on kodim13-16, reported on
+  kodim01-06 (``--kodak-range 1-6``).
 
 Protocols: (a) the dissertation's - NMS threshold 2 % of the maximum, 3x3 local maxima,
 rate = N / min(N1, N2), repeated = a point within the 3x3 neighbourhood (srtorch.metrics.repeatability);
@@ -15,7 +20,11 @@ Peers (same process): kornia Harris (= srtorch Harris, tested identical), OpenCV
 (blockSize 7, Sobel 3, k 0.04, same NMS), OpenCV goodFeaturesToTrack (Shi-Tomasi, quality 0.02,
 min distance 1; top-N = maxCorners), OpenCV SIFT keypoints (default parameters; top-N by response).
 
-Run: ``python -m benchmarks.features_repeatability [--kodak N] [--full]``.
+Besides the rate N / min(N1, N2) with N counted in the reference (srtorch.metrics), the JSON
+holds the symmetric count (N = min of the repeated points counted on either side) as a check of
+the protocol's ambiguity ("min_side_rate").
+
+Run: ``python -m benchmarks.features_repeatability [--kodak-range 1-6] [--skip-kodak] [--skip-nonuniform]``.
 """
 
 from __future__ import annotations
@@ -27,7 +36,7 @@ import numpy as np
 import torch
 
 from benchmarks.common import data_root, save_json
-from benchmarks.features_common import EmorResponse, load_rgb, luma
+from benchmarks.features_common import EmorResponse, load_rgb, luma, nonuniform_exposures
 from srtorch.features import cift_response, harris_response, nms
 from srtorch.metrics import repeatability
 
@@ -87,11 +96,20 @@ DETECTORS = {
     "cift R_area (dissertation: gamma 50, 21 centres)": det_ours("area"),
     "cift R_max (dissertation)": det_ours("max"),
     "cift R_area gamma 10": det_ours("area", gamma=10.0),
+    "cift R_area on I/255 (normalization none)": det_ours("area", normalization="none"),
     "cift R_area per-centre normalised": det_ours("area", signature_norm="per_centre"),
     "opencv cornerHarris": det_cv_harris,
     "opencv GFTT (Shi-Tomasi)": det_cv_gftt,
     "opencv SIFT": det_cv_sift,
 }
+
+
+def _min_side_rate(pa: torch.Tensor, pb: torch.Tensor) -> float:
+    """N / min(N1, N2) with N = min(repeated points of a, repeated points of b) (masks already applied)."""
+    if len(pa) == 0 or len(pb) == 0:
+        return 0.0
+    d = (pa[:, None, :].double() - pb[None, :, :].double()).abs().amax(-1) <= 1.0
+    return min(int(d.any(1).sum()), int(d.any(0).sum())) / min(len(pa), len(pb))
 
 
 def evaluate(sets, protocols) -> dict:
@@ -105,7 +123,7 @@ def evaluate(sets, protocols) -> dict:
             for sname, imgs, mask in sets
         ]
         for pname, (thr, top) in protocols.items():
-            rates, reps, n1 = [], [], []
+            rates, reps, n1, sym = [], [], [], []
             per_set = {}
             for sname, dets, mask, size in cache:
                 pts = [d(thr, top) for d in dets]
@@ -114,6 +132,7 @@ def evaluate(sets, protocols) -> dict:
                     for p in pts[1:]
                 ]
                 per_set[sname] = float(np.mean([r["rate"] for r in rr]))
+                sym += [_min_side_rate(pts[0], p) for p in pts[1:]]
                 rates += [r["rate"] for r in rr]
                 reps += [r["n_repeated"] for r in rr]
                 n1 += [min(r["n_a"], r["n_b"]) for r in rr]
@@ -121,6 +140,7 @@ def evaluate(sets, protocols) -> dict:
                 "rate": float(np.mean(rates)),
                 "n_repeated": float(np.mean(reps)),
                 "min_n1_n2": float(np.mean(n1)),
+                "min_side_rate": float(np.mean(sym)),
                 "per_set": per_set,
             }
         res["seconds"] = time.perf_counter() - t0
@@ -157,24 +177,40 @@ def kodak_sets(root, names):
     return sets
 
 
+def nonuniform_sets(root, names):
+    crf = EmorResponse(root)
+    gen = torch.Generator().manual_seed(1234)
+    sets = []
+    for n in names:
+        g = luma(load_rgb(root / "kodak24" / n))[None]
+        sets.append((n, [g, *nonuniform_exposures(crf, g, gen)], None))
+    return sets
+
+
 def main() -> None:
     ap = argparse.ArgumentParser()
-    ap.add_argument("--kodak", type=int, default=4, help="number of Kodak photos (first N)")
-    ap.add_argument("--full", action="store_true", help="all 24 Kodak photos")
+    ap.add_argument("--kodak-range", default="1-6", help="Kodak photos a-b (kodimAA..kodimBB)")
     ap.add_argument("--skip-kodak", action="store_true")
+    ap.add_argument("--skip-nonuniform", action="store_true")
+    ap.add_argument("--skip-illum", action="store_true")
     args = ap.parse_args()
-    torch.set_num_threads(2)
+    torch.set_num_threads(1)
     root = data_root()
     protocols = {"dissertation (2% threshold)": (0.02, None), "top-100": (None, 100), "top-200": (None, 200)}
     payload = {"protocols": {k: {"threshold_rel": v[0], "top_n": v[1]} for k, v in protocols.items()}}
-    print("== illum_uw")
-    payload["illum_uw"] = evaluate(illum_uw_sets(root), protocols)
+    a, b = (int(v) for v in args.kodak_range.split("-"))
+    names = [f"kodim{i:02d}.png" for i in range(a, b + 1)]
+    payload["kodak_images"] = names
+    if not args.skip_illum:
+        print("== illum_uw")
+        payload["illum_uw"] = evaluate(illum_uw_sets(root), protocols)
     if not args.skip_kodak:
-        names = [f"kodim{i:02d}.png" for i in range(1, 25)][: 24 if args.full else args.kodak]
-        payload["kodak_images"] = names
         payload["kodak_exposure_ratios"] = [1 / 8, 1 / 4, 1 / 2, 2, 4, 8]
         print("== kodak exposures")
         payload["kodak_exposure"] = evaluate(kodak_sets(root, names), protocols)
+    if not args.skip_nonuniform:
+        print("== kodak non-uniform illumination")
+        payload["kodak_nonuniform"] = evaluate(nonuniform_sets(root, names), protocols)
     print(save_json("features_repeatability", payload))
 
 

@@ -14,7 +14,7 @@ from srtorch.features.contrast_invariant import (
     normalize_intensity,
 )
 from srtorch.features.detect import DETECTORS, cornerness, detect_keypoints, to_gray
-from srtorch.features.harris import Harris, harris_response
+from srtorch.features.harris import Harris, harris_response, harris_stack
 from srtorch.features.nms import Keypoints, nms
 from srtorch.features.structure_tensor import structure_tensor
 
@@ -30,6 +30,7 @@ __all__ = [
     "default_centres",
     "detect_keypoints",
     "harris_response",
+    "harris_stack",
     "illumination_normalize",
     "nms",
     "normalize_intensity",

@@ -4,8 +4,10 @@ The normalised image is contrast-stretched by sigmoids at a set of centres ``c``
 ``f_c(I) = 1 / (1 + exp(-gamma (I - c)))`` (2.3); the Harris response of every stretched
 image, ``R(x, y; c)`` (2.4, 2.5 - the text prints ``trace`` where ``det`` is meant), forms the
 *contrast signature* of each pixel; cornerness is its area ``R_area = int_0^1 R dc`` (2.6) or
-its peak ``R_max = max_c R`` (2.7). All M Harris responses are computed in one batched pass
-(the centres are stacked into the batch dimension).
+its peak ``R_max = max_c R`` (2.7). All M Harris responses are computed in one pass with no
+loop over centres: on CPU by the fused strip kernels of :func:`~srtorch.features.harris.harris_stack`
+(about 0.4 m x the cost of one kornia Harris call at 1 MP), otherwise (GPU, or when a gradient
+is needed) with the centres stacked into the batch of one Harris call.
 
 Reference: M. Gevrekci, *Super resolution and dynamic range enhancement of image sequences*,
 PhD dissertation, Louisiana State University, 2009, chapter II (also Gevrekci & Gunturk,
@@ -20,7 +22,7 @@ import torch
 from torch import nn
 
 from srtorch.core.checks import check_choice, check_shape, check_tensor
-from srtorch.features.harris import harris_response
+from srtorch.features.harris import harris_response, harris_stack
 from srtorch.features.nms import prepare_mask
 
 __all__ = [
@@ -36,6 +38,7 @@ __all__ = [
 
 NORMALIZATIONS = ("minmax", "percentile", "none")
 SIGNATURE_NORMS = ("none", "per_centre")
+IMPLS = ("auto", "strips", "batched")
 
 
 def default_centres(m: int = 21, *, device=None, dtype=torch.float32) -> torch.Tensor:
@@ -46,6 +49,20 @@ def default_centres(m: int = 21, *, device=None, dtype=torch.float32) -> torch.T
         [0.0, 0.25, 0.5, 0.75, 1.0]
     """
     return torch.linspace(0.0, 1.0, m, device=device, dtype=dtype)
+
+
+def trapezoid_weights(centres: torch.Tensor) -> torch.Tensor:
+    """Weights ``w`` with ``sum_j w_j y_j`` = the trapezoid integral of ``y`` over ``centres``.
+
+    Example:
+        >>> trapezoid_weights(torch.tensor([0.0, 0.5, 1.0])).tolist()
+        [0.25, 0.5, 0.25]
+    """
+    d = centres.diff()
+    w = torch.zeros_like(centres)
+    w[:-1] += d / 2
+    w[1:] += d / 2
+    return w
 
 
 def normalize_intensity(
@@ -164,6 +181,7 @@ def cift_response(
     mask: torch.Tensor | None = None,
     signature_norm: str = "none",
     presmooth: float = 0.0,
+    impl: str = "auto",
 ) -> CIFTResponse:
     r"""CIFT-Harris contrast signature and cornerness ``R_area``, ``R_max`` in one batched pass.
 
@@ -191,6 +209,12 @@ def cift_response(
         mask: optional mask for the normalisation statistics (and ``per_centre`` maxima).
         signature_norm: ``"none"`` or ``"per_centre"``.
         presmooth: Gaussian sigma applied to the normalised image before stretching (0 = off).
+        impl: ``"strips"``: the stretch and all M Harris responses fused in row strips
+            (:func:`~srtorch.features.harris.harris_stack`, cache-resident, no autograd);
+            ``"batched"``: the M stretched images stacked in the batch of one
+            :func:`~srtorch.features.harris.harris_response` call (differentiable; the GPU
+            path); ``"auto"`` (default): ``"strips"`` on CPU when no gradient is needed,
+            else ``"batched"``. Both give the same responses (to float rounding, tested).
 
     Returns:
         :class:`CIFTResponse`.
@@ -207,6 +231,7 @@ def cift_response(
     """
     x, lead = _flatten_input(image)
     check_choice(signature_norm, SIGNATURE_NORMS, "signature_norm")
+    check_choice(impl, IMPLS, "impl")
     if centres is None:
         centres = 21
     if isinstance(centres, int):
@@ -224,16 +249,22 @@ def cift_response(
 
         ks = 2 * int(round(3 * presmooth)) + 1
         xn = gaussian_blur2d(xn, (ks, ks), (presmooth, presmooth))
-    stretched = contrast_stretch(xn, centres, gamma)  # (B, M, H, W)
-    sig = harris_response(stretched.reshape(b * m_count, 1, h, w), k=k, sigma=sigma, window=window)
-    sig = sig.reshape(b, m_count, h, w)
+    if impl == "auto":
+        needs_grad = torch.is_grad_enabled() and xn.requires_grad
+        impl = "strips" if xn.device.type == "cpu" and not needs_grad else "batched"
+    if impl == "strips":
+        sig = harris_stack(xn, centres, gamma, k=k, sigma=sigma, window=window)
+    else:
+        stretched = contrast_stretch(xn, centres, gamma)  # (B, M, H, W)
+        sig = harris_response(stretched.reshape(b * m_count, 1, h, w), k=k, sigma=sigma, window=window)
+        sig = sig.reshape(b, m_count, h, w)
     if signature_norm == "per_centre":
         mm = prepare_mask(mask, b, h, w, x.device)
         sv = sig if mm is None else sig.masked_fill(~mm, 0.0)
         peak = sv.flatten(2).amax(dim=2).clamp_min(torch.finfo(x.dtype).tiny).view(b, m_count, 1, 1)
         sig = sig / peak
-    if m_count > 1:
-        r_area = torch.trapezoid(sig, x=centres, dim=1).unsqueeze(1)
+    if m_count > 1:  # trapezoid rule as one weighted sum over c (a single pass over the stack)
+        r_area = torch.einsum("bmhw,m->bhw", sig, trapezoid_weights(centres)).unsqueeze(1)
     else:
         r_area = sig.clone()
     r_max = sig.amax(dim=1, keepdim=True)
@@ -311,13 +342,16 @@ class CIFT(nn.Module):
         normalization: str = "minmax",
         signature_norm: str = "none",
         presmooth: float = 0.0,
+        impl: str = "auto",
     ) -> None:
         super().__init__()
+        check_choice(impl, IMPLS, "impl")
         check_choice(normalization, NORMALIZATIONS, "normalization")
         check_choice(signature_norm, SIGNATURE_NORMS, "signature_norm")
         self.register_buffer("centres", default_centres(num_centres))
         self.gamma, self.k, self.sigma, self.window = gamma, k, sigma, window
         self.normalization, self.signature_norm, self.presmooth = normalization, signature_norm, presmooth
+        self.impl = impl
 
     def forward(self, image: torch.Tensor, mask: torch.Tensor | None = None) -> CIFTResponse:
         return cift_response(
@@ -331,4 +365,5 @@ class CIFT(nn.Module):
             mask=mask,
             signature_norm=self.signature_norm,
             presmooth=self.presmooth,
+            impl=self.impl,
         )

@@ -7,12 +7,13 @@ the Gaussian-weighted structure tensor ``A`` (sigma = 1, 7x7 window), ``k = 0.04
 from __future__ import annotations
 
 import torch
+import torch.nn.functional as F
 from torch import nn
 
 from srtorch.core.checks import check_shape
 from srtorch.features.structure_tensor import structure_tensor
 
-__all__ = ["Harris", "harris_response"]
+__all__ = ["Harris", "harris_response", "harris_stack"]
 
 
 def harris_response(
@@ -47,6 +48,139 @@ def harris_response(
     det = axx * ayy - axy * axy
     tr = axx + ayy
     return det - k * tr * tr
+
+
+def _band(n_out: int, taps: torch.Tensor) -> torch.Tensor:
+    """``(n_out, n_out + len(taps) - 1)`` banded matrix: row ``i`` holds ``taps`` from column ``i``."""
+    win = taps.numel()
+    band = torch.zeros(n_out, n_out + win - 1, dtype=taps.dtype, device=taps.device)
+    idx = torch.arange(n_out, device=taps.device)
+    for j in range(win):  # window taps, not pixels
+        band[idx, idx + j] = taps[j]
+    return band
+
+
+@torch.no_grad()
+def harris_stack(
+    image: torch.Tensor,
+    centres: torch.Tensor | None = None,
+    gamma: float = 50.0,
+    *,
+    k: float = 0.04,
+    sigma: float = 1.0,
+    window: int = 7,
+    tile: int | None = None,
+    block: int = 32,
+) -> torch.Tensor:
+    r"""Harris responses of the sigmoid stretches :math:`f_c(I)` at all centres, fused in row strips.
+
+    The same numbers as ``harris_response(contrast_stretch(image, centres, gamma))`` with each
+    stretch as its own image (kornia's Sobel with replicate padding, Gaussian window with
+    reflect padding; tested equal to float rounding), but computed strip by strip (``tile``
+    rows, all M centres at once) so that the M stretched images, their gradient products and
+    the windowed sums stay in the CPU cache instead of streaming through memory 40 times:
+    stretch (one fused subtract + sigmoid), Sobel by shifted differences, the three products
+    written straight into a padded buffer, and the separable Gaussian window as two small
+    banded matrix products (vertical ``tile`` rows, horizontal blocks of ``block`` columns,
+    with the Sobel ``1/8`` folded into the vertical taps). The loop runs over strips, never
+    over centres. Not differentiable (use :func:`harris_response` on the stretched stack for
+    gradients); device and dtype follow the input.
+
+    Args:
+        image: ``(B, 1, H, W)`` normalised image.
+        centres: ``(M,)`` contrast centres, or ``None`` for the plain Harris response of ``image``.
+        gamma: sigmoid slope.
+        k: Harris constant.
+        sigma: Gaussian window sigma.
+        window: odd Gaussian window size.
+        tile: rows per strip; ``None``: 16 with one torch thread (cache-resident), else 64 per
+            thread (fewer, larger ops when threads share each one: their synchronisation
+            dominated with 16-row strips on a loaded 2-core machine).
+        block: columns per block of the horizontal window product.
+
+    Returns:
+        ``(B, M, H, W)`` responses (``(B, 1, H, W)`` for ``centres=None``).
+
+    Example:
+        >>> x = torch.rand(1, 1, 20, 24, generator=torch.Generator().manual_seed(0))
+        >>> torch.allclose(harris_stack(x), harris_response(x), atol=1e-7)
+        True
+    """
+    check_shape(image, "B 1 H W", name="image")
+    if window < 1 or window % 2 != 1:
+        raise ValueError(f"window must be a positive odd integer, got {window}")
+    if sigma <= 0:
+        raise ValueError(f"sigma must be > 0, got {sigma}")
+    b, _, h, w = image.shape
+    dt, dev = image.dtype, image.device
+    r = window // 2
+    if h < window or w < window:  # too small for strips: the plain batched path
+        from srtorch.features.contrast_invariant import contrast_stretch
+
+        st = image if centres is None else contrast_stretch(image, centres, gamma)
+        m = st.shape[1]
+        return harris_response(st.reshape(b * m, 1, h, w), k=k, sigma=sigma, window=window).reshape(
+            b, m, h, w
+        )
+    ax = torch.arange(window, dtype=torch.float64) - r
+    g = torch.exp(-ax * ax / (2.0 * sigma * sigma))
+    g = (g / g.sum()).to(device=dev, dtype=dt)
+    if centres is None:
+        m, gx, gc = 1, F.pad(image, (1, 1, 0, 0), mode="replicate"), None
+    else:
+        centres = centres.to(device=dev, dtype=dt)
+        m = centres.numel()
+        gx = F.pad(image * gamma, (1, 1, 0, 0), mode="replicate")  # (B, 1, H, W + 2)
+        gc = (centres * gamma).view(1, m, 1, 1)
+    nthreads = torch.get_num_threads()
+    t = min(tile or (16 if nthreads <= 1 else 64 * nthreads), h)
+    nb = -(-w // block)
+    wp = nb * block
+    g_h = _band(block, g).t().contiguous()  # (block + 2r, block)
+    bands = {}
+    out = torch.empty(b, m, h, w, dtype=dt, device=dev)
+    buf = torch.zeros(b, 3 * m, t + 2 * r, wp + 2 * r, dtype=dt, device=dev)
+    left = [2 * r - i for i in range(r)]  # column -1-i reflects to column 1+i
+    right = [r + w - 2 - i for i in range(r)]  # column w+i reflects to column w-2-i
+    for r0 in range(0, h, t):  # strips, not pixels
+        r1 = min(r0 + t, h)
+        tt = r1 - r0
+        a, e = max(r0 - r, 0), min(r1 + r, h)  # rows whose gradient products are needed
+        rows = torch.arange(a - 1, e + 1, device=dev).clamp(0, h - 1)  # replicate padding
+        s = gx[:, :, rows]
+        s = s.expand(b, m, -1, -1) if gc is None else torch.sigmoid_(s - gc)
+        dx = s[..., 2:] - s[..., :-2]
+        ix = dx[..., :-2, :] + dx[..., 2:, :]
+        ix.add_(dx[..., 1:-1, :], alpha=2.0)
+        dy = s[..., 2:, :] - s[..., :-2, :]
+        iy = dy[..., :-2] + dy[..., 2:]
+        iy.add_(dy[..., 1:-1], alpha=2.0)
+        off, n = a - (r0 - r), e - a
+        torch.mul(ix, ix, out=buf[:, :m, off : off + n, r : r + w])
+        torch.mul(ix, iy, out=buf[:, m : 2 * m, off : off + n, r : r + w])
+        torch.mul(iy, iy, out=buf[:, 2 * m :, off : off + n, r : r + w])
+        if off > 0:  # reflect padding above the image: row -j is row j
+            buf[:, :, :off] = buf[:, :, [2 * off - i for i in range(off)]]
+        nbot = (r1 + r) - e
+        if nbot > 0:  # and below it
+            last = off + n - 1
+            buf[:, :, off + n : off + n + nbot] = buf[:, :, [last - 1 - i for i in range(nbot)]]
+        p = buf[:, :, : tt + 2 * r]
+        p[..., :r] = p[..., left]
+        p[..., r + w : 2 * r + w] = p[..., right]
+        if tt not in bands:
+            bands[tt] = _band(tt, g / 64.0)  # the Sobel kernels' 1/8, squared
+        q = torch.matmul(bands[tt], p)  # vertical window: (B, 3M, tt, wp + 2r)
+        sq = q.stride()
+        win = q.as_strided((b, 3 * m, tt, nb, block + 2 * r), (sq[0], sq[1], sq[2], block, 1))
+        o = torch.matmul(win, g_h).reshape(b, 3 * m, tt, wp)[..., :w]  # horizontal window
+        axx, axy, ayy = o[:, :m], o[:, m : 2 * m], o[:, 2 * m :]
+        tr = axx + ayy
+        dst = out[:, :, r0:r1]
+        torch.mul(axx, ayy, out=dst)
+        dst.addcmul_(axy, axy, value=-1.0)
+        dst.addcmul_(tr, tr, value=-k)
+    return out
 
 
 class Harris(nn.Module):

@@ -15,6 +15,7 @@ from srtorch.features import (
     contrast_stretch,
     detect_keypoints,
     harris_response,
+    harris_stack,
     illumination_normalize,
     nms,
     normalize_intensity,
@@ -60,7 +61,46 @@ class TestHarris:
         torch.testing.assert_close(harris_response(0.5 * x + 0.3), 0.5**4 * harris_response(x))
 
 
+class TestHarrisStack:
+    """The fused strip kernels (CIFT's CPU path) against the plain per-image Harris."""
+
+    @pytest.mark.parametrize(
+        ("h", "w", "tile", "block"), [(48, 56, 16, 32), (37, 29, 8, 16), (7, 9, 16, 32), (20, 70, 64, 8)]
+    )
+    def test_equals_harris_of_each_stretch(self, rng, h, w, tile, block):
+        x = torch.rand(2, 1, h, w, generator=rng, dtype=torch.float64)
+        c = torch.linspace(0, 1, 5, dtype=torch.float64)
+        ref = harris_response(contrast_stretch(x, c, 50.0).reshape(10, 1, h, w)).reshape(2, 5, h, w)
+        torch.testing.assert_close(
+            harris_stack(x, c, 50.0, tile=tile, block=block), ref, rtol=1e-10, atol=1e-14
+        )
+        torch.testing.assert_close(harris_stack(x, tile=tile, block=block), harris_response(x))
+
+    def test_small_image_fallback_and_float32(self, rng):
+        x = torch.rand(1, 1, 5, 6, generator=rng)
+        c = torch.linspace(0, 1, 3)
+        ref = harris_response(contrast_stretch(x, c, 20.0).reshape(3, 1, 5, 6)).reshape(1, 3, 5, 6)
+        torch.testing.assert_close(harris_stack(x, c, 20.0), ref)
+        assert harris_stack(_texture(rng)).dtype == torch.float32
+
+    def test_exception(self):
+        with pytest.raises(ShapeError):
+            harris_stack(torch.zeros(1, 2, 8, 8))
+        with pytest.raises(ValueError, match="odd"):
+            harris_stack(torch.zeros(1, 1, 8, 8), window=6)
+
+
 class TestCIFT:
+    def test_strips_equal_batched(self, rng):
+        x = _texture(rng, b=2)
+        a = cift_response(x, impl="strips")
+        b = cift_response(x, impl="batched")
+        for name in ("signature", "r_area", "r_max"):
+            ta, tb = getattr(a, name), getattr(b, name)
+            torch.testing.assert_close(ta, tb, rtol=1e-4, atol=1e-6 * float(tb.abs().max()))
+        with pytest.raises(ValueError, match="impl"):
+            cift_response(x, impl="bogus")
+
     def test_shapes(self, rng):
         out = cift_response(_texture(rng, b=2), centres=7)
         assert out.signature.shape == (2, 7, 48, 56)
