@@ -5,14 +5,16 @@ Malvar 35.78, Menon 39.27 dB): RGGB mosaic of each 8-bit image (as floats in [0,
 every output clipped to [0, 1] and rounded to 8 bits; CPSNR = 10 log10(255^2 / MSE) with
 the MSE over the three channels jointly, 10-pixel border excluded; the table gives the mean
 over images of the per-image CPSNR. OpenCV gets the 8-bit mosaic (it needs integers).
-Time: wall time of each call (single image, no batching) summed over the images divided by
-the megapixels; one warm-up call first.
+Time: wall time (and process CPU time) of each call (single image, no batching) summed over
+the images divided by the megapixels; one warm-up call first. (``benchmarks.demosaic_speed``
+times the POCS methods against Menon alone, at 1 and 2 threads.)
 
 Multi-frame part: for each Kodak image, a centre crop (``--mf-crop``) is turned into an
 8-frame Bayer burst with :func:`srtorch.synth.synthesize_burst` (scale 1, no blur, random
 sub-pixel shifts up to 2 px and rotations up to 0.5 degrees, noise sigma 0.01, 8-bit
 quantisation, seeded per image, true homographies given to the method); CPSNR against the
-noise-free reference frame, same protocol.
+noise-free reference frame, same protocol, over all images and without ``TUNING_IMAGES``
+(kodim01-04, on which ``TUNED_MF`` was chosen).
 
 Run: ``python -m benchmarks.demosaic_kodak`` (all 24 images; ``--images 6`` for a subset,
 ``--no-mf`` to skip the multi-frame part, ``--threads`` to change the torch/OpenCV threads).
@@ -21,6 +23,7 @@ Run: ``python -m benchmarks.demosaic_kodak`` (all 24 images; ``--images 6`` for 
 from __future__ import annotations
 
 import argparse
+import os
 import time
 
 import numpy as np
@@ -29,6 +32,10 @@ import torch
 from benchmarks.common import data_root, run_metadata, save_json, sync
 
 BORDER = 10
+#: Kodak images the multi-frame options were tuned on (held out from the reported figure).
+TUNING_IMAGES = ("kodim01.png", "kodim02.png", "kodim03.png", "kodim04.png")
+#: multi-frame options chosen on TUNING_IMAGES (noise-level green shrinkage, 2 iterations, T_d = 0).
+TUNED_MF = {"n_iter": 2, "t_d": 0.0, "t_g": 0.001}
 
 
 def cpsnr8(out_hwc: np.ndarray, ref_u8: np.ndarray, border: int = BORDER) -> float:
@@ -39,11 +46,15 @@ def cpsnr8(out_hwc: np.ndarray, ref_u8: np.ndarray, border: int = BORDER) -> flo
     return float(10 * np.log10(255.0**2 / np.mean(d**2)))
 
 
+_CPU = {"s": 0.0}  # process CPU time of the last _timed call
+
+
 def _timed(fn, *args, device=None, **kwargs):
     sync(device)
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     out = fn(*args, **kwargs)
     sync(device)
+    _CPU["s"] = time.process_time() - c0
     return out, time.perf_counter() - t0
 
 
@@ -104,8 +115,10 @@ def main(argv=None) -> dict:
     names = list(ours) + list(peers_f) + list(peers_cv)
     psnr = {k: [] for k in names}
     secs = {k: 0.0 for k in names}
+    cpus = {k: 0.0 for k in names}
     mp = 0.0
     # warm-up (torch kernels, first-call overheads)
+    load0 = os.getloadavg()
     zw = torch.rand(1, 1, 64, 64, device=dev)
     for m, o in ours.values():
         demosaic(zw, "RGGB", method=m, **o)
@@ -119,16 +132,19 @@ def main(argv=None) -> dict:
             out, t = _timed(demosaic, z, "RGGB", method=m, device=dev, **o)
             psnr[k].append(cpsnr8(out[0].permute(1, 2, 0).double().cpu().numpy(), rgb8))
             secs[k] += t
+            cpus[k] += _CPU["s"]
         cfa = z[0, 0].double().cpu().numpy()
         for k, fn in peers_f.items():
             out, t = _timed(fn, cfa, "RGGB")
             psnr[k].append(cpsnr8(out, rgb8))
             secs[k] += t
+            cpus[k] += _CPU["s"]
         cfa8 = np.round(cfa * 255).astype(np.uint8)
         for k, code in peers_cv.items():
             out, t = _timed(cv2.cvtColor, cfa8, code)
             psnr[k].append(cpsnr8(out[:, :, ::-1] / 255.0, rgb8))
             secs[k] += t
+            cpus[k] += _CPU["s"]
         print(f"[{i + 1}/{len(files)}] {f.name}", flush=True)
     mp = mp or float("nan")
     menon_s = secs["colour-demosaicing Menon2007"] / mp
@@ -137,6 +153,8 @@ def main(argv=None) -> dict:
             "cpsnr_db": float(np.mean(psnr[k])),
             "s_per_mp": secs[k] / mp,
             "speed_vs_colour_menon": menon_s / (secs[k] / mp),
+            "cpu_s_per_mp": cpus[k] / mp,
+            "cpu_speed_vs_colour_menon": cpus["colour-demosaicing Menon2007"] / max(cpus[k], 1e-9),
             "per_image": psnr[k],
         }
         for k in names
@@ -145,10 +163,17 @@ def main(argv=None) -> dict:
     print(
         f"\nSingle-frame, Kodak-{len(files)} RGGB, CPSNR (8-bit, {BORDER}-px border), threads={args.threads}"
     )
-    print("| method | CPSNR dB | s/MP | speed vs colour Menon2007 |\n|---|---:|---:|---:|")
+    print(f"load average before / after: {load0} / {os.getloadavg()}")
+    print(
+        "| method | CPSNR dB | s/MP (wall) | speed vs colour Menon2007 (wall) | CPU s/MP | speed (CPU) |"
+        "\n|---|---:|---:|---:|---:|---:|"
+    )
     for k in single:
         r = single[k]
-        print(f"| {k} | {r['cpsnr_db']:.2f} | {r['s_per_mp']:.3f} | {r['speed_vs_colour_menon']:.2f}x |")
+        print(
+            f"| {k} | {r['cpsnr_db']:.2f} | {r['s_per_mp']:.3f} | {r['speed_vs_colour_menon']:.2f}x"
+            f" | {r['cpu_s_per_mp']:.3f} | {r['cpu_speed_vs_colour_menon']:.2f}x |"
+        )
 
     multi = {}
     if not args.no_mf:
@@ -162,6 +187,8 @@ def main(argv=None) -> dict:
             "mean": "per-image CPSNR averaged",
             "threads": args.threads,
             "device": str(dev),
+            "load_average_start": load0,
+            "load_average_end": os.getloadavg(),
         },
         "images": [f.name for f in files],
         "single_frame": single,
@@ -183,10 +210,11 @@ def _multiframe(files, crop: int, dev) -> dict:
         "single-frame gevrekci2009 (reference frame)": None,
         "multi-frame POCS, no consistency set": {"consistency": False},
         "multi-frame POCS + multi-frame consistency (default)": {},
-        "multi-frame POCS + consistency, n_iter=5, T_d=0 (tuned on the tuning set)": {
+        "multi-frame POCS + consistency, n_iter=5, T_d=0 (session-1 setting)": {
             "n_iter": 5,
             "t_d": 0.0,
         },
+        "multi-frame POCS + consistency, n_iter=2, T_d=0, T_g=0.001 (tuned on kodim01-04)": TUNED_MF,
     }
     res = {k: [] for k in cfgs}
     secs = {k: 0.0 for k in cfgs}
@@ -223,16 +251,27 @@ def _multiframe(files, crop: int, dev) -> dict:
             res[k].append(cpsnr8(out[0].permute(1, 2, 0).double().cpu().numpy(), gt8))
             secs[k] += t
         print(f"[mf {i + 1}/{len(files)}] {f.name}", flush=True)
+    names = [f.name for f in files]
+    held = [j for j, nm in enumerate(names) if nm not in TUNING_IMAGES]
     out = {
-        k: {"cpsnr_db": float(np.mean(v)), "s_per_mp_burst": secs[k] / mp, "per_image": v}
+        k: {
+            "cpsnr_db": float(np.mean(v)),
+            "cpsnr_db_held_out": float(np.mean([v[j] for j in held])) if held else None,
+            "s_per_mp_burst": secs[k] / mp,
+            "per_image": v,
+        }
         for k, v in res.items()
     }
     print(
         f"\nMulti-frame, 8-frame synthetic Bayer bursts, {len(files)} Kodak crops ({crop}x{crop}), sigma 0.01"
     )
-    print("| method | CPSNR dB | s/MP (reference frame size) |\n|---|---:|---:|")
+    print(
+        f"| method | CPSNR dB, all {len(files)} | CPSNR dB, without the tuning images {TUNING_IMAGES} |"
+        " s/MP (reference frame size) |\n|---|---:|---:|---:|"
+    )
     for k, r in out.items():
-        print(f"| {k} | {r['cpsnr_db']:.2f} | {r['s_per_mp_burst']:.3f} |")
+        ho = "n/a" if r["cpsnr_db_held_out"] is None else f"{r['cpsnr_db_held_out']:.2f}"
+        print(f"| {k} | {r['cpsnr_db']:.2f} | {ho} | {r['s_per_mp_burst']:.3f} |")
     out["setup"] = {
         "frames": 8,
         "crop": crop,
@@ -240,6 +279,7 @@ def _multiframe(files, crop: int, dev) -> dict:
         "bits": 8,
         "max_shift_px": 2.0,
         "max_rotation_deg": 0.5,
+        "tuning_images": list(TUNING_IMAGES),
         "generator": "srtorch.synth.synthesize_burst(scale=1, psf=None, cfa='RGGB', margin=8)",
     }
     return out

@@ -24,9 +24,11 @@ __all__ = [
     "conv2d_same",
     "conv_h",
     "conv_v",
+    "in_strips",
     "masks_for",
     "mosaic",
     "row_masks",
+    "sym_valid",
 ]
 
 #: smallest height and width the methods accept (9-tap a-trous filters with reflect padding).
@@ -83,7 +85,9 @@ def colour_difference_rb(mosaic: torch.Tensor, green: torch.Tensor, pattern: str
     """
     m = masks_for(mosaic, pattern)
     d = (mosaic - green) * m[:, 0::2]  # (B, 2, H, W): sparse R - G and B - G
-    rb = green + conv2d_same(d, _K_RB)
+    # _K_RB is separable, [1, 2, 1] / 2 along each axis: two 'valid' passes on one padding
+    dp = F.pad(d, (1, 1, 1, 1), mode="reflect")
+    rb = green + sym_valid(sym_valid(dp, [1.0, 0.5], -1), [1.0, 0.5], -2)
     rb = torch.where(m[:, 0::2] > 0, mosaic.expand_as(rb), rb)
     return torch.cat([rb[:, 0:1], green, rb[:, 1:2]], dim=1)
 
@@ -152,3 +156,52 @@ def conv_h(x: torch.Tensor, k: torch.Tensor, mode: str = "reflect") -> torch.Ten
 def conv_v(x: torch.Tensor, k: torch.Tensor, mode: str = "reflect") -> torch.Tensor:
     """Correlate every column of ``x`` with the odd-length 1-D kernel ``k``."""
     return _shifted_sum(x, k, -2, mode)
+
+
+def sym_valid(x: torch.Tensor, half: list[float], dim: int) -> torch.Tensor:
+    """'Valid' correlation along ``dim`` with the symmetric taps ``[c0, c1, ..., cr]`` (centre first).
+
+    The output is ``2 r`` shorter along ``dim``. Written as fused in-place multiply-adds on one
+    output buffer (no temporaries), which is what makes the POCS methods fast on the CPU.
+    """
+    r = len(half) - 1
+    n = x.shape[dim] - 2 * r
+    out = x.narrow(dim, r, n) * half[0]
+    for k in range(1, r + 1):
+        if half[k] != 0.0:
+            out.add_(x.narrow(dim, r - k, n), alpha=half[k])
+            out.add_(x.narrow(dim, r + k, n), alpha=half[k])
+    return out
+
+
+#: target number of pixels of one strip of :func:`in_strips` (keeps the working set in cache).
+STRIP_PIXELS = 1 << 16
+
+
+def in_strips(fn, tensors: list[torch.Tensor], halo: int, pixels: int | None = None) -> torch.Tensor:
+    """Apply a local, shift-equivariant ``fn(*tensors) -> (B, C, H, W)`` in horizontal strips.
+
+    Each strip carries ``halo`` extra rows on both sides (cut off afterwards), so the result equals
+    ``fn(*tensors)`` exactly when ``fn``'s output at a pixel depends only on inputs within ``halo``
+    rows and ``fn`` pads with ``reflect`` at the image border. Strips start on even rows, so a
+    strip of a mosaic is a mosaic of the same CFA pattern. Small images are done in one call.
+    On the CPU with one intra-op thread this keeps the intermediate planes in cache (and out of
+    fresh page-faulted allocations): ~1.8x faster for the POCS methods. With more threads (each
+    op a parallel region: many small ones cost more than they gain, 4x slower measured on a
+    contended machine) and on other devices ``fn`` runs once on the whole image.
+    """
+    h, w = tensors[0].shape[-2:]
+    halo = halo + (halo % 2)
+    rows = max(2 * halo, 8, (STRIP_PIXELS if pixels is None else pixels) // max(w, 1))
+    rows += rows % 2
+    if tensors[0].device.type != "cpu" or torch.get_num_threads() > 1 or h <= rows + 2 * halo:
+        return fn(*tensors)
+    outs = []
+    for a in range(0, h, rows):
+        b = min(a + rows, h)
+        lo, hi = max(a - halo, 0), min(b + halo, h)
+        if hi - lo < MIN_SIZE:  # tiny last strip: extend it upwards (even start kept)
+            lo = max(hi - MIN_SIZE - (hi - MIN_SIZE) % 2, 0)
+        out = fn(*[t[..., lo:hi, :] for t in tensors])
+        outs.append(out[..., a - lo : b - lo, :])
+    return torch.cat(outs, dim=-2)

@@ -17,17 +17,27 @@ bilateral filter). Projection: ``y_S <- y_G + clip(d_S, avg - T_c, avg + T_c)``.
 Parameters of the dissertation (0..255 scale): ``sigma_S = sigma_I = 1.41``, ``T_c = 2``,
 5x5 window, ``T_d = 5``, ``T_o = 0``, 3 iterations. srtorch takes ``sigma_I`` and the
 thresholds on the 0..1 scale (divided by 255); ``sigma_S`` is in pixels.
+
+Implementation (speed; same results as ``pocs_iterations`` with :func:`consistency_projection`,
+tested): the iterations run on the colour differences in strips (see
+:mod:`srtorch.demosaic.gunturk2002`); the bilateral weights depend on green only and are
+computed once per strip, one exponential per pair of opposite offsets (the intensity term is
+symmetric), with ``1 / sum(w)`` applied after the weighted sum instead of normalising 25 maps.
 """
 
 from __future__ import annotations
 
-import math
+import functools
 
 import torch
 import torch.nn.functional as F
 
-from srtorch.demosaic._common import check_mosaic, masks_for
-from srtorch.demosaic.gunturk2002 import green_update_Gunturk2002, initial_estimate, pocs_iterations
+from srtorch.demosaic._common import check_mosaic, in_strips, masks_for
+from srtorch.demosaic.gunturk2002 import (
+    green_update_Gunturk2002,
+    initial_estimate,
+    pocs_colour_difference,
+)
 
 #: cap of the bilateral exponent: weights below exp(-50) are negligible, and letting them
 #: underflow to subnormal floats makes CPU arithmetic many times slower.
@@ -41,29 +51,75 @@ __all__ = [
 ]
 
 
-def bilateral_weights(
-    guide: torch.Tensor, *, sigma_s: float = 1.41, sigma_i: float = 1.41 / 255, window: int = 5
-) -> torch.Tensor:
-    """Normalised joint-bilateral weights ``(K, B, 1, H, W)`` of the ``K = window**2`` taps (4.7).
+def _bilateral_taps(
+    guide: torch.Tensor, sigma_s: float, sigma_i: float, window: int
+) -> tuple[list[tuple[int, int, torch.Tensor]], torch.Tensor]:
+    """Unnormalised joint-bilateral weights of the non-centre taps and ``1 / sum(weights)``.
 
-    The weights depend only on the guide (green), which the single-frame POCS never changes,
-    so they are computed once and reused in every iteration.
+    Returns ``([(dy, dx, w), ...], inv_den)`` with ``w`` ``(B, 1, H, W)`` the weight of the
+    neighbour at offset ``(dy, dx)`` (the centre weight is 1). The intensity term is symmetric,
+    ``w_{-o}(p) = w_o(p - o)``, so each exponential is computed once for a pair of offsets.
     """
     if window % 2 != 1 or window < 1:
         raise ValueError(f"window must be a positive odd size, got {window}")
     p = window // 2
     h, w = guide.shape[-2:]
-    gp = F.pad(guide, (p, p, p, p), mode="reflect")
+    gp = F.pad(guide, (p, p, p, p), mode="reflect") if p else guide
     inv_s = 1.0 / (2.0 * sigma_s**2)
     inv_i = 1.0 / (2.0 * sigma_i**2)
     taps = []
-    for dy in range(window):
-        for dx in range(window):  # loop over the window taps, vectorised over pixels
-            w_s = math.exp(-((dy - p) ** 2 + (dx - p) ** 2) * inv_s)
-            arg = ((gp[..., dy : dy + h, dx : dx + w] - guide) ** 2) * inv_i
-            taps.append(w_s * torch.exp(-arg.clamp_max(_MAX_EXP)))
-    wgt = torch.stack(taps)
-    return wgt / wgt.sum(0, keepdim=True)
+    den = torch.ones_like(guide)
+    for oy in range(p + 1):
+        for ox in range(-p, p + 1):
+            if oy == 0 and ox <= 0:
+                continue  # the other half of the window (and the centre)
+            # e[i, j] = exp(-(g(i + o) - g(i))^2 / 2 sigma_i^2) on the rows/columns that both
+            # the +o weights (at p) and the -o weights (at p - o) need.
+            y0, y1 = p - oy, p + h
+            x0, x1 = p - max(ox, 0), p + w + max(-ox, 0)
+            e = gp[..., y0 + oy : y1 + oy, x0 + ox : x1 + ox] - gp[..., y0:y1, x0:x1]
+            # spatial weight folded into the exponent (exp_ must be the last in-place op)
+            e = e.square_().mul_(-inv_i).clamp_min_(-_MAX_EXP).sub_((oy * oy + ox * ox) * inv_s).exp_()
+            cx = max(ox, 0)
+            w_plus = e[..., oy : oy + h, cx : cx + w]
+            w_minus = e[..., 0:h, cx - ox : cx - ox + w]
+            taps.append((oy, ox, w_plus))
+            taps.append((-oy, -ox, w_minus))
+            den.add_(w_plus).add_(w_minus)
+    return taps, den.reciprocal_()
+
+
+def _apply_taps(d: torch.Tensor, taps, inv_den: torch.Tensor) -> torch.Tensor:
+    p = max((max(abs(dy), abs(dx)) for dy, dx, _ in taps), default=0)
+    h, w = d.shape[-2:]
+    dp = F.pad(d, (p, p, p, p), mode="reflect") if p else d
+    out = d.clone()
+    for dy, dx, wgt in taps:
+        out.addcmul_(dp[..., p + dy : p + dy + h, p + dx : p + dx + w], wgt)
+    return out.mul_(inv_den)
+
+
+def bilateral_weights(
+    guide: torch.Tensor, *, sigma_s: float = 1.41, sigma_i: float = 1.41 / 255, window: int = 5
+) -> torch.Tensor:
+    """Normalised joint-bilateral weights ``(K, B, 1, H, W)`` of the ``K = window**2`` taps (4.7).
+
+    Tap ``k = (dy + p) * window + (dx + p)`` weighs the neighbour at offset ``(dy, dx)``,
+    ``p = window // 2``. The weights depend only on the guide (green), which the single-frame
+    POCS never changes, so they are computed once and reused in every iteration.
+
+    Example:
+        >>> w = bilateral_weights(torch.rand(1, 1, 6, 6, generator=torch.Generator().manual_seed(0)))
+        >>> w.shape, bool(torch.allclose(w.sum(0), torch.ones(1, 1, 6, 6)))
+        (torch.Size([25, 1, 1, 6, 6]), True)
+    """
+    taps, inv_den = _bilateral_taps(guide, sigma_s, sigma_i, window)
+    p = window // 2
+    out = guide.new_empty((window * window, *guide.shape))
+    out[p * window + p] = inv_den
+    for dy, dx, wgt in taps:
+        out[(dy + p) * window + (dx + p)] = wgt * inv_den
+    return out
 
 
 def _apply_weights(d: torch.Tensor, wgt: torch.Tensor, window: int) -> torch.Tensor:
@@ -105,8 +161,8 @@ def bilateral_colour_difference(
         >>> torch.allclose(bilateral_colour_difference(d, g), d)
         True
     """
-    wgt = bilateral_weights(guide, sigma_s=sigma_s, sigma_i=sigma_i, window=window)
-    return _apply_weights(d, wgt, window)
+    taps, inv_den = _bilateral_taps(guide, sigma_s, sigma_i, window)
+    return _apply_taps(d, taps, inv_den)
 
 
 def consistency_projection(
@@ -140,8 +196,9 @@ def consistency_projection(
     g = rgb[:, 1:2]
     d = rgb[:, 0::2] - g
     if weights is None:
-        weights = bilateral_weights(g, sigma_s=sigma_s, sigma_i=sigma_i, window=window)
-    avg = _apply_weights(d, weights, window)
+        avg = _apply_taps(d, *_bilateral_taps(g, sigma_s, sigma_i, window))
+    else:
+        avg = _apply_weights(d, weights, window)
     d = torch.minimum(torch.maximum(d, avg - t_c), avg + t_c)
     rb = g + d
     return torch.cat([rb[:, 0:1], g, rb[:, 1:2]], dim=1)
@@ -199,16 +256,30 @@ def demosaic_Gevrekci2009(
     if green_update:
         g = green_update_Gunturk2002(mosaic, x[:, 1:2], pattern, t_d)
         x = torch.cat([x[:, 0:1], g, x[:, 2:3]], dim=1)
-    m = masks_for(mosaic, pattern) > 0
+    g = x[:, 1:2]
+    fn = functools.partial(
+        _gevrekci_strip,
+        pattern=pattern,
+        n_iter=n_iter,
+        t_d=t_d,
+        t_o=t_o,
+        t_c=t_c,
+        sigma_s=sigma_s,
+        sigma_i=sigma_i,
+        window=window,
+    )
+    d = in_strips(fn, [g, x[:, 0::2] - g, mosaic - g], halo=n_iter * (3 + window // 2))
+    return torch.cat([g + d[:, 0:1], g, g + d[:, 1:2]], dim=1)
 
-    # green is never changed by these projections: the bilateral weights are computed once
-    # (unless they would take more than ~400 MB).
-    small = window * window * x[:, 1:2].numel() <= 100_000_000
-    wgt = bilateral_weights(x[:, 1:2], sigma_s=sigma_s, sigma_i=sigma_i, window=window) if small else None
 
-    def p_c(rgb: torch.Tensor) -> torch.Tensor:
-        return consistency_projection(
-            rgb, t_c=t_c, sigma_s=sigma_s, sigma_i=sigma_i, window=window, weights=wgt
-        )
+def _gevrekci_strip(g, d, dz, *, pattern, n_iter, t_d, t_o, t_c, sigma_s, sigma_i, window):
+    # P_o P_c P_d on the colour differences of one strip; the bilateral weights depend on the
+    # green plane only, which these projections never change: computed once.
+    observed = masks_for(g, pattern)[:, 0::2] > 0
+    taps, inv_den = _bilateral_taps(g, sigma_s, sigma_i, window)
 
-    return pocs_iterations(x, mosaic.expand(-1, 3, -1, -1), m, n_iter=n_iter, t_d=t_d, t_o=t_o, extra=p_c)
+    def p_c(d: torch.Tensor) -> torch.Tensor:
+        avg = _apply_taps(d, taps, inv_den)
+        return torch.clamp(d, avg - t_c, avg + t_c)
+
+    return pocs_colour_difference(d, dz, observed, n_iter=n_iter, t_d=t_d, t_o=t_o, extra=p_c)

@@ -25,14 +25,30 @@ details of the sampled colour on that colour's sub-lattice; it is done here on t
 grid with the "a trous" (zero-upsampled) bank, so it works for every pattern and odd size.
 
 Thresholds are on the 0..1 scale: the dissertation's ``T_d = 5`` (0..255) is ``5 / 255``.
+
+Implementation (speed; same results as :func:`pocs_iterations`, tested): green is fixed, so the
+iterations run on the colour differences ``R - G``, ``B - G`` (:func:`pocs_colour_difference`);
+the filter bank is applied after one reflect padding with 'valid' symmetric filters written as
+fused in-place multiply-adds; the image is processed in horizontal strips with a halo of
+``3 n_iter`` rows (:func:`srtorch.demosaic._common.in_strips`), which keeps the planes in cache.
 """
 
 from __future__ import annotations
 
+import functools
+
 import torch
 import torch.nn.functional as F
 
-from srtorch.demosaic._common import check_mosaic, colour_difference_rb, conv_h, conv_v, masks_for
+from srtorch.demosaic._common import (
+    check_mosaic,
+    colour_difference_rb,
+    conv_h,
+    conv_v,
+    in_strips,
+    masks_for,
+    sym_valid,
+)
 
 __all__ = [
     "INITS",
@@ -42,6 +58,7 @@ __all__ = [
     "green_update_Gunturk2002",
     "initial_estimate",
     "observation_projection",
+    "pocs_colour_difference",
     "pocs_iterations",
     "subband_analysis",
     "subband_synthesis",
@@ -109,7 +126,32 @@ def subband_synthesis(w: torch.Tensor, atrous: bool = False) -> torch.Tensor:
     return sum(conv_h(conv_v(w[:, :, i], gy[i]), gx[i]) for i in range(w.shape[2]))
 
 
+# the bank as symmetric half-filters (centre tap first) for the fast path; h1 = h0 - delta.
+_H0_HALF = [0.5, 0.25]
+_G0_HALF = [0.75, 0.25, -0.125]
+_G1_HALF = [-0.75, 0.25, 0.125]
+
+
+def _detail_residual_fast(d: torch.Tensor, t_d: float) -> torch.Tensor:
+    # sum_k U_k softshrink(W_k d) for k in (LH, HL, HH), from one reflect padding and 'valid'
+    # filters: the bank is symmetric, so filtering the reflected signal equals reflecting the
+    # filtered one and this is the same as padding before every filter (as subband_analysis does).
+    dp = F.pad(d, (3, 3, 3, 3), mode="reflect")
+    lo = sym_valid(dp, _H0_HALF, -1)  # h0 along x
+    hi = lo - dp[..., 1:-1]  # h1 along x
+    lh = sym_valid(hi, _H0_HALF, -2)
+    hl = sym_valid(lo, _H0_HALF, -2).sub_(lo[..., 1:-1, :])
+    hh = lh - hi[..., 1:-1, :]
+    if t_d > 0:
+        lh, hl, hh = F.softshrink(lh, t_d), F.softshrink(hl, t_d), F.softshrink(hh, t_d)
+    t1 = sym_valid(lh, _G0_HALF, -2).add_(sym_valid(hh, _G1_HALF, -2))  # then g1 along x
+    t2 = sym_valid(hl, _G1_HALF, -2)  # then g0 along x
+    return sym_valid(t1, _G1_HALF, -1).add_(sym_valid(t2, _G0_HALF, -1))
+
+
 def _detail_residual(d: torch.Tensor, t_d: float, atrous: bool = False) -> torch.Tensor:
+    if not atrous and min(d.shape[-2:]) > 3:
+        return _detail_residual_fast(d, t_d)
     h0, h1, _, _ = filter_bank_Gunturk2002(atrous)
     lo, hi = conv_h(d, h0), conv_h(d, h1)
     w = torch.stack([conv_v(hi, h0), conv_v(lo, h1), conv_v(hi, h1)], dim=2)
@@ -226,6 +268,53 @@ def pocs_iterations(
     return x
 
 
+def _observe_cd(d: torch.Tensor, dz: torch.Tensor, observed: torch.Tensor, t_o: float) -> torch.Tensor:
+    # observation projection in the colour-difference domain (green is fixed, so
+    # |(g + d) - z| <= T_o is |d - (z - g)| <= T_o).
+    proj = dz + (d - dz).clamp(-t_o, t_o) if t_o > 0 else dz
+    return torch.where(observed, proj, d)
+
+
+def pocs_colour_difference(
+    d: torch.Tensor,
+    dz: torch.Tensor,
+    observed: torch.Tensor,
+    *,
+    n_iter: int = 3,
+    t_d: float = 5 / 255,
+    t_o: float = 0.0,
+    extra=None,
+) -> torch.Tensor:
+    """:func:`pocs_iterations` written on the colour differences ``d = (R - G, B - G)``.
+
+    Green never changes in these projections, so ``P_d`` is ``d <- d - sum_k U_k
+    softshrink(W_k d, T_d)`` and ``P_o`` is ``|d - (z - g)| <= T_o`` at the samples: the same
+    result as :func:`pocs_iterations` with fewer operations.
+
+    Args:
+        d: ``(B, 2, H, W)`` colour differences of the initial estimate.
+        dz: ``(B, 2, H, W)`` colour differences of the observations (``z - g``).
+        observed: boolean ``(B or 1, 2, H, W)`` map of the red and blue observations.
+        n_iter, t_d, t_o: as in :func:`pocs_iterations`.
+        extra: optional callable ``d -> d`` applied after the detail projection.
+
+    Returns:
+        ``(B, 2, H, W)`` projected colour differences.
+    """
+    d = _observe_cd(d, dz, observed, t_o)
+    for _ in range(n_iter):
+        d = d - _detail_residual(d, t_d)
+        if extra is not None:
+            d = extra(d)
+        d = _observe_cd(d, dz, observed, t_o)
+    return d
+
+
+def _pocs_strip(g, d, dz, *, pattern, n_iter, t_d, t_o):
+    observed = masks_for(g, pattern)[:, 0::2] > 0
+    return pocs_colour_difference(d, dz, observed, n_iter=n_iter, t_d=t_d, t_o=t_o)
+
+
 def demosaic_Gunturk2002(
     mosaic: torch.Tensor,
     pattern: str = "RGGB",
@@ -266,5 +355,7 @@ def demosaic_Gunturk2002(
     if green_update:
         g = green_update_Gunturk2002(mosaic, x[:, 1:2], pattern, t_d)
         x = torch.cat([x[:, 0:1], g, x[:, 2:3]], dim=1)
-    m = masks_for(mosaic, pattern) > 0
-    return pocs_iterations(x, mosaic.expand(-1, 3, -1, -1), m, n_iter=n_iter, t_d=t_d, t_o=t_o)
+    g = x[:, 1:2]
+    fn = functools.partial(_pocs_strip, pattern=pattern, n_iter=n_iter, t_d=t_d, t_o=t_o)
+    d = in_strips(fn, [g, x[:, 0::2] - g, mosaic - g], halo=3 * n_iter)
+    return torch.cat([g + d[:, 0:1], g, g + d[:, 1:2]], dim=1)

@@ -16,6 +16,14 @@ interpolation at the sample position), so the observation image is
 iteration (a normalised back-projection) and averages the noise of all frames. The
 projection keeps ``|x - y_bar| <= T_o`` on all three channels.
 
+What limits it with noisy frames: the frames are resampled (sub-pixel) versions of the scene,
+so re-averaging the residuals against the current estimate is a normalised back-projection
+whose fixed point is the least-squares deconvolution of that resampling, and every repetition
+amplifies the high-frequency noise (from the true image, one step gives 48.5 dB green at
+sigma = 0.01, six steps 42.7 dB). Red and blue are regularised by the detail and consistency
+sets, green is not: the optional ``t_g`` shrinks green's high-frequency subbands to the noise
+level before each re-averaging (a wavelet-shrinkage step, not one of the dissertation's sets).
+
 The colour-consistency set (4.5-4.7) is extended across frames through the motion (Fig. 32):
 the bilateral average of the colour differences also takes the motion-compensated pixel of
 every other frame (its single-frame estimate warped onto the reference), weighted by the
@@ -38,7 +46,7 @@ from srtorch.core.cfa import cfa_channel_index, check_cfa
 from srtorch.core.checks import BurstError, check_finite, check_shape
 from srtorch.demosaic._common import check_mosaic, masks_for
 from srtorch.demosaic.gevrekci2009 import _MAX_EXP, demosaic_Gevrekci2009
-from srtorch.demosaic.gunturk2002 import detail_projection, observation_projection
+from srtorch.demosaic.gunturk2002 import _detail_residual, detail_projection, observation_projection
 
 __all__ = ["demosaic_multiframe", "splat_residuals"]
 
@@ -136,6 +144,13 @@ def _consistency_multiframe(x, g_w, d_w, valid_w, *, t_c, sigma_s, sigma_i, wind
     return torch.cat([rb[:, 0:1], g, rb[:, 1:2]], dim=1)
 
 
+def _shrink_green(x: torch.Tensor, t_g: float) -> torch.Tensor:
+    """Soft-threshold the high-frequency subbands of green (``|W_k G| <= t_g`` is shrunk to 0)."""
+    g = x[:, 1:2]
+    g = g - (_detail_residual(g, 0.0) - _detail_residual(g, t_g))
+    return torch.cat([x[:, 0:1], g, x[:, 2:3]], dim=1)
+
+
 def demosaic_multiframe(
     burst: torch.Tensor,
     H_ref_src: torch.Tensor,
@@ -152,6 +167,8 @@ def demosaic_multiframe(
     w_min: float = 0.25,
     consistency: bool = True,
     init: str = "zhang2005",
+    t_g: float = 0.0,
+    t_r: float = 0.0,
 ) -> torch.Tensor:
     """Multi-frame POCS demosaicking: detail, colour-consistency and multi-frame observation sets.
 
@@ -177,6 +194,14 @@ def demosaic_multiframe(
         w_min: minimum total splat weight for a reference pixel to count as observed.
         consistency: use the (multi-frame) colour-consistency set.
         init: single-frame initial estimate of each frame (see ``srtorch.demosaic.gunturk2002``).
+        t_g: noise-level shrinkage of green (not in the dissertation; 0 = off): before each
+            iteration the high-frequency subbands of green are soft-thresholded by ``t_g``
+            (0..1 scale). The re-averaged observation ``y_bar`` then starts from a green without
+            the noise that the previous back-projections amplified. Use about ``0.1 sigma`` of
+            the noise (``t_g = 0.001`` with ``n_iter = 2, t_d = 0``: +0.4 dB at sigma = 0.01 on
+            the tuning images, see benchmarks/results/demosaic.md).
+        t_r: bound on every sample's residual before it is averaged (the data-consistency set
+            ``|r| <= T`` of SPEC eqs. 1.9-1.10; 0 = off). Did not help at sigma = 0.01.
 
     Returns:
         ``(B, 3, H, W)`` image of the reference frame.
@@ -200,6 +225,8 @@ def demosaic_multiframe(
     if not -n <= ref < n:
         raise BurstError(f"reference frame index {ref} is out of range for {n} frames")
     ref = ref % n
+    if t_g < 0 or t_r < 0:
+        raise ValueError(f"t_g and t_r must be >= 0 (0 = off), got t_g={t_g}, t_r={t_r}")
     pattern = check_cfa(pattern)
     check_mosaic(burst[:, 0], "burst frame")
     check_finite(burst, "burst")
@@ -252,13 +279,18 @@ def demosaic_multiframe(
 
     def observe(x: torch.Tensor) -> torch.Tensor:
         pred = (_sample(x, q) * m_src[:, None]).sum(2)  # (B, N, H, W): x at each sample's position
-        num, den = splat_residuals(z - pred, chan, q, (h, w), valid)
+        r = z - pred
+        if t_r > 0:  # data-consistency bound on every sample's residual (SPEC eqs. 1.9-1.10)
+            r = F.softshrink(r, t_r)
+        num, den = splat_residuals(r, chan, q, (h, w), valid)
         observed = den >= w_min
         y_bar = x + num / den.clamp_min(w_min)
         return observation_projection(x, y_bar, observed, t_o)
 
     x = observe(x)
     for _ in range(n_iter):
+        if t_g > 0:
+            x = _shrink_green(x, t_g)
         g = x[:, 1:2]
         rb = detail_projection(x[:, 0::2], g, t_d)
         x = torch.cat([rb[:, 0:1], g, rb[:, 1:2]], dim=1)

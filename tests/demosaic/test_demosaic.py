@@ -217,3 +217,72 @@ def test_cuda_matches_cpu(method, rng):
     out = demosaic(z.cuda(), "BGGR", method=method)
     assert out.is_cuda
     torch.testing.assert_close(out.cpu(), ref, atol=1e-9, rtol=0)
+
+
+@pytest.fixture
+def one_thread():
+    # strips are used with one intra-op thread only (srtorch.demosaic._common.in_strips)
+    n = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(n)
+
+
+@pytest.mark.usefixtures("one_thread")
+class TestFastPaths:
+    """The strip-wise, colour-difference formulations equal the reference formulations."""
+
+    @pytest.mark.parametrize("pattern", ["RGGB", "GBRG"])
+    @pytest.mark.parametrize("shape", [(5, 6), (11, 9), (70, 44)])
+    def test_pocs_equals_reference(self, pattern, shape, rng, monkeypatch):
+        import srtorch.demosaic._common as common
+        from srtorch.demosaic.gevrekci2009 import bilateral_weights, demosaic_Gevrekci2009
+        from srtorch.demosaic.gunturk2002 import demosaic_Gunturk2002, initial_estimate, pocs_iterations
+
+        monkeypatch.setattr(common, "STRIP_PIXELS", 300)  # many strips on the 70x44 image
+        x = torch.rand(2, 3, *shape, generator=rng, dtype=torch.float64)
+        z = mosaic(x, pattern)
+        m = masks_for(z, pattern) > 0
+        x0 = initial_estimate(z, pattern, "zhang2005")
+        ref_g = pocs_iterations(x0, z.expand(-1, 3, -1, -1), m)
+        torch.testing.assert_close(demosaic_Gunturk2002(z, pattern), ref_g, atol=1e-10, rtol=0)
+        w = bilateral_weights(x0[:, 1:2])
+        ref_c = pocs_iterations(
+            x0, z.expand(-1, 3, -1, -1), m, extra=lambda v: consistency_projection(v, weights=w)
+        )
+        torch.testing.assert_close(demosaic_Gevrekci2009(z, pattern), ref_c, atol=1e-10, rtol=0)
+
+    def test_zhang_green_equals_reference(self, rng, monkeypatch):
+        import srtorch.demosaic._common as common
+        from srtorch.demosaic.zhang2005 import _green, _green_reference
+
+        monkeypatch.setattr(common, "STRIP_PIXELS", 400)
+        z = mosaic(torch.rand(1, 3, 64, 30, generator=rng, dtype=torch.float64), "GRBG")
+        torch.testing.assert_close(_green(z, "GRBG"), _green_reference(z, "GRBG"), atol=1e-10, rtol=0)
+
+    def test_in_strips_exact(self, rng):
+        from srtorch.demosaic._common import conv2d_same, in_strips
+
+        x = torch.rand(1, 2, 101, 7, generator=rng, dtype=torch.float64)
+        k = torch.rand(5, 5, generator=rng, dtype=torch.float64)
+        calls = []
+        in_strips(lambda t: calls.append(t.shape[-2]) or t, [x], halo=4, pixels=70)
+        assert len(calls) > 3  # really done in strips
+        out = in_strips(lambda t: conv2d_same(conv2d_same(t, k), k), [x], halo=4, pixels=70)
+        torch.testing.assert_close(out, conv2d_same(conv2d_same(x, k), k), atol=1e-12, rtol=0)
+
+    def test_bilateral_weights_match_definition(self, rng):
+        import math
+
+        from srtorch.demosaic.gevrekci2009 import bilateral_weights
+
+        g = torch.rand(1, 1, 7, 8, generator=rng, dtype=torch.float64) * 0.02
+        w = bilateral_weights(g, sigma_s=1.2, sigma_i=0.01, window=5)
+        gp = torch.nn.functional.pad(g, (2, 2, 2, 2), mode="reflect")
+        taps = []
+        for dy in range(5):
+            for dx in range(5):
+                ws = math.exp(-((dy - 2) ** 2 + (dx - 2) ** 2) / (2 * 1.2**2))
+                taps.append(ws * torch.exp(-((gp[..., dy : dy + 7, dx : dx + 8] - g) ** 2) / (2 * 0.01**2)))
+        ref = torch.stack(taps)
+        torch.testing.assert_close(w, ref / ref.sum(0), atol=1e-12, rtol=0)

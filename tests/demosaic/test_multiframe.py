@@ -74,6 +74,26 @@ class TestDemosaicMultiframe:
         assert p_multi > p_single + 2.0, (p_single, p_multi)
         assert p_multi >= p_nocc - 0.05, (p_nocc, p_multi)
 
+    def test_green_shrinkage_reduces_noise(self):
+        # t_g (noise-level shrinkage of green before each re-averaging) stops the
+        # back-projections from amplifying the noise: on a noisy flat burst green gets closer
+        gen = torch.Generator().manual_seed(11)
+        rgb = torch.tensor([0.4, 0.5, 0.6]).view(1, 3, 1, 1).expand(1, 3, 40, 40)
+        _, H = make_bayer_burst(rgb, SHIFTS, sigma=0.0)
+        burst = mosaic(rgb, "RGGB")[:, None].expand(1, len(SHIFTS), 1, 40, 40)
+        burst = burst + 0.01 * torch.randn(burst.shape, generator=gen)
+        plain = demosaic_multiframe(burst, H, "RGGB", n_iter=2, t_d=0.0)
+        shrunk = demosaic_multiframe(burst, H, "RGGB", n_iter=2, t_d=0.0, t_g=0.002)
+        assert _psnr(shrunk[:, 1:2], rgb[:, 1:2]) > _psnr(plain[:, 1:2], rgb[:, 1:2]) + 0.3
+
+    def test_options_keep_constant_colour(self):
+        colour = torch.tensor([0.3, 0.5, 0.7], dtype=torch.float64).view(1, 3, 1, 1)
+        rgb = colour.expand(1, 3, 10, 10)
+        _, H = make_bayer_burst(rgb, SHIFTS[:3], sigma=0.0)
+        burst = mosaic(rgb, "RGGB")[:, None].expand(1, 3, 1, 10, 10)
+        out = demosaic_multiframe(burst, H, "RGGB", t_g=0.01, t_r=0.01, n_iter=2)
+        torch.testing.assert_close(out, rgb, atol=1e-9, rtol=0)
+
     def test_exception(self, rng):
         rgb = torch.rand(1, 3, 8, 8, generator=rng)
         burst, H = make_bayer_burst(rgb, SHIFTS[:2], generator=rng)
@@ -87,6 +107,8 @@ class TestDemosaicMultiframe:
             demosaic_multiframe(burst[:, :, 0], H)
         with pytest.raises(ValueError, match="unknown CFA"):
             demosaic_multiframe(burst, H, "RBGG")
+        with pytest.raises(ValueError, match="t_g and t_r must be >= 0"):
+            demosaic_multiframe(burst, H, t_g=-0.1)
 
     def test_gradcheck(self, rng):
         rgb = torch.rand(1, 3, 6, 6, generator=rng, dtype=torch.float64)
