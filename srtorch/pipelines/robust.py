@@ -44,6 +44,10 @@ from srtorch.core.checks import check_shape
 __all__ = ["reference_difference_weights", "residual_weights", "robust_super_resolve", "sr_stage"]
 
 
+#: HR output size above which :func:`srtorch.solvers.super_resolve` tiles by default (its rule)
+TILED_HR_PIXELS = 4_000_000
+
+
 def _magnitude(r: torch.Tensor, valid: torch.Tensor | None) -> torch.Tensor:
     """Local residual magnitude ``(B, N, 1, h, w)``: max over channels, 3x3 mean."""
     B, N, C, h, w = r.shape
@@ -252,10 +256,27 @@ def robust_super_resolve(
         if isinstance(psf, (int, float))
         else psf
     )
-    op = make_operator(Hs, F, k, (F * h, F * w), dtype=frames.dtype, device=frames.device)
-    # build the sampling grid once: every solve below builds an operator for the same
-    # homographies, and those share the grid this operator holds (see srtorch.operators.warp)
-    op.warp.grid(frames.dtype, frames.device)
+    tile_opt = sr_options.get("tile")
+    hr_pixels = F * F * h * w
+    tiled = bool(tile_opt) if tile_opt is not None else hr_pixels > TILED_HR_PIXELS
+    if tiled:
+        # the solves run tile by tile; predicting all N frames at once would hold N
+        # HR-size warped frames and sampling grids (~3 GiB per LR megapixel for 8 frames):
+        # predict frame by frame instead (same values, memory of one frame)
+        def predict(x: torch.Tensor) -> torch.Tensor:
+            return torch.cat(
+                [
+                    make_operator(Hs[:, i : i + 1], F, k, (F * h, F * w), dtype=x.dtype, device=x.device).A(x)
+                    for i in range(N)
+                ],
+                dim=1,
+            )
+    else:
+        op = make_operator(Hs, F, k, (F * h, F * w), dtype=frames.dtype, device=frames.device)
+        # build the sampling grid once: every solve below builds an operator for the same
+        # homographies, and those share the grid this operator holds (see srtorch.operators.warp)
+        op.warp.grid(frames.dtype, frames.device)
+        predict = op.A
     margin = 1.0 if k is None else float(max(k.shape[-2] // 2, k.shape[-1] // 2)) + 1.0
     cov = coverage_mask(Hs, (h, w), (F * h, F * w), F, margin).to(frames.dtype)
     res = None
@@ -298,7 +319,7 @@ def robust_super_resolve(
         if last:
             break
         with torch.no_grad():
-            pred = op.A(res.x)
+            pred = predict(res.x)
             r = (frames - pred) * cov
             if relative:
                 r = r / (pred.abs() + 0.1)

@@ -124,3 +124,21 @@ def test_sr_stage_plain_and_robust_agree_on_a_static_burst():
     assert rw0 is None and info0 is None
     assert rw.shape == (3, 1, *sb.frames.shape[-2:]) and info["dropped"] == [[]]
     assert float((plain.x - rob.x).abs().mean()) < 0.01
+
+
+def test_tiled_robust_predicts_frame_by_frame_and_flags_the_outlier():
+    # a tiled solve (tile < image) takes the frame-by-frame prediction path
+    from srtorch.operators import burst_operator, gaussian_psf
+    from srtorch.pipelines.robust import robust_super_resolve
+
+    g = torch.Generator().manual_seed(3)
+    x = torch.rand(1, 1, 80, 80, generator=g)
+    H = torch.eye(3).repeat(3, 1, 1)
+    H[1, 0, 2], H[2, 1, 2] = 0.5, -0.5
+    y = burst_operator(H, 2, gaussian_psf(2.0), (80, 80)).A(x)
+    y[:, 2, :, 18:22, 18:22] = 1.0  # an object only frame 2 sees
+    res_t, w_t, _ = robust_super_resolve(y, H, 2, max_iter=3, tile=12, halo=4)
+    res_u, w_u, _ = robust_super_resolve(y, H, 2, max_iter=3, tile=0)
+    assert res_t.info["tiles"] > 1 and res_u.info["tiles"] == 1
+    assert float(w_t[0, 2, 0, 19:21, 19:21].max()) == 0.0 and float(w_u[0, 2, 0, 19:21, 19:21].max()) == 0.0
+    assert float(w_t[0, 1, 0, 8:-8, 8:-8].min()) == 1.0
