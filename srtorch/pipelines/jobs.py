@@ -140,6 +140,11 @@ def task_enhance(job, outdir: Path) -> dict[str, Any]:
     outputs.append(write_image(outdir / "bicubic.png", result.bicubic, bits=bits, protect=protect))
     if hdr and result.radiance is not None:
         outputs.append(write_image(outdir / "radiance.exr", result.radiance, bits=None, protect=protect))
+    return _ok_report(result, outputs)
+
+
+def _ok_report(result, outputs) -> dict[str, Any]:
+    """The per-burst report of a successful enhance job (either branch's result object)."""
     report = result.to_dict()
     report.update(
         {
@@ -174,17 +179,7 @@ def _enhance_raw(job, burst, outdir: Path) -> dict[str, Any]:
         result, outdir / "result.png", linear=outdir / "linear.tif", bits=int(st.get("bits", 16)),
         protect=list(job.frames),
     )  # fmt: skip
-    report = result.to_dict()
-    report.update(
-        {
-            "status": "ok",
-            "frames_used_index": list(result.frames_used),
-            "frames_used": len(result.frames_used),
-            "frames_dropped": result.frames_dropped,
-            "outputs": [str(p) for p in outputs],
-        }
-    )
-    return report
+    return _ok_report(result, outputs)
 
 
 JOB_TASKS = {"info": task_info, "enhance": task_enhance}
