@@ -44,10 +44,6 @@ from srtorch.core.checks import check_shape
 __all__ = ["reference_difference_weights", "residual_weights", "robust_super_resolve", "sr_stage"]
 
 
-#: HR output size above which :func:`srtorch.solvers.super_resolve` tiles by default (its rule)
-TILED_HR_PIXELS = 4_000_000
-
-
 def _magnitude(r: torch.Tensor, valid: torch.Tensor | None) -> torch.Tensor:
     """Local residual magnitude ``(B, N, 1, h, w)``: max over channels, 3x3 mean."""
     B, N, C, h, w = r.shape
@@ -237,8 +233,8 @@ def robust_super_resolve(
         >>> res.x.shape, float(w[0, 2, 0, 9, 9]), float(w[0, 1].min()), info["dropped"]
         (torch.Size([1, 1, 40, 40]), 0.0, 1.0, [[]])
     """
-    from srtorch.operators import gaussian_psf
     from srtorch.solvers import coverage_mask, make_operator, super_resolve
+    from srtorch.solvers.frontdoor import _psf_kernel, _psf_margin, resolve_tile
 
     s = check_shape(frames, "B N C h w", name="frames")
     B, N, h, w = s["B"], s["N"], s["h"], s["w"]
@@ -251,15 +247,8 @@ def robust_super_resolve(
     )
     info: dict[str, Any] = {"outlier_fraction": [], "dropped": [[] for _ in range(B)]}
     F = int(scale)
-    k = (
-        gaussian_psf(float(psf) * F, dtype=frames.dtype, device=frames.device)
-        if isinstance(psf, (int, float))
-        else psf
-    )
-    tile_opt = sr_options.get("tile")
-    hr_pixels = F * F * h * w
-    tiled = bool(tile_opt) if tile_opt is not None else hr_pixels > TILED_HR_PIXELS
-    if tiled:
+    k = _psf_kernel(psf, F, frames.dtype, frames.device)
+    if resolve_tile(sr_options.get("tile"), (F * h, F * w)):
         # the solves run tile by tile; predicting all N frames at once would hold N
         # HR-size warped frames and sampling grids (~3 GiB per LR megapixel for 8 frames):
         # predict frame by frame instead (same values, memory of one frame)
@@ -277,8 +266,7 @@ def robust_super_resolve(
         # homographies, and those share the grid this operator holds (see srtorch.operators.warp)
         op.warp.grid(frames.dtype, frames.device)
         predict = op.A
-    margin = 1.0 if k is None else float(max(k.shape[-2] // 2, k.shape[-1] // 2)) + 1.0
-    cov = coverage_mask(Hs, (h, w), (F * h, F * w), F, margin).to(frames.dtype)
+    cov = coverage_mask(Hs, (h, w), (F * h, F * w), F, _psf_margin(k)).to(frames.dtype)
     res = None
     final_iter = sr_options.pop("max_iter", None)
     x_prev = None

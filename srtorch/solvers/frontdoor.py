@@ -28,7 +28,7 @@ from srtorch.solvers.pocs import sr_pocs
 from srtorch.solvers.steepest_descent import sr_steepest_descent_Gevrekci2009
 from srtorch.solvers.vogel1996 import sr_tv_Vogel1996
 
-__all__ = ["DEFAULT_METHOD", "SOLVERS", "coverage_mask", "make_operator", "super_resolve"]
+__all__ = ["DEFAULT_METHOD", "SOLVERS", "coverage_mask", "make_operator", "resolve_tile", "super_resolve"]
 
 #: method name -> solver ``f(op, y, x0, *, weights, max_iter, tol, differentiable, callback, **options)``
 SOLVERS: Registry = Registry("SR method")
@@ -45,8 +45,25 @@ SOLVERS.add("map_tv", sr_tv_Vogel1996)
 #: largest output (HR pixels) :func:`super_resolve` accepts by default (~1.07 gigapixels)
 MAX_OUTPUT_PIXELS = 1 << 30
 
+#: HR outputs larger than this (pixels) are tiled by default, in LR tiles of :data:`AUTO_TILE`
+AUTO_TILE_HR_PIXELS = 4_000_000
+AUTO_TILE = 256
+
 #: the method :func:`super_resolve` uses by default (best on the held-out tuning image)
 DEFAULT_METHOD = "map_gmrf"
+
+
+def resolve_tile(tile: int | None, hr_size: tuple[int, int]) -> int:
+    """The LR tile size :func:`super_resolve` uses: ``tile``, or for ``None`` :data:`AUTO_TILE` when the
+    HR output exceeds :data:`AUTO_TILE_HR_PIXELS` pixels, else 0 (no tiling).
+
+    Example:
+        >>> resolve_tile(None, (4000, 3000)), resolve_tile(None, (1000, 1000)), resolve_tile(64, (10, 10))
+        (256, 0, 64)
+    """
+    if tile is not None:
+        return tile
+    return AUTO_TILE if hr_size[0] * hr_size[1] > AUTO_TILE_HR_PIXELS else 0
 
 
 def _psf_kernel(psf: torch.Tensor | float | None, scale: int, dtype, device) -> torch.Tensor | None:
@@ -301,8 +318,7 @@ def super_resolve(
         )
     if x0 is not None:
         check_shape(x0, "B C H W", name="x0", B=B, C=C_out, H=hr_size[0], W=hr_size[1])
-    if tile is None:
-        tile = 256 if hr_size[0] * hr_size[1] > 4_000_000 else 0
+    tile = resolve_tile(tile, hr_size)
     common = dict(psf=psf, method=method, reference=reference, init=init, max_iter=max_iter, tol=tol)
     if tile and (h > tile + 2 * halo or w > tile + 2 * halo):
         if differentiable:
