@@ -32,12 +32,8 @@ import functools
 import torch
 import torch.nn.functional as F
 
-from srtorch.demosaic._common import check_mosaic, in_strips, masks_for
-from srtorch.demosaic.gunturk2002 import (
-    green_update_Gunturk2002,
-    initial_estimate,
-    pocs_colour_difference,
-)
+from srtorch.demosaic._common import masks_for
+from srtorch.demosaic.gunturk2002 import pocs_colour_difference, run_on_colour_differences
 
 #: cap of the bilateral exponent: weights below exp(-50) are negligible, and letting them
 #: underflow to subnormal floats makes CPU arithmetic many times slower.
@@ -251,12 +247,6 @@ def demosaic_Gevrekci2009(
         >>> bool(torch.allclose(demosaic_Gevrekci2009(z, "GRBG"), torch.full((2, 3, 7, 9), 0.6)))
         True
     """
-    check_mosaic(mosaic)
-    x = initial_estimate(mosaic, pattern, init)
-    if green_update:
-        g = green_update_Gunturk2002(mosaic, x[:, 1:2], pattern, t_d)
-        x = torch.cat([x[:, 0:1], g, x[:, 2:3]], dim=1)
-    g = x[:, 1:2]
     fn = functools.partial(
         _gevrekci_strip,
         pattern=pattern,
@@ -268,8 +258,9 @@ def demosaic_Gevrekci2009(
         sigma_i=sigma_i,
         window=window,
     )
-    d = in_strips(fn, [g, x[:, 0::2] - g, mosaic - g], halo=n_iter * (3 + window // 2))
-    return torch.cat([g + d[:, 0:1], g, g + d[:, 1:2]], dim=1)
+    return run_on_colour_differences(
+        mosaic, pattern, init, green_update, t_d, fn, halo=n_iter * (3 + window // 2)
+    )
 
 
 def _gevrekci_strip(g, d, dz, *, pattern, n_iter, t_d, t_o, t_c, sigma_s, sigma_i, window):

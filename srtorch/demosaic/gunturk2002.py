@@ -60,6 +60,7 @@ __all__ = [
     "observation_projection",
     "pocs_colour_difference",
     "pocs_iterations",
+    "run_on_colour_differences",
     "subband_analysis",
     "subband_synthesis",
 ]
@@ -350,12 +351,20 @@ def demosaic_Gunturk2002(
         >>> bool(torch.allclose(demosaic_Gunturk2002(z), torch.full((1, 3, 6, 7), 0.4)))
         True
     """
+    fn = functools.partial(_pocs_strip, pattern=pattern, n_iter=n_iter, t_d=t_d, t_o=t_o)
+    return run_on_colour_differences(mosaic, pattern, init, green_update, t_d, fn, halo=3 * n_iter)
+
+
+def run_on_colour_differences(mosaic, pattern, init, green_update, t_d, strip, halo: int) -> torch.Tensor:
+    """Shared driver of the single-frame POCS methods: initial estimate (and the paper's green
+    update), then ``strip(g, d, dz)`` on the colour differences ``d = (R - G, B - G)`` and
+    ``dz = z - g`` in row strips with ``halo`` rows (:func:`~srtorch.demosaic._common.in_strips`);
+    green is kept. Returns ``(B, 3, H, W)``."""
     check_mosaic(mosaic)
     x = initial_estimate(mosaic, pattern, init)
     if green_update:
         g = green_update_Gunturk2002(mosaic, x[:, 1:2], pattern, t_d)
         x = torch.cat([x[:, 0:1], g, x[:, 2:3]], dim=1)
     g = x[:, 1:2]
-    fn = functools.partial(_pocs_strip, pattern=pattern, n_iter=n_iter, t_d=t_d, t_o=t_o)
-    d = in_strips(fn, [g, x[:, 0::2] - g, mosaic - g], halo=3 * n_iter)
+    d = in_strips(strip, [g, x[:, 0::2] - g, mosaic - g], halo=halo)
     return torch.cat([g + d[:, 0:1], g, g + d[:, 1:2]], dim=1)
