@@ -153,8 +153,6 @@ def _weight_table(
             gen = torch.Generator().manual_seed(0)
             var = response_log_variance(burst, t, crf, valid=valid, generator=gen)
         return certainty_noise(zk, var.to(zk.device)).squeeze(-1)
-    if weight == "crf2":
-        return certainty(zk, "crf", lut).squeeze(-1) ** 2
     return certainty(zk, weight, lut).squeeze(-1)
 
 

@@ -28,6 +28,7 @@ from collections.abc import Sequence
 import torch
 
 from srtorch.photometric._common import prepare_burst, prepare_valid, sample_pixels
+from srtorch.photometric.lut import apply_lut
 
 __all__ = ["certainty_noise", "level_log_variance", "response_log_variance"]
 
@@ -91,11 +92,9 @@ def level_log_variance(
     K = log_g.shape[-1]
     lg = log_g.to(f64)
     x = z.to(f64).clamp(0, 1) * (K - 1)
-    i0 = x.floor().clamp(0, K - 2).long()
-    fr = x - i0
-    lgc = lg.T  # (K, C)
-    ch = torch.arange(C, device=z.device)
-    est = lgc[i0, ch] * (1 - fr) + lgc[i0 + 1, ch] * fr - log_t.to(f64)[:, :, None]  # (P, N, C)
+    # log g(z_j) - log t_j: channels at axis -3 for apply_lut
+    log_gz = apply_lut(z.to(f64).permute(0, 2, 1)[..., None], lg)[..., 0].permute(0, 2, 1)  # (P, N, C)
+    est = log_gz - log_t.to(f64)[:, :, None]
     lev = torch.round(x).long()
     w = weight.to(f64) * ok.to(f64) * ((lev > 0) & (lev < K - 1)).to(f64)
     W = w.sum(1, keepdim=True)
@@ -210,8 +209,6 @@ def certainty_noise(z: torch.Tensor, log_variance: torch.Tensor) -> torch.Tensor
         >>> certainty_noise(torch.tensor([[[0.0, 1 / 3, 2 / 3, 1.0]]]), var).tolist()
         [[[0.0, 0.25, 1.0, 0.0]]]
     """
-    from srtorch.photometric.lut import apply_lut
-
     inv = 1.0 / log_variance.to(torch.float64)
     inv = inv / inv.amax(-1, keepdim=True).clamp_min(1e-300)
     tab = inv.to(z.dtype) if z.is_floating_point() else inv

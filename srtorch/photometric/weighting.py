@@ -133,29 +133,33 @@ def certainty(
 ) -> torch.Tensor:
     """Front door: certainty ``w(z)`` by name or callable.
 
-    Names: ``hat``, ``debevec``, ``uniform``, ``crf``, ``debevec_crf``.
+    Names: ``hat``, ``debevec``, ``uniform``, ``crf``, ``crf2``, ``debevec_crf``.
 
     ``"crf"`` is :func:`certainty_crf_derivative` and needs ``inverse_lut``;
-    ``"debevec_crf"`` is Debevec's hat times it (the response slope, with the ends
-    of the range suppressed), also needing ``inverse_lut``.
+    ``"crf2"`` is its square (the inverse variance of ``ln g(z)`` for constant noise
+    on ``z``); ``"debevec_crf"`` is Debevec's hat times it (the response slope, with
+    the ends of the range suppressed). All three need ``inverse_lut``.
 
     Example:
         >>> certainty(torch.tensor([0.5]), "debevec").tolist()
         [1.0]
-        >>> certainty(torch.tensor([0.5]), "gauss")
-        Traceback (most recent call last):
-        ...
-        ValueError: unknown certainty function 'gauss'; choose one of: crf, debevec, debevec_crf, hat, uniform
+        >>> try:
+        ...     certainty(torch.tensor([0.5]), "gauss")
+        ... except ValueError as e:
+        ...     print(e)
+        unknown certainty function 'gauss'; choose one of: crf, crf2, debevec, debevec_crf, hat, uniform
     """
     if callable(kind):
         return kind(z)
-    if kind in ("crf", "debevec_crf"):
+    if kind in ("crf", "crf2", "debevec_crf"):
         if inverse_lut is None:
             raise ValueError(f"certainty {kind!r} needs the inverse response table (inverse_lut)")
         w = certainty_crf_derivative(z, inverse_lut)
+        if kind == "crf2":
+            return w**2
         return w * certainty_hat_Debevec1997(z) if kind == "debevec_crf" else w
     if kind not in list(CERTAINTY_FUNCTIONS):  # Registry.__contains__ raises on a miss
         from srtorch.core.checks import check_choice
 
-        check_choice(kind, [*CERTAINTY_FUNCTIONS, "crf", "debevec_crf"], "certainty function")
+        check_choice(kind, [*CERTAINTY_FUNCTIONS, "crf", "crf2", "debevec_crf"], "certainty function")
     return CERTAINTY_FUNCTIONS[kind](z)
