@@ -193,7 +193,6 @@ def robust_super_resolve(
     callback: Any = None,
     round_iter: int | None = 2,
     warm_start: bool = True,
-    final_warm: bool = False,
     **sr_options: Any,
 ):
     """IRLS super-resolution: solve, re-weight the disagreeing pixels, solve again.
@@ -212,16 +211,14 @@ def robust_super_resolve(
         initial: start from :func:`reference_difference_weights` (else from all ones).
         relative: residuals relative to the prediction, ``r / (|H_i x| + 0.1)`` (for
             radiance, whose errors grow with the value).
-        x0: initial estimate of the first solve (and of the last, see ``final_warm``).
+        x0: initial estimate of the first and of the last solve.
         callback: per-iteration callback of the solver.
         round_iter: iterations of each solve *before* the last one (those only feed the
             re-weighting); ``None``: the full ``max_iter`` each (the behaviour before
             2026-12, three full solves). The last solve always runs ``max_iter``.
         warm_start: each re-weighting solve starts from the previous estimate (so a
-            few iterations suffice) instead of from ``x0``.
-        final_warm: the last solve starts from the previous estimate too (default: from
-            ``x0``, so that the result is the ``max_iter``-iteration solution with the
-            final weights, as without warm starts).
+            few iterations suffice) instead of from ``x0``; the last solve always starts
+            from ``x0`` (the ``max_iter``-iteration solution with the final weights).
 
     Returns:
         ``(SRResult, robust_weights (B, N, 1, h, w), info)``; ``info`` holds per-round
@@ -273,19 +270,10 @@ def robust_super_resolve(
     for rnd in range(iterations + 1):
         last = rnd == iterations
         opts = dict(sr_options)
-        start = x0
-        if last:
-            if final_iter is not None:
-                opts["max_iter"] = final_iter
-            if final_warm and x_prev is not None:
-                start = x_prev
-        else:
-            if round_iter is not None:
-                opts["max_iter"] = round_iter
-            elif final_iter is not None:
-                opts["max_iter"] = final_iter
-            if warm_start and x_prev is not None:
-                start = x_prev
+        n_iter = final_iter if (last or round_iter is None) else round_iter
+        if n_iter is not None:
+            opts["max_iter"] = n_iter
+        start = x_prev if (warm_start and not last and x_prev is not None) else x0
         frac = ((rw < 0.5).to(frames.dtype) * cov).flatten(2).sum(-1) / cov.flatten(2).sum(-1).clamp_min(1)
         drop = frac > max_outlier_fraction
         drop[:, reference] = False

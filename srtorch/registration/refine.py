@@ -110,7 +110,6 @@ def _level_gn(
     huber: float,
     damping: float,
     max_points: int,
-    noise_weights: bool = True,
 ) -> tuple[torch.Tensor, bool, int, float, float]:
     """Gauss-Newton at one level on a subsample of textured source pixels.
 
@@ -179,7 +178,7 @@ def _level_gn(
         d = gx * xn[:, None] + gy * yn[:, None]
         J = torch.cat([gx[..., None] * b, gy[..., None] * b, -d[..., None] * b[..., :2]], dim=-1)[valid]
         e = (v - target)[valid]
-        wn = 1.0 / (1.0 + slope[valid] ** 2) if noise_weights else torch.ones_like(e)
+        wn = 1.0 / (1.0 + slope[valid] ** 2)
         en = e * wn.sqrt()
         wts = wn
         if sigma_r is not None and huber > 0:
@@ -228,7 +227,6 @@ def refine_homography(
     min_valid: float = 0.05,
     damping: float = 1e-6,
     max_points: int = 60_000,
-    fine_iterations: int | None = None,
     clip_margin: int = 2,
     reference_cache: dict | None = None,
 ) -> RefineResult:
@@ -266,7 +264,6 @@ def refine_homography(
         min_valid: reject if fewer than this fraction of src pixels took part.
         damping: Levenberg-Marquardt damping of the normal equations.
         max_points: source pixels used per level (the most textured ones).
-        fine_iterations: iterations at the finest level when ``levels > 1`` (``None`` = ``iterations``).
         clip_margin: source pixels within this many pixels (per level) of a clipped / masked one
             are ignored too: next to clipping the mapping is steepest and least reliable
             (2 chosen on held-out Kodak bursts, kodim13-18: 0.031 -> 0.025 LR px with exposure steps).
@@ -333,9 +330,8 @@ def refine_homography(
         so = (so > 0.999).to(dt)
         if clip_margin > 0:
             so = _erode(so, 2 * clip_margin + 1)
-        n_it = iterations if (lev > 0 or nl == 1 or fine_iterations is None) else fine_iterations
         H, converged, it, rms, vfrac = _level_gn(
-            ref_pyr[lev], s, so > 0.5, H, n_it, degree, tol * 2.0**-lev, huber, damping, max_points
+            ref_pyr[lev], s, so > 0.5, H, iterations, degree, tol * 2.0**-lev, huber, damping, max_points
         )
         if lev > 0:
             H = S @ H @ Sinv
