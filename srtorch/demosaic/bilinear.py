@@ -8,12 +8,11 @@ from __future__ import annotations
 
 import torch
 
-from srtorch.demosaic._common import check_mosaic, conv2d_same, masks_for
+from srtorch.demosaic._common import _K_RB, check_mosaic, conv2d_same, masks_for
 
-__all__ = ["demosaic_bilinear"]
+__all__ = ["demosaic_bilinear", "green_bilinear"]
 
 _K_G = torch.tensor([[0.0, 1.0, 0.0], [1.0, 4.0, 1.0], [0.0, 1.0, 0.0]], dtype=torch.float64) / 4
-_K_RB = torch.tensor([[1.0, 2.0, 1.0], [2.0, 4.0, 2.0], [1.0, 2.0, 1.0]], dtype=torch.float64) / 4
 
 
 def demosaic_bilinear(mosaic: torch.Tensor, pattern: str = "RGGB") -> torch.Tensor:
@@ -41,10 +40,24 @@ def demosaic_bilinear(mosaic: torch.Tensor, pattern: str = "RGGB") -> torch.Tens
     return _bilinear(mosaic, pattern)
 
 
+def green_bilinear(mosaic: torch.Tensor, pattern: str = "RGGB") -> torch.Tensor:
+    """The green plane ``(B, 1, H, W)`` of :func:`demosaic_bilinear`, without red and blue.
+
+    Example:
+        >>> z = torch.rand(1, 1, 6, 7, generator=torch.Generator().manual_seed(0))
+        >>> bool(torch.equal(green_bilinear(z, "GBRG"), demosaic_bilinear(z, "GBRG")[:, 1:2]))
+        True
+    """
+    check_mosaic(mosaic)
+    return _green(mosaic, masks_for(mosaic, pattern))
+
+
+def _green(mosaic: torch.Tensor, m: torch.Tensor) -> torch.Tensor:
+    return conv2d_same(mosaic * m[:, 1:2], _K_G)
+
+
 def _bilinear(mosaic: torch.Tensor, pattern: str) -> torch.Tensor:
     m = masks_for(mosaic, pattern)
-    planes = mosaic * m  # (B, 3, H, W) sparse channels
-    r = conv2d_same(planes[:, 0:1], _K_RB)
-    g = conv2d_same(planes[:, 1:2], _K_G)
-    b = conv2d_same(planes[:, 2:3], _K_RB)
-    return torch.cat([r, g, b], dim=1)
+    r = conv2d_same(mosaic * m[:, 0:1], _K_RB)
+    b = conv2d_same(mosaic * m[:, 2:3], _K_RB)
+    return torch.cat([r, _green(mosaic, m), b], dim=1)

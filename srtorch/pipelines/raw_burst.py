@@ -636,9 +636,9 @@ def process_raw_burst(
         if registration_image == "green_half":
             green = srgb_encode(green_image(frames, pattern))
         else:
-            from srtorch.demosaic import demosaic
+            from srtorch.demosaic.bilinear import green_bilinear
 
-            green = srgb_encode(demosaic(frames, pattern, method="bilinear")[:, 1:2])
+            green = srgb_encode(green_bilinear(frames, pattern))
         Hr, valid, status = register_frames(
             green, reference, None, generator=generator, **(registration_options or {})
         )
