@@ -167,9 +167,6 @@ def run(args: argparse.Namespace) -> int:
             raise SrtorchError(f"output {out} is one of the input frames; choose another name")
     if out.exists() and not args.force:
         raise SrtorchError(f"output {out} exists; pass --force to overwrite it")
-    if _all_raw(args.frames):
-        out.parent.mkdir(parents=True, exist_ok=True)
-        return _run_raw(args, inputs, out)
     out.parent.mkdir(parents=True, exist_ok=True)  # before the work, not after it
     t0 = time.perf_counter()
     burst = load_burst(args.frames if len(args.frames) > 1 else args.frames[0], sort=False)
@@ -180,6 +177,8 @@ def run(args: argparse.Namespace) -> int:
         raise SrtorchError(f"frames must be grey or RGB (1 or 3 channels), got {frames.shape[1]}")
     if not 0 <= args.reference < n:
         raise SrtorchError(f"--reference {args.reference} is not a frame index (0..{n - 1})")
+    if burst.is_raw:
+        return _run_raw(args, burst, out, t0)
     t_load = time.perf_counter() - t0
 
     t1 = time.perf_counter()
@@ -335,25 +334,6 @@ def run(args: argparse.Namespace) -> int:
     return EXIT_OK if n_ok >= 1 else EXIT_FAILED
 
 
-def _all_raw(frames: list[str]) -> bool:
-    """Whether every input is a raw file (folders: their image/raw files); mixing is an error."""
-    from srtorch.core.checks import SrtorchError
-    from srtorch.io import IMAGE_EXTENSIONS, RAW_EXTENSIONS
-
-    files: list[Path] = []
-    for f in map(Path, frames):
-        if f.is_dir():
-            exts = set(IMAGE_EXTENSIONS) | set(RAW_EXTENSIONS)
-            files += sorted(p for p in f.iterdir() if p.suffix.lower() in exts)
-        else:
-            files.append(f)
-    flags = [p.suffix.lower() in RAW_EXTENSIONS for p in files]
-    if any(flags) and not all(flags):
-        r, o = files[flags.index(True)], files[flags.index(False)]
-        raise SrtorchError(f"cannot mix raw and non-raw inputs: {r} is a raw file, {o} is not")
-    return bool(flags) and all(flags)
-
-
 def _parse_roi(text: str) -> tuple[int, int, int, int]:
     from srtorch.core.checks import SrtorchError
 
@@ -366,12 +346,11 @@ def _parse_roi(text: str) -> tuple[int, int, int, int]:
     return vals  # type: ignore[return-value]
 
 
-def _run_raw(args: argparse.Namespace, inputs: list[Path], out: Path) -> int:
+def _run_raw(args: argparse.Namespace, burst, out: Path, t0: float) -> int:
     """The raw-burst path: :func:`srtorch.pipelines.raw_burst.process_raw_burst`."""
     from srtorch.cli import EXIT_OK
     from srtorch.cli._common import write_json_atomic
     from srtorch.core.checks import SrtorchError
-    from srtorch.io import load_burst
     from srtorch.pipelines.raw_burst import process_raw_burst, write_raw_outputs
 
     for flag, name in ((args.hdr, "--hdr"), (args.report, "--report"), (args.radiance, "--radiance")):
@@ -379,11 +358,7 @@ def _run_raw(args: argparse.Namespace, inputs: list[Path], out: Path) -> int:
             raise SrtorchError(f"{name} is not supported for raw bursts")
     if args.linear and Path(args.linear).resolve() == out.resolve():
         raise SrtorchError("--linear must differ from OUT")
-    t0 = time.perf_counter()
-    burst = load_burst(args.frames if len(args.frames) > 1 else args.frames[0], sort=False)
     n = burst.n_frames
-    if not 0 <= args.reference < n:
-        raise SrtorchError(f"--reference {args.reference} is not a frame index (0..{n - 1})")
     H = _load_homographies(args.homographies, n) if args.homographies else None
     opts = {}
     if args.iterations is not None:
@@ -408,7 +383,8 @@ def _run_raw(args: argparse.Namespace, inputs: list[Path], out: Path) -> int:
     if not bool(res.image.isfinite().all()):
         return _fail(args, f"raw {res.mode} produced non-finite values")
     bits = args.bits if args.bits is not None else 16
-    written = write_raw_outputs(res, out, linear=args.linear, bits=bits, protect=[str(p) for p in inputs])
+    protect = [*map(str, args.frames), *map(str, burst.paths)]
+    written = write_raw_outputs(res, out, linear=args.linear, bits=bits, protect=protect)
     if args.json:
         report = res.to_dict()
         report.update({"output": [str(p) for p in written], "bits": bits, "input_frames": n,
