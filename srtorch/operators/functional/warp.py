@@ -277,31 +277,8 @@ def warp_adjoint_with_grid(
     identity: torch.Tensor | None = None,
 ) -> torch.Tensor:
     """:func:`warp_homography_adjoint` with a precomputed :func:`homography_grid` (and identity mask)."""
-    B, N, C, h, w = y.shape
-    Hh, Wh = in_size
-    grid = grid.to(y.dtype)
-    if grid.shape[0] != B:
-        grid = grid.expand(B, *grid.shape[1:])
-    pairs = _pairs(identity, B, N) if identity is not None else []
-    if pairs:  # a private copy: the identity frames are zeroed in it, then added directly
-        g5 = y.transpose(1, 2).clone(memory_format=torch.contiguous_format)  # (B, C, N, h, w)
-        copied = y.new_zeros(B, C, Hh, Wh)
-        for b, k in pairs:
-            copied[b] = copied[b] + y[b, k]
-            g5[b, :, k] = 0
-        g_out = g5.reshape(B, C, N * h, w)
-    else:
-        copied = None
-        g_out = y.transpose(1, 2).reshape(B, C, N * h, w)
-    # a real (not expanded) zero tensor: the double-backward formula misbehaves on stride-0 inputs
-    shape_ref = y.new_zeros(B, C, Hh, Wh)
-    # grid_sample's input gradient is the transpose of its bilinear interpolation
-    # (the same taps and weights), so this is the exact adjoint; autograd has
-    # formulas for it with respect to both the frames and the grid.
-    gx, _ = torch.ops.aten.grid_sampler_2d_backward(
-        g_out.contiguous(), shape_ref, grid, 0, 0, True, [True, False]
-    )
-    return gx if copied is None else gx + copied
+    # the frames as channel-major chunks of one (T = 1): the same scatter as warp_adjoint_chunks
+    return warp_adjoint_chunks(y.transpose(1, 2), grid, in_size, 1, identity)
 
 
 def warp_chunks(
@@ -400,7 +377,7 @@ def warp_adjoint_chunks(
     copied = None
     if pairs:
         if not overwrite or (z.requires_grad and torch.is_grad_enabled()):
-            z = z.clone()
+            z = z.clone(memory_format=torch.contiguous_format)
         copied = z.new_zeros(B, C, Hh, Wh)
         for b, k in pairs:
             if T == 1:
