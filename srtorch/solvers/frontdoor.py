@@ -266,11 +266,7 @@ def super_resolve(
             raise ShapeError(f"with cfa the frames must be at least 5x5 (to demosaic x0), got {h}x{w}")
         C_out = 3
         if tile is None:
-            tile = 0
-        elif tile and (h > tile + 2 * halo or w > tile + 2 * halo):
-            raise ValueError(
-                f"tiling is not supported with cfa={cfa!r} (a tile crop shifts the CFA phase); pass tile=0"
-            )
+            tile = 0  # never tiled automatically (see the tiled branch below)
     elif demosaic_method is not None:
         raise ValueError("demosaic_method is only used with cfa=...")
     if not burst.is_floating_point():
@@ -321,6 +317,10 @@ def super_resolve(
     tile = resolve_tile(tile, hr_size)
     common = dict(psf=psf, method=method, reference=reference, init=init, max_iter=max_iter, tol=tol)
     if tile and (h > tile + 2 * halo or w > tile + 2 * halo):
+        if cfa is not None:
+            raise ValueError(
+                f"tiling is not supported with cfa={cfa!r} (a tile crop shifts the CFA phase); pass tile=0"
+            )
         if differentiable:
             raise ValueError("differentiable=True is not supported with tiling; pass tile=0")
         from srtorch.solvers.tiling import super_resolve_tiled
