@@ -35,7 +35,7 @@ import sys
 import time
 from pathlib import Path
 
-HELP = "super-resolve a burst of frames into one larger, sharper image"
+HELP = "super-resolve a burst of frames (images or raw files) into one larger, sharper image"
 
 #: the names of ``srtorch.solvers.SOLVERS`` and its default, spelled out so that
 #: ``srtorch --help`` does not import torch (a test keeps them in sync)
