@@ -19,6 +19,13 @@ cross-validation on the 15 training frames (never on frame j):
   merge weight (CV_WEIGHTS) chosen per held-out frame by the leave-one-exposure-out RMSE
   of the other 7 middle frames (``--cv-frames`` minus j, each predicted from the other 14
   training frames; every 8th row/column; the CRF fitted once on the 15 training frames).
+* ``srtorch_debevec_cv_prox`` (session 3): the same nested CV choosing also the width (stops)
+  of the exposure-proximity frame weights (CV_PROXIMITY, ``inf`` = none;
+  :func:`srtorch.photometric.exposure_proximity`): the merge that predicts frame j favours the
+  training frames exposed like j. The width is a function of the known exposure time t_j only.
+* ``srtorch_debevec_cv_refit`` (``--cv-refit``, fully nested): as ``_cv_prox``, but each inner
+  score comes from CRFs refitted without that inner frame (the inner CV then scores the CRF
+  settings honestly too; ~7x the fitting cost).
 * ``srtorch_debevec_old``: the previous defaults (4096 samples stratified on the median
   frame, merge ``debevec_crf``; that weight was picked on these test frames in the old run);
   ``srtorch_debevec_old_noise``: the same CRF merged with ``noise``.
@@ -28,7 +35,8 @@ cross-validation on the 15 training frames (never on frame j):
 Peers, side by side in the same process: OpenCV CalibrateDebevec + MergeDebevec and
 CalibrateRobertson + MergeRobertson (defaults), predicted with their own response curve.
 
-Run: ``python -m benchmarks.hdr_memorial [--frames 4,5,...] [--methods debevec,...] [--no-robertson]``.
+Run: ``python -m benchmarks.hdr_memorial [--frames 4,5,...] [--methods debevec,...] [--no-robertson]
+[--cv-refit]``.
 """
 
 from __future__ import annotations
@@ -42,6 +50,7 @@ import torch
 from benchmarks.common import data_root, run_metadata, save_json
 from srtorch.photometric import (
     estimate_crf,
+    exposure_proximity,
     hdr_merge,
     leave_one_exposure_out,
     predict_frame,
@@ -51,6 +60,8 @@ from srtorch.photometric import (
 DEBEVEC_NEW = {"samples": 16384, "stratify_by": "stack", "smooth_fraction": 0.5, "reweight": 1}
 #: merge weights the internal cross-validation chooses from
 CV_WEIGHTS = ("hat", "debevec", "crf", "crf2", "debevec_crf", "noise")
+#: widths (stops) of the exposure-proximity frame weights the internal CV chooses from (inf: none)
+CV_PROXIMITY = (float("inf"), 4.0, 2.0, 1.0, 0.5)
 
 
 def load_memorial():
@@ -95,8 +106,9 @@ def opencv_predict(bgr, times, keep, j, kind: str) -> tuple[np.ndarray, bool]:
     return pred[..., ::-1], nan  # RGB
 
 
-def _predict(burst, t_used, crf, w, valid, tj) -> np.ndarray:
-    rad = hdr_merge(burst, t_used, crf, weight=w, valid=valid)
+def _predict(burst, t_used, crf, w, valid, tj, prox: float = float("inf")) -> np.ndarray:
+    fw = None if not np.isfinite(prox) else exposure_proximity(t_used, tj, prox)
+    rad = hdr_merge(burst, t_used, crf, weight=w, valid=valid, frame_weights=fw)
     return predict_frame(rad, tj, crf)[0].permute(1, 2, 0).numpy() * 255
 
 
@@ -115,6 +127,16 @@ def main() -> None:
         default="debevec_crf",
         help="merge weights for mitsunaga / mann / emor (comma list)",
     )
+    ap.add_argument(
+        "--cv-proximity",
+        default=",".join(f"{p:g}" for p in CV_PROXIMITY),
+        help="exposure-proximity widths (stops; inf = none) the internal CV chooses from",
+    )
+    ap.add_argument(
+        "--cv-refit",
+        action="store_true",
+        help="also the fully nested CV: the CRFs refitted without each inner held-out frame (~7x cost)",
+    )
     ap.add_argument("--no-cv", action="store_true", help="skip the internal cross-validation variant")
     ap.add_argument("--no-robertson", action="store_true")
     ap.add_argument("--tag", default="", help="suffix of the JSON name (to run frame subsets in parallel)")
@@ -127,6 +149,7 @@ def main() -> None:
     cv_range = [int(x) for x in args.cv_frames.split(",")]
     methods = args.methods.split(",")
     weights = args.other_weights.split(",")
+    proxs = [float(x) for x in args.cv_proximity.split(",")]
     rows: dict[str, list[float]] = {}
     secs: dict[str, list[float]] = {}
     nans: dict[str, int] = {}
@@ -181,22 +204,72 @@ def main() -> None:
                     # nested: (CRF settings, merge weight) by leave-one-exposure-out on the 15 training frames
                     t1 = time.perf_counter()
                     scores = {
-                        f"{c}/{w}": float(
+                        f"{c}/{w}/{p:g}": float(
                             leave_one_exposure_out(
-                                bk, tk, crfs[c], weight=w, valid=vk, stride=args.cv_stride, frames=inner
+                                bk,
+                                tk,
+                                crfs[c],
+                                weight=w,
+                                valid=vk,
+                                stride=args.cv_stride,
+                                frames=inner,
+                                proximity=None if not np.isfinite(p) else p,
                             ).nanmean()
                         )
                         for c in crfs
                         for w in CV_WEIGHTS
+                        for p in proxs
                     }
-                    best = min(scores, key=scores.get)
-                    c_best, w_best = best.split("/")
-                    cv_choice[names[j]] = {"chosen": best, **scores}
+                    t_cv = time.perf_counter() - t1
+                    # session-2 row: (CRF, weight) only; session-3 row: (CRF, weight, proximity)
+                    plain = {k: v for k, v in scores.items() if k.endswith("/inf")}
+                    cv_choice[names[j]] = {
+                        "chosen": min(plain, key=plain.get),
+                        "chosen_prox": min(scores, key=scores.get),
+                        **scores,
+                    }
+                    for key, pool in (("srtorch_debevec_cv", plain), ("srtorch_debevec_cv_prox", scores)):
+                        c_best, w_best, p_best = min(pool, key=pool.get).split("/")
+                        t1 = time.perf_counter()
+                        record(
+                            key,
+                            _predict(bk, tk, crfs[c_best], w_best, vk, tj, float(p_best)),
+                            j,
+                            t_old + t_new + t_cv + time.perf_counter() - t1,
+                        )
+                if args.cv_refit and not args.no_cv:
+                    # fully nested: for each inner frame i, both CRFs refitted on the 14 other
+                    # training frames, then (CRF settings, weight, proximity) scored on frame i
+                    t1 = time.perf_counter()
+                    acc: dict[str, list[float]] = {}
+                    for i in inner:
+                        ki = [a for a in range(N - 1) if a != i]
+                        for c, kw in (("old", {}), ("new", DEBEVEC_NEW)):
+                            ci = estimate_crf(bk[ki], tk[ki], method="debevec", valid=vk[ki], **gen, **kw)
+                            for w in CV_WEIGHTS:
+                                for p in proxs:
+                                    r = leave_one_exposure_out(
+                                        bk,
+                                        tk,
+                                        ci,
+                                        weight=w,
+                                        valid=vk,
+                                        stride=args.cv_stride,
+                                        frames=[i],
+                                        proximity=None if not np.isfinite(p) else p,
+                                    )
+                                    acc.setdefault(f"{c}/{w}/{p:g}", []).append(float(r[0]))
+                    rscores = {k: float(np.nanmean(v)) for k, v in acc.items()}
+                    t_cv = time.perf_counter() - t1
+                    cv_choice[names[j]]["chosen_refit"] = min(rscores, key=rscores.get)
+                    cv_choice[names[j]]["refit_scores"] = rscores
+                    c_best, w_best, p_best = min(rscores, key=rscores.get).split("/")
+                    t1 = time.perf_counter()
                     record(
-                        "srtorch_debevec_cv",
-                        _predict(bk, tk, crfs[c_best], w_best, vk, tj),
+                        "srtorch_debevec_cv_refit",
+                        _predict(bk, tk, crfs[c_best], w_best, vk, tj, float(p_best)),
                         j,
-                        t_old + t_new + time.perf_counter() - t1,
+                        t_old + t_new + t_cv + time.perf_counter() - t1,
                     )
                 continue
             t0 = time.perf_counter()

@@ -30,7 +30,7 @@ from srtorch.core.registry import Registry
 from srtorch.photometric.affine import affine_photometric_apply, affine_photometric_fit, valid_pixels
 from srtorch.photometric.debevec1997 import crf_Debevec1997
 from srtorch.photometric.emor import EMoR, crf_EMoR2004, load_emor, parse_emor_file, sample_emor_crfs
-from srtorch.photometric.hdr_merge import hdr_merge, leave_one_exposure_out, predict_frame
+from srtorch.photometric.hdr_merge import exposure_proximity, hdr_merge, leave_one_exposure_out, predict_frame
 from srtorch.photometric.imf import (
     apply_imf,
     comparagram,
@@ -75,6 +75,7 @@ __all__ = [
     "crf_Mitsunaga1999",
     "crf_rmse_levels",
     "estimate_crf",
+    "exposure_proximity",
     "hdr_merge",
     "imf_from_comparagram",
     "imf_from_crf",

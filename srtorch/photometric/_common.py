@@ -8,7 +8,7 @@ import torch
 
 from srtorch.core.checks import BurstError, ShapeError, check_finite, check_tensor
 
-__all__ = ["prepare_burst", "prepare_valid", "sample_pixels"]
+__all__ = ["level_pair_sum", "prepare_burst", "prepare_valid", "sample_pixels"]
 
 
 def prepare_burst(
@@ -55,6 +55,22 @@ def prepare_valid(valid: torch.Tensor | None, burst: torch.Tensor) -> torch.Tens
         raise ShapeError(
             f"valid mask {tuple(valid.shape)} does not broadcast to the burst {tuple(burst.shape)}"
         ) from e
+
+
+def level_pair_sum(lev: torch.Tensor, values: torch.Tensor, levels: int) -> torch.Tensor:
+    """``(K, K)`` sums of ``values[p, j, k]`` into the cell ``(lev[p, j], lev[p, k])``.
+
+    The pair accumulation of the Debevec normal equations and of the noise model's
+    deconvolution: ``lev`` ``(P, N)`` integer levels in ``[0, K)``, ``values`` ``(P, N, N)``.
+
+    Example:
+        >>> lev = torch.tensor([[0, 1]])
+        >>> level_pair_sum(lev, torch.ones(1, 2, 2), 2).tolist()
+        [[1.0, 1.0], [1.0, 1.0]]
+    """
+    idx = lev[:, :, None] * levels + lev[:, None, :]
+    out = torch.bincount(idx.reshape(-1), values.reshape(-1), minlength=levels * levels)
+    return out.view(levels, levels)
 
 
 def _gradient_score(frames: torch.Tensor) -> torch.Tensor:

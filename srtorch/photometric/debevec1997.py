@@ -31,7 +31,7 @@ from collections.abc import Callable, Sequence
 
 import torch
 
-from srtorch.photometric._common import prepare_burst, prepare_valid, sample_pixels
+from srtorch.photometric._common import level_pair_sum, prepare_burst, prepare_valid, sample_pixels
 from srtorch.photometric.lut import isotonic_regression
 from srtorch.photometric.noise import level_log_variance
 from srtorch.photometric.response import CameraResponse
@@ -40,18 +40,33 @@ from srtorch.photometric.weighting import certainty
 __all__ = ["crf_Debevec1997"]
 
 
+def _smoothness_matrix(wz: torch.Tensor, smoothness: float, K: int) -> torch.Tensor:
+    """``lambda (W L)^T (W L)`` per channel, ``(C, K, K)`` float64: the smoothness term of (1.13).
+
+    ``L`` is the ``(K - 2, K)`` second-difference operator, ``W = diag(wz)`` ``(C, K - 2)``.
+    Constant over the re-weighting passes, so built once.
+    """
+    f64 = torch.float64
+    L = torch.zeros(K - 2, K, dtype=f64, device=wz.device)
+    r = torch.arange(K - 2, device=wz.device)
+    L[r, r] = 1.0
+    L[r, r + 1] = -2.0
+    L[r, r + 2] = 1.0
+    WL = wz.to(f64)[:, :, None] * L  # (C, K - 2, K)
+    return smoothness * WL.transpose(1, 2) @ WL
+
+
 def _solve(
     lev: torch.Tensor,
     w: torch.Tensor,
     lt: torch.Tensor,
-    wz: torch.Tensor,
-    smoothness: float,
+    reg: torch.Tensor,
     K: int,
 ) -> tuple[torch.Tensor, torch.Tensor]:
     """Exact normal-equation solve of (1.13) per channel; returns ``(g (C, K), obs weight (C, K))``.
 
     ``lev`` ``(P, N, C)`` levels, ``w`` ``(P, N, C)`` data weights (0 = unused), ``lt`` ``(P, N)``,
-    ``wz`` ``(C, K - 2)`` smoothness weights.
+    ``reg`` ``(C, K, K)`` the smoothness term (:func:`_smoothness_matrix`).
     """
     f64 = torch.float64
     dev = lev.device
@@ -60,11 +75,6 @@ def _solve(
     n_obs = (w2 > 0).sum((0, 1)).clamp_min(1).to(f64)  # (C,)
     w2 = w2 * (K / n_obs)  # data normalisation per channel: lambda independent of P
     lt = lt.to(f64)
-    L = torch.zeros(K - 2, K, dtype=f64, device=dev)
-    r = torch.arange(K - 2, device=dev)
-    L[r, r] = 1.0
-    L[r, r + 1] = -2.0
-    L[r, r + 2] = 1.0
     gs, obs = [], []
     for c in range(C):  # channels (3): each a K x K system
         a = w2[:, :, c]  # (P, N)
@@ -75,14 +85,12 @@ def _solve(
         bg = torch.zeros(K, dtype=f64, device=dev).index_add_(0, lc.reshape(-1), (a * lt).reshape(-1))
         # Schur complement of the ln q block: S = diag(Gd) - sum_i x_i x_i^T / D_i, x_i = -a_i at lev_i
         pair = (a[:, :, None] * a[:, None, :]) * Dinv[:, None, None]  # (P, N, N)
-        idx = lc[:, :, None] * K + lc[:, None, :]
-        XX = torch.bincount(idx.reshape(-1), pair.reshape(-1), minlength=K * K).view(K, K)
+        XX = level_pair_sum(lc, pair, K)
         bu = (a * lt).sum(1)  # = -b_u
         rhs = bg - torch.zeros(K, dtype=f64, device=dev).index_add_(
             0, lc.reshape(-1), (a * (bu * Dinv)[:, None]).reshape(-1)
         )
-        WL = wz[c].to(f64)[:, None] * L
-        S = torch.diag(Gd) - XX + smoothness * WL.T @ WL
+        S = torch.diag(Gd) - XX + reg[c]
         S[K // 2, K // 2] += 1.0  # g(z_mid) = 0
         gs.append(torch.linalg.solve(S, rhs))
         obs.append(Gd)
@@ -173,9 +181,10 @@ def crf_Debevec1997(
     lev = torch.round(z.clamp(0, 1) * (K - 1)).long()  # (P, N, C)
     zk = torch.linspace(0, 1, K, dtype=burst.dtype, device=dev)
     wz = certainty(zk.expand(C, K)[:, None, :], weight).squeeze(1).to(f64)[:, 1:-1]  # (C, K-2)
+    reg = _smoothness_matrix(wz, smoothness, K)
     w = w_hat
     for it in range(reweight + 1):
-        g, obs = _solve(lev, w, lt, wz, smoothness, K)
+        g, obs = _solve(lev, w, lt, reg, K)
         g = _monotone(g, obs)
         var, _ = level_log_variance(z, ok, lt, g, w_hat)
         if it < reweight:

@@ -14,6 +14,11 @@ total weight (saturated or black in every frame) take the estimate
 of the shortest exposure when bright, of the longest when dark, so the map is
 never NaN. The result does not depend on the order of the frames.
 
+Optional per-frame factors (``frame_weights``) multiply the certainties; with
+:func:`exposure_proximity` they favour the frames exposed like a frame to be predicted
+(:func:`leave_one_exposure_out` ``proximity=``). On the Memorial bracket this is what the
+leave-one-exposure-out prediction gains most from (benchmarks/results/hdr.md, session 3).
+
 Convention:
     Burst ``(B, N, C, H, W)`` encoded on [0, 1]; ``exposure_times`` ``(N,)`` or
     ``(B, N)``; radiance ``(B, C, H, W)`` linear, in the units of the CRF divided by
@@ -32,7 +37,7 @@ from srtorch.photometric.lut import apply_lut
 from srtorch.photometric.response import CameraResponse
 from srtorch.photometric.weighting import certainty
 
-__all__ = ["hdr_merge", "leave_one_exposure_out", "predict_frame"]
+__all__ = ["exposure_proximity", "hdr_merge", "leave_one_exposure_out", "predict_frame"]
 
 
 def hdr_merge(
@@ -43,6 +48,7 @@ def hdr_merge(
     weight: str | Callable[[torch.Tensor], torch.Tensor] = "hat",
     domain: str = "log",
     valid: torch.Tensor | None = None,
+    frame_weights: torch.Tensor | Sequence[float] | None = None,
 ) -> torch.Tensor:
     """Certainty-weighted radiance map of a bracketed burst.
 
@@ -59,6 +65,9 @@ def hdr_merge(
         domain: ``"log"`` (Debevec) or ``"linear"`` averaging.
         valid: optional boolean mask broadcastable to the burst; masked
             observations get weight 0 (e.g. registration borders).
+        frame_weights: optional ``(N,)`` or ``(B, N)`` non-negative factors multiplying the
+            certainty of every observation of each frame (e.g. :func:`exposure_proximity`
+            to favour the frames exposed like one to be predicted); ``None``: all 1.
 
     Returns:
         ``(B, C, H, W)`` radiance, finite and > 0 wherever ``g > 0``.
@@ -89,6 +98,17 @@ def hdr_merge(
         w = certainty(burst, weight, crf.inverse_lut)
     if v is not None:
         w = w * v.to(w.dtype)
+    if frame_weights is not None:
+        fw = torch.as_tensor(frame_weights, dtype=w.dtype).to(w.device)
+        fw = fw.expand(burst.shape[0], -1) if fw.dim() == 1 else fw
+        if fw.shape != burst.shape[:2]:
+            raise ShapeError(
+                f"frame_weights must have shape ({burst.shape[1]},) or {tuple(burst.shape[:2])}, "
+                f"got {tuple(fw.shape)}"
+            )
+        if not bool(torch.isfinite(fw).all()) or bool((fw < 0).any()):
+            raise ValueError("frame_weights must be finite and >= 0")
+        w = w * fw[:, :, None, None, None]
     # levels where the inverse response is 0 or flat (a fit clamped or made monotone by a
     # running maximum) carry no information about the radiance
     g = crf.inverse_lut
@@ -113,6 +133,42 @@ def hdr_merge(
     fb = torch.where(z_short > 0.5, est[ar, i_short], est[ar, i_long])
     merged = torch.where(ws > 0, merged, fb)
     return torch.exp(merged) if domain == "log" else merged
+
+
+def exposure_proximity(
+    exposure_times: torch.Tensor | Sequence[float], target_time: float | torch.Tensor, width: float
+) -> torch.Tensor:
+    """Frame weights favouring the exposures near ``target_time``: a Gaussian in stops.
+
+    ``p_k = exp(-(log2(t_k / t_target) / width)^2 / 2)``. To predict a frame of exposure
+    ``t_target`` from a merge of the others (:func:`leave_one_exposure_out`), the frames
+    exposed like it see each pixel at similar levels, so the prediction leans on the
+    response's local shape (the intensity mapping between neighbouring exposures) instead
+    of its global scale: errors of the response far from those levels cancel less.
+    ``width = inf`` gives all 1 (the plain merge).
+
+    Args:
+        exposure_times: ``(N,)`` or ``(B, N)``, > 0.
+        target_time: scalar or ``(B,)``, > 0.
+        width: standard deviation in stops (> 0).
+
+    Returns:
+        The weights, shaped like ``exposure_times`` (peak 1 at ``t_target``).
+
+    Example:
+        >>> exposure_proximity([0.25, 1.0, 4.0], 1.0, width=2.0).tolist()
+        [0.6065306597126334, 1.0, 0.6065306597126334]
+    """
+    t = torch.as_tensor(exposure_times, dtype=torch.float64)
+    tj = torch.as_tensor(target_time, dtype=torch.float64).to(t.device)
+    if not width > 0:
+        raise ValueError(f"width must be > 0 (stops), got {width}")
+    if bool((t <= 0).any()) or bool((tj <= 0).any()):
+        raise ValueError("exposure times must be > 0")
+    if t.dim() == 2 and tj.dim() == 1:
+        tj = tj[:, None]
+    d = torch.log2(t / tj) / width
+    return torch.exp(-0.5 * d * d)
 
 
 def _grid_index(burst: torch.Tensor, K: int) -> torch.Tensor | None:
@@ -188,6 +244,7 @@ def leave_one_exposure_out(
     stride: int = 1,
     low: float = 5.0 / 255.0,
     high: float = 250.0 / 255.0,
+    proximity: float | None = None,
 ) -> torch.Tensor:
     """Self-consistency of a response and a merge weight: predict each frame from the others.
 
@@ -207,6 +264,8 @@ def leave_one_exposure_out(
         frames: indices of the frames to predict.
         stride: use every ``stride``-th row and column (faster).
         low, high: evaluated range of the real frame.
+        proximity: if given, the merge favours the frames exposed like the predicted one
+            (:func:`exposure_proximity` of this width in stops, as ``frame_weights``).
 
     Returns:
         ``(len(frames),)`` RMSE per predicted frame (``nan`` where no pixel qualifies).
@@ -221,18 +280,27 @@ def leave_one_exposure_out(
         True
     """
     check_shape(burst, "N C H W", name="burst")
-    bt, t = prepare_burst(burst, exposure_times)
-    v = prepare_valid(valid, bt)
     s = max(1, int(stride))
-    bt = bt[..., ::s, ::s]
-    v = None if v is None else v[..., ::s, ::s]
+    # stride first: only the evaluated pixels are checked and merged
+    bt, t = prepare_burst(burst[..., ::s, ::s], exposure_times)
+    if valid is not None and valid.dim() >= 2:
+        valid = valid[..., ::s, ::s]
+    v = prepare_valid(valid, bt)
     N = bt.shape[1]
     idx = list(range(N)) if frames is None else [int(j) for j in frames]
     K = crf.levels
     out = []
     for j in idx:  # one merge per predicted frame
         keep = [i for i in range(N) if i != j]
-        rad = hdr_merge(bt[:, keep], t[:, keep], crf, weight=weight, valid=None if v is None else v[:, keep])
+        fw = None if proximity is None else exposure_proximity(t[:, keep], t[:, j], proximity)
+        rad = hdr_merge(
+            bt[:, keep],
+            t[:, keep],
+            crf,
+            weight=weight,
+            valid=None if v is None else v[:, keep],
+            frame_weights=fw,
+        )
         pred = predict_frame(rad, t[:, j], crf)
         real = bt[:, j]
         m = (real > low) & (real < high)

@@ -27,7 +27,7 @@ from collections.abc import Sequence
 
 import torch
 
-from srtorch.photometric._common import prepare_burst, prepare_valid, sample_pixels
+from srtorch.photometric._common import level_pair_sum, prepare_burst, prepare_valid, sample_pixels
 from srtorch.photometric.lut import apply_lut
 
 __all__ = ["certainty_noise", "level_log_variance", "response_log_variance"]
@@ -133,8 +133,7 @@ def level_log_variance(
             lc = lev[:, :, c]
             wk2 = (w[:, :, c] ** 2)[:, None, :] * share[:, :, c][:, :, None]  # (P, N_j, N_k)
             wk2 = wk2 * (1 - torch.eye(N, dtype=f64, device=z.device))
-            idx = lc[:, :, None] * K + lc[:, None, :]
-            An = torch.bincount(idx.reshape(-1), wk2.reshape(-1), minlength=K * K).view(K, K)
+            An = level_pair_sum(lc, wk2, K)
             An = _box(An.T.contiguous(), smooth).T  # pool rows like the residual sums
             ns = _box(n[c : c + 1], smooth)[0]
             fin = torch.isfinite(total[c])

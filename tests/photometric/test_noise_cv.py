@@ -155,6 +155,17 @@ class TestMemorial:
         assert bool((fixed.inverse_lut[:, 128] / fixed.inverse_lut[:, 64] > 2.5).all())
         assert crf_rmse_levels(fixed, deb, low=20 / 255) < 0.6 * crf_rmse_levels(paper, deb, low=20 / 255)
 
+    def test_proximity_improves_the_prediction(self, data_dir):
+        # session 3: predicting a middle frame from the frames exposed like it (2-stop Gaussian)
+        # beats the plain merge (benchmark: 0.844x -> 0.66x OpenCV); here on a 4x subsample
+        fr, t, v = _memorial(data_dir)
+        keep = [i for i in range(len(t)) if i != 5]
+        crf = crf_Debevec1997(fr[keep], t[keep], valid=v[keep], generator=torch.Generator().manual_seed(0))
+        kw = {"weight": "noise", "valid": v, "frames": [4, 6, 8, 10]}
+        plain = leave_one_exposure_out(fr, t, crf, **kw)
+        near = leave_one_exposure_out(fr, t, crf, proximity=2.0, **kw)
+        assert bool(torch.isfinite(near).all()) and float(near.mean()) < 0.95 * float(plain.mean())
+
 
 @pytest.mark.cuda
 def test_noise_merge_cuda(noisy):
@@ -172,3 +183,61 @@ def test_simulated_round_trip_with_noise_weight():
     z = simulate_exposures(q, [0.5, 1.0, 2.0], crf)
     rad = hdr_merge(z, [0.5, 1.0, 2.0], crf, weight="noise")
     assert torch.allclose(rad, q, rtol=0.05)
+
+
+class TestExposureProximity:
+    """Frame weights favouring the exposures near the predicted one (session 3, issue 5)."""
+
+    def test_values_and_checks(self):
+        from srtorch.photometric import exposure_proximity
+
+        p = exposure_proximity([0.25, 1.0, 4.0, 2.0], 1.0, width=1.0)
+        assert p.tolist() == pytest.approx(
+            [float(torch.exp(torch.tensor(-2.0))), 1.0, 0.1353352832, 0.6065306597]
+        )
+        assert exposure_proximity(torch.tensor([[1.0, 8.0]]), torch.tensor([8.0]), 3.0).shape == (1, 2)
+        assert exposure_proximity([1.0, 1000.0], 1.0, float("inf")).tolist() == [1.0, 1.0]
+        with pytest.raises(ValueError, match="width"):
+            exposure_proximity([1.0, 2.0], 1.0, 0.0)
+        with pytest.raises(ValueError, match="> 0"):
+            exposure_proximity([1.0, -2.0], 1.0, 1.0)
+
+    def test_frame_weights_in_the_merge(self, noisy):
+        crf, _, z = noisy
+        base = hdr_merge(z, TIMES, crf, weight="debevec")
+        assert torch.equal(hdr_merge(z, TIMES, crf, weight="debevec", frame_weights=[1.0] * len(TIMES)), base)
+        # a zero weight drops the frame wherever another frame is usable
+        drop = hdr_merge(z[:, 1:], TIMES[1:], crf, weight="debevec")
+        zero = hdr_merge(z, TIMES, crf, weight="debevec", frame_weights=[0.0] + [1.0] * (len(TIMES) - 1))
+        usable = ((z[:, 1:] > 0) & (z[:, 1:] < 1)).any(1)
+        assert torch.allclose(zero[usable], drop[usable], rtol=1e-5)
+        with pytest.raises(Exception, match="frame_weights"):
+            hdr_merge(z, TIMES, crf, frame_weights=[1.0, 1.0])
+        with pytest.raises(ValueError, match="frame_weights"):
+            hdr_merge(z, TIMES, crf, frame_weights=[-1.0] + [1.0] * (len(TIMES) - 1))
+
+    def test_proximity_tolerates_a_wrong_response(self, noisy):
+        # the bracket was shot with gamma 2.2; a 1.8 model misplaces the radiance the far
+        # frames give: predicting an inner frame from its neighbours cancels more of that error
+        _, _, z = noisy
+        wrong = CameraResponse.gamma(1.8, channels=3)
+        plain = leave_one_exposure_out(z[0], TIMES, wrong, weight="debevec", frames=[2, 3])
+        near = leave_one_exposure_out(z[0], TIMES, wrong, weight="debevec", frames=[2, 3], proximity=1.0)
+        assert bool((near < plain).all())
+        # with the true response both are small
+        crf = CameraResponse.gamma(2.2, channels=3)
+        assert float(leave_one_exposure_out(z[0], TIMES, crf, frames=[2], proximity=1.0)) < 5.0
+
+
+@pytest.mark.cuda
+def test_proximity_merge_cuda(noisy):
+    from srtorch.photometric import exposure_proximity
+
+    crf, _, z = noisy
+    t = torch.tensor(TIMES)
+    fw = exposure_proximity(t, 1.0, 1.0)
+    a = hdr_merge(z.cuda(), t.cuda(), crf.cuda(), weight="debevec_crf", frame_weights=fw.cuda())
+    b = hdr_merge(z, t, crf, weight="debevec_crf", frame_weights=fw)
+    assert a.device.type == "cuda" and torch.allclose(a.cpu(), b, rtol=1e-4)
+    s = leave_one_exposure_out(z[0].cuda(), TIMES, crf.cuda(), frames=[2], proximity=1.0)
+    assert float(s) < 5.0
