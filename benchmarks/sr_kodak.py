@@ -22,6 +22,8 @@ Run:  python -m benchmarks.sr_kodak            (subset: 6 photos, 256 px crops, 
       python -m benchmarks.sr_kodak --methods map_tv --oracle-lams 1e-4 2e-4 1e-3 2e-3
                                                (+ an upper bound: map_tv, true H, lam picked per image
                                                 on the image itself - not a fair method)
+      python -m benchmarks.sr_kodak --all --scales 2 --methods map_tgv map_lctv map_tv
+                                              (session 3: the stronger colour priors vs map_tv)
 """
 
 from __future__ import annotations
@@ -188,23 +190,25 @@ def run_case(name, img, F, n, crop, methods, g, estimate=True, psf_lr=1.0, oracl
                 best = {**m_, "lam": lam, "time_s": float("nan")}
         out["results"]["map_tv_oracle_lam/true"] = best
     for m in methods:
-        t = time.perf_counter()
+        t, tc = time.perf_counter(), time.process_time()
         r = super_resolve(y, H, F, method=m, psf=psf_lr)
         dt = time.perf_counter() - t
         out["results"][f"{m}/true"] = {
             **_metrics(r.x, x, border),
             "time_s": dt,
+            "cpu_s": time.process_time() - tc,
             "s_per_mp": dt / mp,
             "iterations": r.iterations,
         }
         if H_est is not None:
             Hf = torch.where(torch.isfinite(H_est), H_est, torch.eye(3).expand_as(H_est))
-            t = time.perf_counter()
+            t, tc = time.perf_counter(), time.process_time()
             r = super_resolve(y, Hf, F, method=m, psf=psf_lr, frame_mask=valid)
             dt = time.perf_counter() - t
             out["results"][f"{m}/est"] = {
                 **_metrics(r.x, x, border),
                 "time_s": dt,
+                "cpu_s": time.process_time() - tc,
                 "s_per_mp": dt / mp,
                 "iterations": r.iterations,
             }
@@ -348,6 +352,7 @@ def main(argv=None) -> int:
                 "psnr": float(np.mean([c["results"][k]["psnr"] for c in cs])),
                 "ssim": float(np.mean([c["results"][k]["ssim"] for c in cs])),
                 "time_s": float(np.median([c["results"][k]["time_s"] for c in cs])),
+                "cpu_s": float(np.median([c["results"][k].get("cpu_s", np.nan) for c in cs])),
                 "gain_db_vs_bicubic": float(
                     np.mean([c["results"][k]["psnr"] - c["results"]["bicubic"]["psnr"] for c in cs])
                 ),

@@ -10,6 +10,7 @@ noise-aware ``lam`` of ``map_tv``). The ``*_conv`` entries are convergence check
 (the same method run longer, no early stop).
 
 Run:  python -m benchmarks.sr_tune [--scales 2 4] [--methods map_tv] [--images graf hdrplus]
+      python -m benchmarks.sr_tune --methods map_tv map_lctv map_tgv --images graf hdrplus  (session 3)
 """
 
 from __future__ import annotations
@@ -44,9 +45,18 @@ GRID = {
     "map_tv": [
         {"lam": v, "eps": e} for v, e in itertools.product((2e-4, 5e-4, 1e-3, 2e-3), (0.002, 0.005, 0.01))
     ],
+    "map_lctv": [
+        {"lam": v, "chroma_weight": c} for v, c in itertools.product((2e-4, 3e-4, 5e-4), (1.0, 2.0, 3.0))
+    ],
+    "map_tgv": [
+        {"alpha0": a, "chroma_tgv": c, "lam": v}
+        for a, c, v in ((1.0, False, 3e-4), (2.0, False, 3e-4), (4.0, False, 3e-4), (2.0, False, 4e-4))
+    ]
+    + [{"chroma_tgv": True, "lam": v} for v in (2.5e-4, 3e-4)],
     "map_huber_conv": [{"max_iter": k, "tol": 0.0} for k in (6, 12, 20)],
     "map_tikhonov_conv": [{"max_iter": k, "tol": 0.0} for k in (20, 60)],
     "map_tv_conv": [{"max_iter": k, "tol": 0.0} for k in (8, 15, 30)],
+    "map_lctv_conv": [{"max_iter": k, "tol": 0.0} for k in (15, 30)],
 }
 
 

@@ -16,6 +16,8 @@ name in :data:`SOLVERS`   function                                   paper
 ``btv``                   :func:`sr_btv_Farsiu2004`                  Farsiu et al. 2004 (1.6-1.7)
 ``pocs``                  :func:`sr_pocs`                            Stark & Oskoui 1989 / Patti 1997
 ``map_tv``                :func:`sr_tv_Vogel1996`                    Blomgren & Chan 1998, Vogel & Oman 1996
+``map_lctv``              :func:`sr_lumchrom_Farsiu2006`             Farsiu et al. 2006 (luma/chroma TV)
+``map_tgv``               :func:`sr_tgv_Bredies2010`                 Bredies et al. 2010 (TGV², luma/chroma)
 ========================  =========================================  ========================================
 
 Convention:
@@ -34,8 +36,10 @@ Example:
 """
 
 from srtorch.solvers._loop import SRResult
+from srtorch.solvers.bredies2010 import TGVSR, sr_tgv_Bredies2010
 from srtorch.solvers.cg import ConjugateGradientSR, sr_cg
 from srtorch.solvers.farsiu2004 import BilateralTVSR, sr_btv_Farsiu2004
+from srtorch.solvers.farsiu2006 import LumChromTVSR, sr_lumchrom_Farsiu2006
 from srtorch.solvers.frontdoor import DEFAULT_METHOD, SOLVERS, coverage_mask, make_operator, super_resolve
 from srtorch.solvers.irani1991 import IteratedBackProjectionSR, sr_backprojection_Irani1991
 from srtorch.solvers.map_priors import MAPSR, sr_map
@@ -52,17 +56,21 @@ __all__ = [
     "BilateralTVSR",
     "ConjugateGradientSR",
     "IteratedBackProjectionSR",
+    "LumChromTVSR",
     "SRResult",
     "SteepestDescentSR",
+    "TGVSR",
     "TotalVariationSR",
     "coverage_mask",
     "make_operator",
     "sr_backprojection_Irani1991",
     "sr_btv_Farsiu2004",
     "sr_cg",
+    "sr_lumchrom_Farsiu2006",
     "sr_map",
     "sr_pocs",
     "sr_steepest_descent_Gevrekci2009",
+    "sr_tgv_Bredies2010",
     "sr_tv_Vogel1996",
     "super_resolve",
     "super_resolve_tiled",

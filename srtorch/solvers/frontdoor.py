@@ -20,8 +20,10 @@ import torch
 from srtorch.core.checks import ShapeError, check_finite, check_shape, check_tensor
 from srtorch.core.registry import Registry
 from srtorch.solvers._loop import Callback, SRResult, check_weights_shape
+from srtorch.solvers.bredies2010 import sr_tgv_Bredies2010
 from srtorch.solvers.cg import sr_cg
 from srtorch.solvers.farsiu2004 import sr_btv_Farsiu2004
+from srtorch.solvers.farsiu2006 import sr_lumchrom_Farsiu2006
 from srtorch.solvers.irani1991 import sr_backprojection_Irani1991
 from srtorch.solvers.map_priors import sr_map
 from srtorch.solvers.pocs import sr_pocs
@@ -41,6 +43,8 @@ SOLVERS.add("map_huber", functools.partial(sr_map, prior="huber"))
 SOLVERS.add("btv", sr_btv_Farsiu2004)
 SOLVERS.add("pocs", sr_pocs)
 SOLVERS.add("map_tv", sr_tv_Vogel1996)
+SOLVERS.add("map_lctv", sr_lumchrom_Farsiu2006)
+SOLVERS.add("map_tgv", sr_tgv_Bredies2010)
 
 #: largest output (HR pixels) :func:`super_resolve` accepts by default (~1.07 gigapixels)
 MAX_OUTPUT_PIXELS = 1 << 30
