@@ -17,10 +17,17 @@ Cases:
 * ``--target``: only the 1 MP target case (own JSON, ``pipeline_perf_target``).
 * ``--full``: also the 12 MP x 8-frame case (4000x3000, tiled; target: completes
   within 24 GiB peak RSS). Long on 2 cores.
+* ``--baseline``: every case also with ``--method sd`` (the dissertation's steepest
+  descent, the pipeline default before 2026-12-13 session 3), right after the default
+  run, for a same-machine before/after (time ratio, PSNR difference).
+
+Every row also gives the quality gate (PSNR against the synthetic ground truth, and
+bicubic's) and the operator pairs (``A`` + ``A_adjoint`` calls / 2).
 
 Usage::
 
-    python -m benchmarks.pipeline_perf [--quick | --full | --target] [--timeout S] [--device cuda]
+    python -m benchmarks.pipeline_perf [--quick | --full | --target] [--baseline] [--timeout S]
+                                       [--device cuda]
 """
 
 from __future__ import annotations
@@ -91,17 +98,26 @@ def run_case(
         return r
 
 
+HEADER = (
+    "| frames | LR size | method | registration s | SR s | total wall s | cpu s | input MP/s | peak RSS GiB "
+    "| operator pairs | PSNR dB (bicubic) | status |\n|---|---|---|---|---|---|---|---|---|---|---|---|"
+)
+
+
 def _row(r: dict) -> str:
     h, w = r["lr_size_hw"]
     if r.get("status") != "ok":
-        return f"| {r['frames']} | {w}x{h} | - | - | - | - | - | - | {r['status']} |"
+        dash = " - |" * 8
+        return f"| {r['frames']} | {w}x{h} | {r.get('method', '-')} |{dash} {r['status']} |"
     st = r["stages_s"]
     reg, sr = st.get("registration", 0), st.get("sr", st.get("sr_hdr", 0))
     rss = r["peak_rss_bytes"] / 2**30
+    q = r.get("quality") or {}
+    qs = f"{q['psnr_db']:.2f} ({q['bicubic_psnr_db']:.2f})" if q else "-"
     return (
-        f"| {r['frames']} | {w}x{h} | {reg:.1f} | {sr:.1f} | "
+        f"| {r['frames']} | {w}x{h} | {r.get('method')} | {reg:.1f} | {sr:.1f} | "
         f"{r['total_s']:.1f} | {r['cpu_s']:.1f} | {r['input_mp_per_s']:.3f} | {rss:.2f} | "
-        f"ok (tiles: {r.get('tiles') or 0}) |"
+        f"{r.get('operator_pairs', '-')} | {qs} | ok (tiles: {r.get('tiles') or 0}) |"
     )
 
 
@@ -115,6 +131,9 @@ def main(argv: list[str] | None = None) -> int:
         action="store_true",
         help="only the 1 MP target case (JSON: results/pipeline_perf_target.json)",
     )
+    ap.add_argument(
+        "--baseline", action="store_true", help="also run every case with --method sd (before/after)"
+    )
     ap.add_argument("--scale", type=int, default=2)
     ap.add_argument("--timeout", type=float, default=1800.0, help="seconds per case (default 1800)")
     ap.add_argument("--device", default="cpu")
@@ -122,15 +141,35 @@ def main(argv: list[str] | None = None) -> int:
     a = ap.parse_args(argv)
     cases = TARGET if a.target else SMALL + ([] if a.quick else TARGET) + (FULL if a.full else [])
     results = []
+    baseline = []
+    print(HEADER, flush=True)
     for n, w, h in cases:
         r = run_case(n, w, h, a.scale, timeout=a.timeout, device=a.device, extra=a.extra)
         results.append(r)
         print(_row(r), flush=True)
+        if a.baseline:
+            b = run_case(
+                n, w, h, a.scale, timeout=a.timeout, device=a.device, extra=[*a.extra, "--method", "sd"]
+            )
+            b["method"] = b.get("method", "sd")
+            baseline.append(b)
+            print(_row(b), flush=True)
+            if r.get("status") == "ok" and b.get("status") == "ok":
+                sr_r, sr_b = r["stages_s"].get("sr", 0), b["stages_s"].get("sr", 0)
+                d = r["quality"]["psnr_db"] - b["quality"]["psnr_db"] if "quality" in r else float("nan")
+                print(
+                    f"  -> sd / default: SR stage {sr_b / max(sr_r, 1e-9):.2f}x, "
+                    f"total {b['total_s'] / r['total_s']:.2f}x, "
+                    f"cpu {b['cpu_s'] / r['cpu_s']:.2f}x, PSNR {d:+.2f} dB",
+                    flush=True,
+                )
     payload = {
         "load_average": os.getloadavg(),
         "note": "machine shared with other jobs: wall times are contended; cpu_s is the process CPU time",
         "cases": results,
     }
+    if a.baseline:
+        payload["baseline_sd"] = baseline
     path = save_json("pipeline_perf_target" if a.target else "pipeline_perf", payload)
     print(f"saved {path}")
     return 0

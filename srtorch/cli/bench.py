@@ -104,6 +104,30 @@ def synthetic_scene(size_hw: tuple[int, int], *, generator=None, dtype=None):
     return (out / 3).clamp(0, 1)
 
 
+class _count_operator_calls:
+    """Context manager counting ``BurstOperator.A`` / ``A_adjoint`` calls (``{"A": n, "A_adjoint": m}``)."""
+
+    def __enter__(self) -> dict[str, int]:
+        from srtorch.operators.compose import BurstOperator
+
+        self.cls, self.calls = BurstOperator, {"A": 0, "A_adjoint": 0}
+        self.orig = {k: getattr(BurstOperator, k) for k in self.calls}
+        for k, f in self.orig.items():
+            setattr(BurstOperator, k, self._wrap(k, f))
+        return self.calls
+
+    def _wrap(self, name: str, f: Any) -> Any:
+        def wrapped(op: Any, t: Any) -> Any:
+            self.calls[name] += 1
+            return f(op, t)
+
+        return wrapped
+
+    def __exit__(self, *exc: Any) -> None:
+        for k, f in self.orig.items():
+            setattr(self.cls, k, f)
+
+
 def _sync(device) -> None:
     import torch
 
@@ -117,7 +141,7 @@ def bench_pipeline(
     scale: int = 2,
     *,
     input_path: str | None = None,
-    method: str = "sd",
+    method: str | None = None,
     max_iter: int | None = None,
     robust: bool = True,
     tile: int | None = None,
@@ -132,7 +156,8 @@ def bench_pipeline(
         size_hw: ``(h, w)`` of the LR frames to synthesise.
         scale: SR factor ``F``.
         input_path: a burst folder / file list for :func:`srtorch.io.load_burst` instead.
-        method: solver (:data:`srtorch.solvers.SOLVERS`).
+        method: solver (:data:`srtorch.solvers.SOLVERS`); ``None``: the pipeline's default
+            (:data:`srtorch.pipelines.burst_sr.DEFAULT_SOLVER` with its options).
         max_iter: solver iterations (``None``: the method's default).
         robust: IRLS robust re-weighting (the product default).
         tile: LR tile size (``None``: automatic above 4 MP HR, ``0``: off).
@@ -142,12 +167,17 @@ def bench_pipeline(
 
     Returns:
         A JSON-ready dict: sizes, ``stages_s`` (seconds per stage), ``total_s``
-        (pipeline without the synthesis), throughput, ``peak_rss_bytes`` and GPU peaks.
+        (pipeline without the synthesis), throughput, ``peak_rss_bytes`` and GPU peaks;
+        on a synthetic burst also the quality gate ``quality``: PSNR / SSIM (dB, border of
+        ``4 F`` HR pixels cropped) of the result and of the bicubic reference against the
+        ground truth; and ``operator_calls`` (``A`` and ``A_adjoint`` of the burst operator).
 
     Example:
         >>> r = bench_pipeline(3, (24, 24), 2, max_iter=2, robust=False, register=False)
         >>> sorted(r["stages_s"]), r["output_size_hw"]
         (['photometric', 'registration', 'sr', 'synthesis'], [48, 48])
+        >>> sorted(r["quality"]), r["operator_calls"]
+        (['bicubic_psnr_db', 'bicubic_ssim', 'border_hr_px', 'psnr_db', 'ssim'], {'A': 3, 'A_adjoint': 3})
     """
     import torch
 
@@ -162,6 +192,7 @@ def bench_pipeline(
     stages: dict[str, float] = {}
     t0 = time.perf_counter()
     H_true = None
+    truth = None
     if input_path is not None:
         from srtorch.io import load_burst
 
@@ -179,6 +210,7 @@ def bench_pipeline(
         sb = synthesize_burst(scene, n_frames, F, psf=1.0, noise_sigma=0.005, bits=8, margin=0, generator=g)
         frames = sb.frames[0]
         H_true = sb.H_ref_src[0]
+        truth = sb.hr[0]
         del scene, sb
         stages["synthesis"] = time.perf_counter() - t0
     frames = frames.to(dev)
@@ -191,16 +223,17 @@ def bench_pipeline(
     _sync(dev)
     t1 = time.perf_counter()
     c1 = time.process_time()
-    res = enhance_burst(
-        frames,
-        scale,
-        method=method,
-        robust=robust,
-        homographies=None if register else H_true,
-        generator=torch.Generator().manual_seed(seed),
-        **sr_opts,
-    )
-    _sync(dev)
+    with _count_operator_calls() as calls:
+        res = enhance_burst(
+            frames,
+            scale,
+            method=method,
+            robust=robust,
+            homographies=None if register else H_true,
+            generator=torch.Generator().manual_seed(seed),
+            **sr_opts,
+        )
+        _sync(dev)
     total = time.perf_counter() - t1
     cpu = time.process_time() - c1
     for k, v in res.timings.items():
@@ -215,11 +248,14 @@ def bench_pipeline(
         "lr_size_hw": [h, w],
         "output_size_hw": [int(out_h), int(out_w)],
         "scale": int(scale),
-        "method": method,
+        "method": res.method,
+        "solver_options": res.sr_info.get("options"),
         "robust": robust,
         "registered": register,
         "frames_used": len(res.frames_used),
         "iterations": res.sr_info.get("iterations"),
+        "operator_calls": dict(calls),
+        "operator_pairs": (calls["A"] + calls["A_adjoint"]) / 2,
         "tiles": res.sr_info.get("info", {}).get("tiles"),
         "stages_s": {k: round(v, 4) for k, v in stages.items()},
         "total_s": round(total, 4),
@@ -232,6 +268,18 @@ def bench_pipeline(
         "torch_threads": torch.get_num_threads(),
         "machine": platform.platform(),
     }
+    if truth is not None:
+        from srtorch.metrics import psnr, ssim
+
+        b = 4 * int(scale)
+        gt = truth[None].to(res.image)
+        report["quality"] = {
+            "psnr_db": round(float(psnr(res.image[None], gt, border=b)), 4),
+            "ssim": round(float(ssim(res.image[None], gt, border=b)), 4),
+            "bicubic_psnr_db": round(float(psnr(res.bicubic[None], gt, border=b)), 4),
+            "bicubic_ssim": round(float(ssim(res.bicubic[None], gt, border=b)), 4),
+            "border_hr_px": b,
+        }
     if H_true is not None and register:
         from srtorch.metrics import corner_error
 
@@ -252,7 +300,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--size", default="256x256", help="LR frame size WxH (default 256x256)")
     parser.add_argument("--scale", type=int, default=2, help="SR factor (default 2)")
     parser.add_argument("--input", metavar="BURST", help="a burst folder to load instead of synthesising")
-    parser.add_argument("--method", default="sd", help="solver (default sd, the dissertation's)")
+    parser.add_argument(
+        "--method",
+        default=None,
+        help="solver (default: the pipeline's, preconditioned cg; sd is the dissertation's)",
+    )
     parser.add_argument("--iterations", type=int, default=None, help="solver iterations (default: method's)")
     parser.add_argument("--no-robust", action="store_true", help="skip the IRLS robust re-weighting")
     parser.add_argument("--no-register", action="store_true", help="use the true homographies (synthetic)")
@@ -298,6 +350,14 @@ def run(args: argparse.Namespace) -> int:
             f"{rep['output_mp_per_s']:.3f} output MP/s"
         )
         print(f"  peak RSS       {rep['peak_rss_bytes'] / 2**30:.2f} GiB")
+        c = rep["operator_calls"]
+        print(f"  operator calls {c['A']} A + {c['A_adjoint']} A_adjoint ({rep['operator_pairs']:.1f} pairs)")
+        if "quality" in rep:
+            q = rep["quality"]
+            print(
+                f"  quality        PSNR {q['psnr_db']:.2f} dB, SSIM {q['ssim']:.4f} "
+                f"(bicubic {q['bicubic_psnr_db']:.2f} dB, {q['bicubic_ssim']:.4f})"
+            )
         if "gpu_peak_allocated_bytes" in rep:
             print(f"  peak GPU       {rep['gpu_peak_allocated_bytes'] / 2**30:.2f} GiB")
     if args.json:

@@ -8,8 +8,11 @@ the weighted cost (eq. 3.8)
 
 ``C(x) = ½ Σ_i (g_ri(z_i) − H_i x)ᵀ W_i (g_ri(z_i) − H_i x)``,  ``W_i = diag w(z_i)``
 
-is minimised by steepest descent with the exact line search (eqs. 3.9-3.11,
-solver ``"sd"``) from the interpolated reference. ``w`` is the dissertation's
+is minimised from the interpolated reference, by the dissertation's steepest descent
+with the exact line search (eqs. 3.9-3.11, ``method="sd"``) or, by default, by
+preconditioned conjugate gradients with a small Gaussian-MRF prior
+(:data:`DEFAULT_SOLVER`, :data:`DEFAULT_SOLVER_OPTIONS`: fewer operator applications,
+better results on the benchmarks). ``w`` is the dissertation's
 certainty (Fig. 22: 0 at the ends of the range, 1 between 15 and 240 of 255), so
 saturated and black pixels, whose mapping is not invertible, do not pull the
 estimate (with unit weights they wash colours out, Fig. 28). Any solver of
@@ -43,6 +46,9 @@ import torch
 from srtorch.core.checks import BurstError, ShapeError, check_choice, check_finite, check_shape
 
 __all__ = [
+    "DEFAULT_ROBUST_OPTIONS",
+    "DEFAULT_SOLVER",
+    "DEFAULT_SOLVER_OPTIONS",
     "PHOTOMETRIC_MODES",
     "WEIGHT_KINDS",
     "EnhanceResult",
@@ -58,6 +64,27 @@ __all__ = [
 
 PHOTOMETRIC_MODES = ("auto", "none", "affine", "imf")
 WEIGHT_KINDS = ("hat", "unit", "debevec")
+
+#: the solver :func:`enhance_burst` uses when ``method`` is not given (intensity domain):
+#: CG on the GMRF-regularised normal equations, preconditioned by the truncated Fourier
+#: approximation of the normal matrix (:mod:`srtorch.solvers.precondition`). It converges in
+#: 2-3 iterations, so a robust run needs 7 operator pairs where 10-iteration ``sd`` needs
+#: 15; quality: +0.1 dB on the ``srtorch bench`` burst, lower RMSE on the moving-object
+#: benchmark, +0.3 to +0.6 dB on held-out Oxford graf crops at noise 0.005-0.02
+#: (``benchmarks/results/pipeline.md``, session 3).
+DEFAULT_SOLVER = "cg"
+DEFAULT_SOLVER_OPTIONS: dict[str, Any] = {
+    "prior": "gmrf",
+    "lam": 0.01,
+    "precondition": "fourier",
+    "tau": 0.01,
+    "max_iter": 3,
+    "track": False,
+}
+#: robust-stage options with the default solver: one iteration per re-weighting solve, and
+#: the last solve continues from the last estimate (the regularised minimiser does not
+#: depend on the start, unlike early-stopped ``sd``)
+DEFAULT_ROBUST_OPTIONS: dict[str, Any] = {"round_iter": 1, "warm_final": True}
 
 
 @dataclass
@@ -455,6 +482,11 @@ def intensity_domain_sr(
 # ----------------------------------------------------------------------------- front door
 
 
+def _plain(options: dict[str, Any]) -> dict[str, Any]:
+    """The JSON-ready solver options (tensors and callables left out)."""
+    return {k: v for k, v in options.items() if isinstance(v, (int, float, str, bool, type(None)))}
+
+
 def _as_frames(burst: Any) -> tuple[torch.Tensor, list[float | None] | None, list[str]]:
     from srtorch.io import Burst
 
@@ -475,7 +507,7 @@ def enhance_burst(
     scale: int,
     *,
     reference: int | None = None,
-    method: str = "sd",
+    method: str | None = None,
     photometric: str = "auto",
     weights: str = "hat",
     hdr: bool = False,
@@ -497,7 +529,10 @@ def enhance_burst(
         scale: integer factor ``F``.
         reference: reference frame (default 0; with ``hdr=True`` and known exposures,
             the middle exposure).
-        method: solver name (:data:`srtorch.solvers.SOLVERS`); dissertation ``"sd"``.
+        method: solver name (:data:`srtorch.solvers.SOLVERS`), run with its own defaults;
+            ``None`` (default): :data:`DEFAULT_SOLVER` with :data:`DEFAULT_SOLVER_OPTIONS`
+            (and :data:`DEFAULT_ROBUST_OPTIONS`), or ``"sd"`` with ``hdr=True``. The
+            dissertation's solver is ``"sd"`` (the default before 2026-12-13, session 3).
         photometric: ``"auto"`` (detect exposure differences, then ``"imf"`` or
             ``"none"``), ``"none"``, ``"affine"`` or ``"imf"``. Ignored with ``hdr=True``.
         weights: certainty ``"hat"`` (dissertation), ``"unit"`` or ``"debevec"``.
@@ -534,6 +569,12 @@ def enhance_burst(
     check_choice(weights, WEIGHT_KINDS, "weights")
     from srtorch.solvers import SOLVERS
 
+    if method is None and not hdr:
+        method = DEFAULT_SOLVER
+        sr_options = {**DEFAULT_SOLVER_OPTIONS, **sr_options}
+        robust_options = {**DEFAULT_ROBUST_OPTIONS, **(robust_options or {})}
+    elif method is None:
+        method = "sd"
     SOLVERS[method]
     F = check_factor(scale)
     frames, exif_t, paths = _as_frames(burst)
@@ -618,7 +659,7 @@ def enhance_burst(
             robust_weights=out["robust_weights"],
             method=method,
             history=res.history,
-            sr_info=res.to_dict(),
+            sr_info={**res.to_dict(), "options": _plain(sr_options)},
             timings=timings,
         )
 
@@ -670,6 +711,6 @@ def enhance_burst(
         robust_weights=ex["robust_weights"],
         method=method,
         history=res.history,
-        sr_info=res.to_dict(),
+        sr_info={**res.to_dict(), "options": _plain(sr_options)},
         timings=timings,
     )

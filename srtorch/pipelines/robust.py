@@ -25,7 +25,10 @@ Cost: the solves before the last one only feed the re-weighting, so they run
 ``round_iter`` (2) iterations each, warm-started from the previous estimate; the
 last solve runs the full ``max_iter`` from the initial estimate. On the
 moving-object benchmark this gives the same result as three full solves (RMSE
-within 0.1 %) at about half the cost (``benchmarks/results/pipeline.md``).
+within 0.1 %) at about half the cost (``benchmarks/results/pipeline.md``). The
+pipeline's default solver (preconditioned CG, :data:`srtorch.pipelines.burst_sr.DEFAULT_SOLVER`)
+converges in a few iterations, so there the rounds run 1 iteration and the last
+solve continues from the last estimate (``warm_final``): 7 operator pairs in all.
 
 Convention:
     Frames ``(B, N, C, h, w)`` already mapped into the reference's tonal range;
@@ -193,6 +196,7 @@ def robust_super_resolve(
     callback: Any = None,
     round_iter: int | None = 2,
     warm_start: bool = True,
+    warm_final: bool = False,
     **sr_options: Any,
 ):
     """IRLS super-resolution: solve, re-weight the disagreeing pixels, solve again.
@@ -218,7 +222,15 @@ def robust_super_resolve(
             2026-12, three full solves). The last solve always runs ``max_iter``.
         warm_start: each re-weighting solve starts from the previous estimate (so a
             few iterations suffice) instead of from ``x0``; the last solve always starts
-            from ``x0`` (the ``max_iter``-iteration solution with the final weights).
+            from ``x0`` (the ``max_iter``-iteration solution with the final weights)
+            unless ``warm_final``.
+        warm_final: the last solve starts from the previous estimate too. For a solver
+            that converges to a regularised minimiser (``cg`` with a prior and the
+            Fourier preconditioner, the pipeline's default) this is the same problem
+            from a better start; for the early-stopped ``sd`` it changes the result.
+
+    The prediction ``H x`` a solver returns in ``info["Ax"]`` (``sd``, ``cg``) feeds the
+    residuals and the next warm start (``Ax0``) instead of a new ``A`` (untiled solves).
 
     Returns:
         ``(SRResult, robust_weights (B, N, 1, h, w), info)``; ``info`` holds per-round
@@ -267,13 +279,19 @@ def robust_super_resolve(
     res = None
     final_iter = sr_options.pop("max_iter", None)
     x_prev = None
+    Ax_prev = None
+    tiled = bool(resolve_tile(sr_options.get("tile"), (F * h, F * w)))
+    takes_ax0 = method in ("sd", "cg") and not tiled
     for rnd in range(iterations + 1):
         last = rnd == iterations
         opts = dict(sr_options)
         n_iter = final_iter if (last or round_iter is None) else round_iter
         if n_iter is not None:
             opts["max_iter"] = n_iter
-        start = x_prev if (warm_start and not last and x_prev is not None) else x0
+        warm = x_prev is not None and (warm_final if last else warm_start)
+        start = x_prev if warm else x0
+        if warm and takes_ax0 and Ax_prev is not None:
+            opts["Ax0"] = Ax_prev
         frac = ((rw < 0.5).to(frames.dtype) * cov).flatten(2).sum(-1) / cov.flatten(2).sum(-1).clamp_min(1)
         drop = frac > max_outlier_fraction
         drop[:, reference] = False
@@ -295,10 +313,15 @@ def robust_super_resolve(
         if last:
             break
         with torch.no_grad():
-            pred = predict(res.x)
+            Ax = res.info.get("Ax") if not tiled else None
+            if isinstance(Ax, torch.Tensor) and tuple(Ax.shape) == tuple(frames.shape):
+                pred, Ax_prev = Ax.detach(), Ax.detach()
+            else:
+                pred, Ax_prev = predict(res.x), None
             r = (frames - pred) * cov
             if relative:
                 r = r / (pred.abs() + 0.1)
+            del pred
         rw_new = residual_weights(
             r, valid=cov * (base > 0), reference=reference, k_low=k_low, k_high=k_high, sigma_min=sigma_min
         )

@@ -36,7 +36,7 @@ from srtorch.solvers._loop import (
     reject_options,
 )
 
-__all__ = ["ConjugateGradientSR", "QuadraticTerm", "cg_solve", "sr_cg"]
+__all__ = ["ConjugateGradientSR", "DifferenceTerm", "QuadraticTerm", "cg_solve", "sr_cg"]
 
 
 @dataclass
@@ -67,6 +67,76 @@ class QuadraticTerm:
         return 0.5 * self.mu * _bsum(z2)
 
 
+#: the four first-difference directions of the ``"gmrf"`` prior of :func:`sr_cg`: (dy, dx, weight)
+_GMRF_STEPS = ((0, 1, 1.0), (1, 0, 1.0), (1, 1, 0.5), (1, -1, 0.5))
+
+
+def _shifted(x: torch.Tensor, dy: int, dx: int) -> tuple[torch.Tensor, torch.Tensor]:
+    """Views ``(x[p], x[p + (dy, dx)])`` over every pixel pair inside the image (``dy >= 0``)."""
+    H, W = x.shape[-2:]
+    a = x[..., : H - dy, max(0, -dx) : W - max(0, dx)]
+    b = x[..., dy:, max(0, dx) : W - max(0, -dx) if dx < 0 else W]
+    return a, b
+
+
+class DifferenceTerm(QuadraticTerm):
+    """``½ μ Σ_s w_s Σ_p (x_{p+s} − x_p)²`` over the pixel pairs inside the image (no padding).
+
+    The Gaussian-MRF prior of first differences in four directions (right, down and the
+    two diagonals with weight ½), applied by slicing: ``Lᵀ L x`` costs a few elementwise
+    passes instead of two convolutions. Its DFT symbol (for the preconditioner) is that of
+    :func:`srtorch.solvers.map_priors.gmrf_cliques`.
+
+    Example:
+        >>> t = DifferenceTerm(torch.ones(1))
+        >>> x = torch.rand(1, 2, 5, 6, dtype=torch.float64)
+        >>> float(t.cost(x)) > 0, bool(t.normal(torch.ones_like(x)).abs().max() < 1e-12)
+        (True, True)
+    """
+
+    def __init__(self, mu: torch.Tensor) -> None:
+        super().__init__(mu, self._not_used, self._not_used)
+
+    @staticmethod
+    def _not_used(x: torch.Tensor) -> torch.Tensor:  # pragma: no cover - normal/cost are overridden
+        raise NotImplementedError
+
+    def normal(self, x: torch.Tensor) -> torch.Tensor:
+        if torch.is_grad_enabled() and x.requires_grad:
+            return _bview(self.mu, x) * self._normal_autograd(x)
+        out = torch.zeros_like(x)
+        for dy, dx, wt in _GMRF_STEPS:
+            a, b = _shifted(x, dy, dx)
+            d = b - a
+            if wt != 1.0:
+                d.mul_(wt)
+            oa, ob = _shifted(out, dy, dx)
+            oa.sub_(d)
+            ob.add_(d)
+        return _bview(self.mu, x) * out
+
+    @staticmethod
+    def _normal_autograd(x: torch.Tensor) -> torch.Tensor:
+        import torch.nn.functional as nnf
+
+        H, W = x.shape[-2:]
+        out = torch.zeros_like(x)
+        for dy, dx, wt in _GMRF_STEPS:
+            a, b = _shifted(x, dy, dx)
+            d = wt * (b - a)
+            lo, hi = max(0, -dx), max(0, dx)
+            # d sits at p (for -d) and at p + s (for +d): pad it back to (H, W) at both places
+            out = out - nnf.pad(d, (lo, hi, 0, dy)) + nnf.pad(d, (hi, lo, dy, 0))
+        return out
+
+    def cost(self, x: torch.Tensor) -> torch.Tensor:
+        c = torch.zeros(x.shape[0], dtype=x.dtype, device=x.device)
+        for dy, dx, wt in _GMRF_STEPS:
+            a, b = _shifted(x, dy, dx)
+            c = c + wt * _bsum((b - a).square())
+        return 0.5 * self.mu * c
+
+
 def cg_solve(
     op: Any,
     y: torch.Tensor,
@@ -75,14 +145,28 @@ def cg_solve(
     terms: list[QuadraticTerm],
     loop: Loop,
     state: dict[str, torch.Tensor] | None = None,
+    *,
+    precond: Callable[[torch.Tensor], torch.Tensor] | None = None,
+    track: bool = True,
+    Ax0: torch.Tensor | None = None,
 ) -> tuple[torch.Tensor, torch.Tensor]:
     """Run CG on ``(Hᵀ W H + Σ μ Lᵀ U L) x = Hᵀ W y`` for ``loop``'s iterations.
 
-    Every iteration costs one ``A`` and one ``A_adjoint``; ``H x`` and
-    ``Hᵀ W H x`` are carried along by recurrence, so the objective is recorded
-    for free and a warm restart (IRLS) passes them in ``state`` (keys ``b``,
-    ``Ax``, ``AtWAx``; updated in place) instead of recomputing them. Returns
-    ``(x, H x)``. Scalars (step ``α``, ``β``) are per burst.
+    Every iteration costs one ``A`` and one ``A_adjoint``; ``H x`` is carried
+    along by recurrence, so the objective is recorded for free. A warm restart
+    (IRLS) passes ``state`` (keys ``b``, ``Ax``, ``AtWAx``; updated in place, so
+    ``Hᵀ W H x`` is carried too) instead of recomputing them; without ``state``
+    the start costs one ``A`` and one ``A_adjoint`` (``Hᵀ W (y − H x0)``; plus one
+    for ``b = Hᵀ W y`` with ``track``). Returns ``(x, H x)``. Scalars (step ``α``,
+    ``β``) are per burst.
+
+    ``precond``: a symmetric positive definite ``r -> P r`` (e.g.
+    :class:`srtorch.solvers.precondition.FourierPreconditioner`) for preconditioned
+    CG (``z = P r`` replaces ``r`` in the search directions; same operator count).
+    ``track=False`` skips the bookkeeping whose result an inner loop throws away:
+    the per-iteration cost (``history["cost"]`` gets ``nan``), the residual norms
+    (``info["rel_residual"]`` stays empty) and the final cost (``nan``); the
+    iterates are the same. ``Ax0``: ``H x0`` when the caller has it (saves one ``A``).
     """
 
     def wmul(t: torch.Tensor) -> torch.Tensor:
@@ -105,41 +189,60 @@ def cg_solve(
         return c
 
     x = x0
+    carry = state is not None  # a warm restart: keep Hᵀ W H x up to date for the caller
     st = {} if state is None else state
-    if "b" not in st:
-        st["b"] = op.A_adjoint(wmul(y))
-    if "Ax" not in st or "AtWAx" not in st:
-        st["AtWAx"], st["Ax"] = data_normal(x)
-    b, Ax, AtWAx = st["b"], st["Ax"], st["AtWAx"]
-    r = b - AtWAx - prior_normal(x)
-    p = r
-    rs = _bsum(r * r)
-    b2 = _bsum(b * b).clamp_min(torch.finfo(b.dtype).tiny)
-    loop.info["rel_residual"] = [float((rs / b2).detach().sqrt().max())]
+    if carry or track:
+        if "b" not in st:
+            st["b"] = op.A_adjoint(wmul(y))
+        b = st["b"]
+    if carry:
+        if "Ax" not in st or "AtWAx" not in st:
+            st["AtWAx"], st["Ax"] = data_normal(x)
+        Ax, AtWAx = st["Ax"], st["AtWAx"]
+        r = b - AtWAx - prior_normal(x)
+    else:  # one adjoint for the initial residual: Hᵀ W (y − H x)
+        Ax = op.A(x) if Ax0 is None else Ax0
+        r = op.A_adjoint(wmul(y - Ax)) - prior_normal(x)
+        AtWAx = None
+    z = r if precond is None else precond(r)
+    p = z
+    rz = _bsum(r * z)
+    loop.info["rel_residual"] = []
+    if track:
+        b2 = _bsum(b * b).clamp_min(torch.finfo(b.dtype).tiny)
+        rs = rz if precond is None else _bsum(r * r)
+        loop.info["rel_residual"].append(float((rs / b2).detach().sqrt().max()))
+    nan = float("nan")
     for _ in loop:
         AtWAp, Ap = data_normal(p)
         Np = AtWAp + prior_normal(p)
         pNp = _bsum(p * Np)
         ok = pNp > 0
-        alpha = torch.where(ok, rs / torch.where(ok, pNp, torch.ones_like(pNp)), torch.zeros_like(rs))
-        c = cost(x, Ax)
+        alpha = torch.where(ok, rz / torch.where(ok, pNp, torch.ones_like(pNp)), torch.zeros_like(rz))
+        c = cost(x, Ax) if track else nan
         x_new = x + _bview(alpha, x) * p
         Ax = Ax + _bview(alpha, Ax) * Ap
-        AtWAx = AtWAx + _bview(alpha, AtWAx) * AtWAp
+        if carry:
+            AtWAx = AtWAx + _bview(alpha, AtWAx) * AtWAp
         r = r - _bview(alpha, r) * Np
-        rs_new = _bsum(r * r)
+        del Np, Ap, AtWAp
+        z = r if precond is None else precond(r)
+        rz_new = _bsum(r * z)
         beta = torch.where(
-            rs > 0, rs_new / torch.where(rs > 0, rs, torch.ones_like(rs)), torch.zeros_like(rs)
+            rz > 0, rz_new / torch.where(rz > 0, rz, torch.ones_like(rz)), torch.zeros_like(rz)
         )
-        p = r + _bview(beta, p) * p
-        rs = rs_new
-        loop.info["rel_residual"].append(float((rs / b2).detach().sqrt().max()))
+        p = z + _bview(beta, p) * p
+        rz = rz_new
+        if track:
+            rs = rz if precond is None else _bsum(r * r)
+            loop.info["rel_residual"].append(float((rs / b2).detach().sqrt().max()))
         stop = loop.step(x, x_new, cost=c, step=alpha)
         x = x_new
         if stop:
             break
-    st["Ax"], st["AtWAx"] = Ax, AtWAx
-    loop.info["final_cost"] = float(cost(x, Ax).detach().sum())
+    if carry:
+        st["Ax"], st["AtWAx"] = Ax, AtWAx
+    loop.info["final_cost"] = float(cost(x, Ax).detach().sum()) if track else nan
     return x, Ax
 
 
@@ -152,6 +255,11 @@ def sr_cg(
     max_iter: int = 12,
     tol: float = 1e-4,
     lam: float = 0.0,
+    prior: str = "ridge",
+    precondition: str | None = None,
+    tau: float = 0.05,
+    track: bool = True,
+    Ax0: torch.Tensor | None = None,
     differentiable: bool = False,
     callback: Callback | None = None,
     **options: Any,
@@ -177,14 +285,29 @@ def sr_cg(
         weights: per-pixel certainty ``W_i`` broadcasting against ``y``, or ``None``.
         max_iter: CG iterations.
         tol: relative-change stopping threshold (0 disables).
-        lam: relative ridge weight ``λ >= 0``.
+        lam: relative weight ``λ >= 0`` of the prior.
+        prior: the quadratic prior ``λ`` weighs: ``"ridge"`` (``‖x‖²``, default),
+            ``"laplacian"`` (``‖L x‖²``, the 5-point Laplacian of
+            :mod:`srtorch.solvers.map_priors`, valid region) or ``"gmrf"`` (first
+            differences in four directions, :class:`DifferenceTerm`: every pixel pair
+            inside the image, so it differs from ``map_gmrf``'s 3x3-window cliques at
+            the one-pixel border only).
+        precondition: ``None`` (plain CG, default) or ``"fourier"``: preconditioned CG with
+            the truncated circulant preconditioner of the normal matrix
+            (:mod:`srtorch.solvers.precondition`, Hanke-Nagy-Plemmons 1993); needs a
+            burst operator (``op.hr_size``, ``op.blur``).
+        tau: floor of the preconditioner's normalised spectrum (``precondition="fourier"``):
+            smaller goes further into the frequencies the PSF suppresses per iteration.
+        track: record the cost and residual norms per iteration (``False``: ``nan``; same iterates).
+        Ax0: ``H x0`` (shape of ``y``) when the caller has it: one ``A`` less.
         differentiable: keep the autograd graph (for learning); default is the
             ``torch.no_grad`` fast path.
         callback: ``callback(k, x, info)``; return ``True`` to stop.
 
     Returns:
         :class:`~srtorch.solvers._loop.SRResult`; ``info["rel_residual"]`` holds
-        ``‖b − N x‖ / ‖b‖`` per iteration.
+        ``‖b − N x‖ / ‖b‖`` per iteration, ``info["Ax"]`` the prediction ``H x`` of
+        the result (carried by recurrence; not in ``to_dict``).
 
     Raises:
         ShapeError, ValueError, TypeError: bad shapes, NaNs, unknown options.
@@ -204,14 +327,46 @@ def sr_cg(
     reject_options("cg", options)
     if lam < 0:
         raise ValueError(f"lam must be >= 0, got {lam}")
+    if prior not in ("ridge", "laplacian", "gmrf"):
+        raise ValueError(f"prior must be 'ridge', 'laplacian' or 'gmrf', got {prior!r}")
+    if precondition not in (None, "fourier"):
+        raise ValueError(f"precondition must be None or 'fourier', got {precondition!r}")
     y, x0, w, F2 = prepare(op, y, x0, weights, max_iter=max_iter, tol=tol, differentiable=differentiable)
     loop = Loop("cg", max_iter=max_iter, tol=tol, callback=callback)
     with grad_mode(differentiable):
         terms = []
-        if lam > 0:
-            mu = lam * kappa(y, w, F2)
+        kap = kappa(y, w, F2)
+        mu = lam * kap
+        kernels = None
+        if lam > 0 and prior == "ridge":
             terms.append(QuadraticTerm(mu, lambda x: x, lambda z: z))
-        x, _ = cg_solve(op, y, x0, w, terms, loop)
+        elif lam > 0 and prior == "gmrf":
+            from srtorch.solvers.map_priors import gmrf_cliques
+
+            kernels = gmrf_cliques()
+            terms.append(DifferenceTerm(mu))
+        elif lam > 0:
+            from srtorch.solvers.map_priors import CliqueOperator, laplacian_clique
+
+            kernels = laplacian_clique()
+            L = CliqueOperator(kernels)
+            terms.append(QuadraticTerm(mu, L.apply, L.adjoint))
+        P = None
+        if precondition == "fourier":
+            from srtorch.solvers.precondition import fourier_preconditioner
+
+            ridge = mu if (lam > 0 and prior == "ridge") else None
+            P = fourier_preconditioner(
+                op, kap, tau=tau, extra=ridge, prior=None if kernels is None else (mu, kernels)
+            )
+        if Ax0 is not None:
+            from srtorch.core.checks import ShapeError
+
+            if tuple(Ax0.shape) != tuple(y.shape):
+                raise ShapeError(f"Ax0 must have the shape of y {tuple(y.shape)}, got {tuple(Ax0.shape)}")
+            Ax0 = Ax0.to(y)
+        x, Ax = cg_solve(op, y, x0, w, terms, loop, precond=P, track=track, Ax0=Ax0)
+    loop.info["Ax"] = Ax
     return loop.result(x, final_cost=loop.info.pop("final_cost"))
 
 

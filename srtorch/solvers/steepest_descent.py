@@ -25,6 +25,7 @@ from typing import Any
 
 import torch
 
+from srtorch.core.checks import ShapeError
 from srtorch.solvers._loop import (
     Callback,
     Loop,
@@ -52,6 +53,7 @@ def sr_steepest_descent_Gevrekci2009(
     tol: float = 1e-4,
     differentiable: bool = False,
     callback: Callback | None = None,
+    Ax0: torch.Tensor | None = None,
     **options: Any,
 ) -> SRResult:
     r"""Weighted least-squares SR by steepest descent with exact line search (eqs. 3.9-3.11).
@@ -75,9 +77,12 @@ def sr_steepest_descent_Gevrekci2009(
         tol: relative-change stopping threshold (0 disables).
         differentiable: keep the autograd graph (default: ``torch.no_grad``).
         callback: ``callback(k, x, info)``; return ``True`` to stop.
+        Ax0: ``H x0`` (shape of ``y``) when the caller has it: one ``A`` less, same iterates.
 
     Returns:
-        :class:`~srtorch.solvers._loop.SRResult`; ``history["step"]`` holds ``γ``.
+        :class:`~srtorch.solvers._loop.SRResult`; ``history["step"]`` holds ``γ``,
+        ``info["Ax"]`` the prediction ``H x`` of the result (carried by recurrence;
+        not in ``to_dict``).
 
     Example:
         >>> from srtorch.operators.base import LinearOperator
@@ -97,7 +102,12 @@ def sr_steepest_descent_Gevrekci2009(
     loop = Loop("sd", max_iter=max_iter, tol=tol, callback=callback)
     with grad_mode(differentiable):
         x = x0
-        Ax = op.A(x)
+        if Ax0 is None:
+            Ax = op.A(x)
+        else:
+            if tuple(Ax0.shape) != tuple(y.shape):
+                raise ShapeError(f"Ax0 must have the shape of y {tuple(y.shape)}, got {tuple(Ax0.shape)}")
+            Ax = Ax0.to(y) if differentiable else Ax0.detach().to(y).clone()  # updated in place below
         for _ in loop:
             r = y - Ax
             wr = r if w is None else w * r
@@ -121,6 +131,8 @@ def sr_steepest_descent_Gevrekci2009(
                 break
         r = y - Ax
         final = data_cost(r, w)
+        del r
+    loop.info["Ax"] = Ax
     return loop.result(x, final_cost=final)
 
 
