@@ -24,6 +24,21 @@ def _randn(shape, dtype, device, generator) -> torch.Tensor:
     return torch.randn(*shape, generator=generator, dtype=dtype).to(device)
 
 
+def _x_Ax_y(op: LinearOperator, x_shape, dtype, device, generator):
+    """The set-up of the checks: random ``x``, ``A x`` and a random ``y`` of the shape of ``A x``."""
+    x = _randn(x_shape, dtype, device, generator)
+    with torch.no_grad():
+        Ax = op.A(x)
+    return x, Ax, _randn(Ax.shape, dtype, device, generator)
+
+
+def _passed(op: LinearOperator, err: float, tol: float, failure: str) -> float:
+    """Return ``err`` if it is below ``tol``, else raise ``AssertionError`` naming the operator."""
+    if not err < tol:
+        raise AssertionError(f"{type(op).__name__}: {failure}")
+    return err
+
+
 def adjoint_error(
     op: LinearOperator,
     x_shape: tuple[int, ...],
@@ -49,10 +64,8 @@ def adjoint_error(
         >>> adjoint_error(Downsample(2, (5, 6)), (1, 1, 5, 6)) < 1e-12
         True
     """
+    x, Ax, y = _x_Ax_y(op, x_shape, dtype, device, generator)
     with torch.no_grad():
-        x = _randn(x_shape, dtype, device, generator)
-        Ax = op.A(x)
-        y = _randn(Ax.shape, dtype, device, generator)
         ATy = op.A_adjoint(y)
         if ATy.shape != x.shape:
             raise AssertionError(f"A_adjoint returned shape {tuple(ATy.shape)}, expected {tuple(x.shape)}")
@@ -84,9 +97,7 @@ def check_adjoint(
         >>> err = check_adjoint(Blur(torch.rand(5, 4, dtype=torch.float64), "reflect"), (2, 3, 7, 6))
     """
     err = adjoint_error(op, x_shape, dtype=dtype, device=device, generator=generator)
-    if not err < tol:
-        raise AssertionError(f"{type(op).__name__}: relative adjoint error {err:.3e} >= {tol:.1e}")
-    return err
+    return _passed(op, err, tol, f"relative adjoint error {err:.3e} >= {tol:.1e}")
 
 
 def check_adjoint_vjp(
@@ -108,19 +119,14 @@ def check_adjoint_vjp(
         >>> check_adjoint_vjp(CFASample("RGGB"), (1, 3, 4, 5)) < 1e-12
         True
     """
-    x = _randn(x_shape, dtype, device, generator)
-    y = _randn(op.A(x).shape, dtype, device, generator)
+    x, _, y = _x_Ax_y(op, x_shape, dtype, device, generator)
     _, vjp = torch.func.vjp(op.A, torch.zeros_like(x))
     ref = vjp(y)[0]
     with torch.no_grad():
         got = op.A_adjoint(y)
     scale = float(ref.abs().max())
     err = float((got - ref).abs().max()) / (scale if scale > 0 else 1.0)
-    if not err < tol:
-        raise AssertionError(
-            f"{type(op).__name__}: adjoint differs from autograd vjp by {err:.3e} (relative)"
-        )
-    return err
+    return _passed(op, err, tol, f"adjoint differs from autograd vjp by {err:.3e} (relative)")
 
 
 def check_linearity(
@@ -142,18 +148,14 @@ def check_linearity(
         >>> check_linearity(Downsample(3, (7, 8)), (2, 1, 7, 8)) < 1e-12
         True
     """
+    a, b = 0.7, -1.9
     errs = []
+    shape = x_shape
     with torch.no_grad():
-        a, b = 0.7, -1.9
-        x1, x2 = _randn(x_shape, dtype, device, generator), _randn(x_shape, dtype, device, generator)
-        lhs = op.A(a * x1 + b * x2)
-        rhs = a * op.A(x1) + b * op.A(x2)
-        errs.append(float((lhs - rhs).abs().max()) / max(float(rhs.abs().max()), 1e-300))
-        y1, y2 = _randn(lhs.shape, dtype, device, generator), _randn(lhs.shape, dtype, device, generator)
-        lhs = op.A_adjoint(a * y1 + b * y2)
-        rhs = a * op.A_adjoint(y1) + b * op.A_adjoint(y2)
-        errs.append(float((lhs - rhs).abs().max()) / max(float(rhs.abs().max()), 1e-300))
+        for f in (op.A, op.A_adjoint):  # the adjoint on random vectors of the shape of A's output
+            u1, u2 = _randn(shape, dtype, device, generator), _randn(shape, dtype, device, generator)
+            lhs, rhs = f(a * u1 + b * u2), a * f(u1) + b * f(u2)
+            errs.append(float((lhs - rhs).abs().max()) / max(float(rhs.abs().max()), 1e-300))
+            shape = lhs.shape
     err = max(errs)
-    if not err < tol:
-        raise AssertionError(f"{type(op).__name__}: not linear, relative deviation {err:.3e}")
-    return err
+    return _passed(op, err, tol, f"not linear, relative deviation {err:.3e}")

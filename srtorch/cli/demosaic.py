@@ -7,7 +7,8 @@ white levels come from the file. The output keeps the input's precision: 16-bit 
 stores floats). Raw files give *linear camera RGB* (black/white-normalised, no white
 balance or colour matrix), or with ``--develop`` the camera's white balance and colour
 matrix are applied (:func:`srtorch.pipelines.raw_burst.process_raw_burst`): display-encoded
-sRGB, or linear sRGB for an EXR output. The input file is never overwritten.
+sRGB, or linear sRGB for an EXR output. A raw file is read once, by :func:`srtorch.io.load_burst`
+(the loader of ``srtorch enhance``), for both. The input file is never overwritten.
 """
 
 from __future__ import annotations
@@ -77,18 +78,28 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--overwrite", action="store_true", help="replace OUTPUT if it exists")
 
 
-def _read(path: str, pattern: str | None):
-    """Return ``(mosaic (1,1,H,W), pattern, bits)``."""
-    from srtorch.core.checks import SrtorchError
-    from srtorch.io import RAW_EXTENSIONS, read_image_with_info, read_raw
+def _is_raw(path: str) -> bool:
+    from srtorch.io import RAW_EXTENSIONS
 
-    if Path(path).suffix.lower() in RAW_EXTENSIONS:
-        raw = read_raw(path)
+    return Path(path).suffix.lower() in RAW_EXTENSIONS
+
+
+def _read(path: str, pattern: str | None):
+    """Return ``(mosaic (1, 1, H, W), pattern, bits, raw)``.
+
+    ``raw`` is the one-frame :class:`srtorch.io.Burst` of a raw file (read once, with the loader
+    of ``srtorch enhance``; its frames are the mosaic), ``None`` for a mosaic image.
+    """
+    from srtorch.core.checks import SrtorchError
+    from srtorch.io import load_burst, read_image_with_info
+
+    if _is_raw(path):
+        raw = load_burst([path])
         if pattern is not None and pattern != raw.cfa:
             raise SrtorchError(
                 f"--pattern {pattern} contradicts the raw file's CFA {raw.cfa}; leave --pattern out"
             )
-        return raw.mosaic[None], raw.cfa, 16
+        return raw.frames, raw.cfa, 16, raw
     img, info = read_image_with_info(path)
     if img.shape[0] != 1:
         if img.shape[0] in (3, 4) and bool((img[:3] == img[:1]).all()):
@@ -100,7 +111,7 @@ def _read(path: str, pattern: str | None):
     if pattern is None:
         raise SrtorchError(f"--pattern is required for a mosaic image ({path}); e.g. --pattern RGGB")
     bits = 16 if info.bit_depth > 8 or info.is_float else 8
-    return img[None], pattern, bits
+    return img[None], pattern, bits, None
 
 
 def run(args: argparse.Namespace) -> int:
@@ -121,24 +132,17 @@ def run(args: argparse.Namespace) -> int:
         raise SrtorchError("--device cuda given but no CUDA device is available")
     ext = Path(out).suffix.lower()
     options = dict(args.options)
+    if args.develop and not _is_raw(src):
+        raise SrtorchError("--develop needs a raw file: the white balance and colour matrix come from it")
+    z, pattern, in_bits, raw = _read(args.input, args.pattern)
     if args.develop:
-        from srtorch.io import RAW_EXTENSIONS, load_burst
         from srtorch.pipelines.raw_burst import process_raw_burst
 
-        if Path(src).suffix.lower() not in RAW_EXTENSIONS:
-            raise SrtorchError("--develop needs a raw file: the white balance and colour matrix come from it")
-        burst = load_burst([src]).to(args.device)
-        if args.pattern is not None and args.pattern != burst.cfa:
-            raise SrtorchError(
-                f"--pattern {args.pattern} contradicts the raw file's CFA {burst.cfa}; leave --pattern out"
-            )
         res = process_raw_burst(
-            burst, 1, mode="single", demosaic_method=args.method, demosaic_options=options
+            raw.to(args.device), 1, mode="single", demosaic_method=args.method, demosaic_options=options
         )
-        pattern, in_bits = res.cfa, 16
         rgb = (res.linear if ext in (".exr", ".hdr") else res.image).cpu()
     else:
-        z, pattern, in_bits = _read(args.input, args.pattern)
         with torch.no_grad():
             rgb = demosaic(z.to(args.device), pattern, method=args.method, **options)[0].cpu()
     bits = None if ext in (".exr", ".hdr") else (args.bits or in_bits)

@@ -44,9 +44,15 @@ import torch.nn.functional as F
 
 from srtorch.core.cfa import cfa_channel_index, check_cfa
 from srtorch.core.checks import BurstError, check_finite, check_shape
-from srtorch.demosaic._common import check_mosaic, masks_for
+from srtorch.demosaic._common import check_mosaic, masks_for, sym_valid
 from srtorch.demosaic.gevrekci2009 import _MAX_EXP, demosaic_Gevrekci2009
-from srtorch.demosaic.gunturk2002 import _detail_residual, detail_projection, observation_projection
+from srtorch.demosaic.gunturk2002 import (
+    _G0_HALF,
+    _H0_HALF,
+    _detail_residual,
+    detail_projection,
+    observation_projection,
+)
 
 __all__ = ["demosaic_multiframe", "splat_residuals"]
 
@@ -145,9 +151,15 @@ def _consistency_multiframe(x, g_w, d_w, valid_w, *, t_c, sigma_s, sigma_i, wind
 
 
 def _shrink_green(x: torch.Tensor, t_g: float) -> torch.Tensor:
-    """Soft-threshold the high-frequency subbands of green (``|W_k G| <= t_g`` is shrunk to 0)."""
+    """Soft-threshold the high-frequency subbands of green (``|W_k G| <= t_g`` is shrunk to 0).
+
+    ``G - sum_k U_k clamp(W_k G, t_g)`` in one pass of the filter bank: by perfect
+    reconstruction ``G = U_LL W_LL G + sum_k U_k W_k G``, so it is the low band ``U_LL W_LL G``
+    plus the soft-thresholded detail ``sum_k U_k softshrink(W_k G, t_g)``.
+    """
     g = x[:, 1:2]
-    g = g - (_detail_residual(g, 0.0) - _detail_residual(g, t_g))
+    ll = sym_valid(sym_valid(F.pad(g, (3, 3, 3, 3), mode="reflect"), _H0_HALF, -1), _H0_HALF, -2)
+    g = sym_valid(sym_valid(ll, _G0_HALF, -2), _G0_HALF, -1).add_(_detail_residual(g, t_g))
     return torch.cat([x[:, 0:1], g, x[:, 2:3]], dim=1)
 
 

@@ -376,7 +376,8 @@ class RawBurstResult:
         cfa: Bayer pattern of the (cropped) mosaics.
         reference: reference frame index (in the input burst).
         H_ref_src: ``(N, 3, 3)`` homographies in mosaic pixels (NaN where failed).
-        H_green: ``(N, 3, 3)`` the same on the half-resolution green grid (``T⁻¹ H T``).
+        H_green: ``(N, 3, 3)`` the same on the half-resolution green grid (``T⁻¹ H T``); a
+            read-only property computed from ``H_ref_src``.
         registration_image: what registration ran on (``"green"``, ``"green_half"``, ``"given"``).
         status: per-frame registration status.
         frames_used, frames_dropped: input indices used; ``[{"index", "path", "reason"}]`` left out.
@@ -397,7 +398,6 @@ class RawBurstResult:
     cfa: str
     reference: int
     H_ref_src: torch.Tensor
-    H_green: torch.Tensor
     status: list[str]
     frames_used: list[int]
     frames_dropped: list[dict[str, Any]]
@@ -411,6 +411,11 @@ class RawBurstResult:
     paths: list[str] = field(default_factory=list)
     sr_info: dict[str, Any] = field(default_factory=dict)
     timings: dict[str, float] = field(default_factory=dict)
+
+    @property
+    def H_green(self) -> torch.Tensor:
+        """``(N, 3, 3)`` homographies on the half-resolution green grid, ``T⁻¹ H_ref_src T``."""
+        return mosaic_to_green_homography(self.H_ref_src)
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-ready report (no images)."""
@@ -622,14 +627,12 @@ def process_raw_burst(
     reg_img = "given" if homographies is not None else "none"
     if homographies is not None:
         Hm, valid, status = register_frames(frames, reference, homographies)
-        Hg = mosaic_to_green_homography(Hm)
     elif n == 1 or mode == "single":  # nothing to register: the reference frame alone
         Hm = torch.full((n, 3, 3), float("nan"), dtype=torch.float64, device=frames.device)
         Hm[reference] = torch.eye(3, dtype=torch.float64, device=frames.device)
         valid = torch.zeros(n, dtype=torch.bool, device=frames.device)
         valid[reference] = True
         status = ["reference" if i == reference else "unused: mode single" for i in range(n)]
-        Hg = Hm.clone()
     else:
         check_choice(registration_image, REGISTRATION_IMAGES, "registration image")
         reg_img = registration_image
@@ -642,10 +645,7 @@ def process_raw_burst(
         Hr, valid, status = register_frames(
             green, reference, None, generator=generator, **(registration_options or {})
         )
-        if registration_image == "green_half":
-            Hg, Hm = Hr, green_to_mosaic_homography(Hr)
-        else:
-            Hg, Hm = mosaic_to_green_homography(Hr), Hr
+        Hm = green_to_mosaic_homography(Hr) if registration_image == "green_half" else Hr
     timings["registration"] = time.perf_counter() - t1
     if not bool(valid[reference]):
         raise BurstError(f"the reference frame {reference} is not usable")
@@ -708,7 +708,6 @@ def process_raw_burst(
         cfa=pattern,
         reference=int(reference),
         H_ref_src=Hm.to(torch.float64),
-        H_green=Hg.to(torch.float64),
         status=list(status),
         frames_used=used,
         frames_dropped=dropped,

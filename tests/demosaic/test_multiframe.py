@@ -86,6 +86,21 @@ class TestDemosaicMultiframe:
         shrunk = demosaic_multiframe(burst, H, "RGGB", n_iter=2, t_d=0.0, t_g=0.002)
         assert _psnr(shrunk[:, 1:2], rgb[:, 1:2]) > _psnr(plain[:, 1:2], rgb[:, 1:2]) + 0.3
 
+    @pytest.mark.parametrize("size", [(5, 6), (17, 24)])
+    def test_green_shrinkage_is_clamped_subbands(self, size):
+        # one filter-bank pass: G - sum_k U_k clamp(W_k G, t_g) (the subband definition)
+        from srtorch.demosaic.gunturk2002 import subband_analysis, subband_synthesis
+        from srtorch.demosaic.multiframe import _shrink_green
+
+        gen = torch.Generator().manual_seed(5)
+        x = torch.rand(2, 3, *size, generator=gen, dtype=torch.float64)
+        t_g = 0.02
+        g = x[:, 1:2]
+        want = g - subband_synthesis(subband_analysis(g)[:, :, 1:].clamp(-t_g, t_g))
+        out = _shrink_green(x, t_g)
+        torch.testing.assert_close(out[:, 1:2], want, atol=1e-12, rtol=0)
+        torch.testing.assert_close(out[:, 0::2], x[:, 0::2], atol=0, rtol=0)
+
     def test_options_keep_constant_colour(self):
         colour = torch.tensor([0.3, 0.5, 0.7], dtype=torch.float64).view(1, 3, 1, 1)
         rgb = colour.expand(1, 3, 10, 10)

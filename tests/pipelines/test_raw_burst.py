@@ -101,6 +101,24 @@ def test_green_registration_recovers_even_shifts_in_mosaic_pixels(image):
     assert torch.allclose(res.H_ref_src, green_to_mosaic_homography(res.H_green))
 
 
+def test_h_green_is_derived_from_h_ref_src():
+    # H_green is a read-only view of H_ref_src on the green grid: translations halve, NaN stays NaN
+    z = torch.full((3, 1, 16, 16), 0.4)
+    H = torch.eye(3, dtype=torch.float64).repeat(3, 1, 1)
+    H[1, 0, 2], H[2, 1, 2] = 2.0, -4.0
+    none = {"white_balance": "none", "color_matrix": "none"}
+    res = process_raw_burst(z, 1, cfa="RGGB", homographies=H, demosaic_options={"n_iter": 1}, **none)
+    want = H.clone()
+    want[1, 0, 2], want[2, 1, 2] = 1.0, -2.0
+    assert torch.equal(res.H_green, want)
+    assert res.to_dict()["H_green"] == want.tolist()
+    with pytest.raises(AttributeError):
+        res.H_green = want
+    single = process_raw_burst(z, 1, cfa="RGGB", mode="single", **none)
+    assert torch.equal(single.H_green[0], torch.eye(3, dtype=torch.float64))
+    assert torch.isnan(single.H_green[1:]).all()
+
+
 def test_frames_that_do_not_register_are_left_out():
     g = torch.Generator().manual_seed(2)
     big = mosaic(_scene(g, 140, cells=40)[None], "RGGB")[0] * 0.6 + 0.1
