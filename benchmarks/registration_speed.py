@@ -3,7 +3,7 @@
 The burst is the one ``srtorch bench`` synthesises (mirror-tiled kodim08, x2 decimation,
 PSF sigma 1, noise 0.005, 8-bit, random sub-pixel homographies, seed 0). Timed side by side
 in one process: the defaults (features on a <= 400 px pyramid level, refinement coarse to
-fine on at most 60k textured pixels per level) and the full-resolution variant
+fine on at most 60k textured pixels at the finest level, 15k above it) and the full-resolution variant
 (``feature_max_size=None, refine_levels=1``, all pixels: the previous design's cost profile).
 Reports wall and process CPU time and the mean / max corner error vs the true homographies.
 
@@ -46,6 +46,7 @@ def main(argv: list[str] | None = None) -> None:
     frames, H_true = sb.frames[0], sb.H_ref_src[0]
     del scene, sb
     out = {"frames": n, "size": size, "threads": args.threads, "loadavg_start": os.getloadavg()}
+    register_burst(frames[:2, :, :256, :256], reference=0)  # warm-up (first-call allocations, thread pools)
     for name, opts in VARIANTS.items():
         if name != "default" and args.no_full:
             continue

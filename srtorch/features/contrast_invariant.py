@@ -22,7 +22,7 @@ import torch
 from torch import nn
 
 from srtorch.core.checks import check_choice, check_shape, check_tensor
-from srtorch.features.harris import harris_response, harris_stack
+from srtorch.features.harris import _harris_stack, harris_response
 from srtorch.features.nms import prepare_mask
 
 __all__ = [
@@ -252,8 +252,11 @@ def cift_response(
     if impl == "auto":
         needs_grad = torch.is_grad_enabled() and xn.requires_grad
         impl = "strips" if xn.device.type == "cpu" and not needs_grad else "batched"
-    if impl == "strips":
-        sig = harris_stack(xn, centres, gamma, k=k, sigma=sigma, window=window)
+    r_area = r_max = None
+    if impl == "strips":  # the reductions over c fused into the strips when nothing comes between
+        fuse = signature_norm == "none" and m_count > 1
+        wts = trapezoid_weights(centres) if fuse else None
+        sig, r_area, r_max = _harris_stack(xn, centres, gamma, k=k, sigma=sigma, window=window, weights=wts)
     else:
         stretched = contrast_stretch(xn, centres, gamma)  # (B, M, H, W)
         sig = harris_response(stretched.reshape(b * m_count, 1, h, w), k=k, sigma=sigma, window=window)
@@ -263,11 +266,12 @@ def cift_response(
         sv = sig if mm is None else sig.masked_fill(~mm, 0.0)
         peak = sv.flatten(2).amax(dim=2).clamp_min(torch.finfo(x.dtype).tiny).view(b, m_count, 1, 1)
         sig = sig / peak
-    if m_count > 1:  # trapezoid rule as one weighted sum over c (a single pass over the stack)
-        r_area = torch.einsum("bmhw,m->bhw", sig, trapezoid_weights(centres)).unsqueeze(1)
-    else:
-        r_area = sig.clone()
-    r_max = sig.amax(dim=1, keepdim=True)
+    if r_area is None:
+        if m_count > 1:  # trapezoid rule as one weighted sum over c (a single pass over the stack)
+            r_area = torch.einsum("bmhw,m->bhw", sig, trapezoid_weights(centres)).unsqueeze(1)
+        else:
+            r_area = sig.clone()
+        r_max = sig.amax(dim=1, keepdim=True)
 
     def back(t: torch.Tensor) -> torch.Tensor:
         return t.reshape(*lead, *t.shape[1:])

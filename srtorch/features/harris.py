@@ -6,6 +6,8 @@ the Gaussian-weighted structure tensor ``A`` (sigma = 1, 7x7 window), ``k = 0.04
 
 from __future__ import annotations
 
+from concurrent.futures import ThreadPoolExecutor
+
 import torch
 import torch.nn.functional as F
 from torch import nn
@@ -80,7 +82,8 @@ def harris_stack(
     rows, all M centres at once) so that the M stretched images, their gradient products and
     the windowed sums stay in the CPU cache instead of streaming through memory 40 times:
     stretch (one fused subtract + sigmoid), Sobel by shifted differences, the three products
-    written straight into a padded buffer, and the separable Gaussian window as two small
+    written straight into a padded buffer (a strip copies its top ``window - 1`` rows from the previous
+    strip's bottom instead of recomputing them), and the separable Gaussian window as two small
     banded matrix products (vertical ``tile`` rows, horizontal blocks of ``block`` columns,
     with the Sobel ``1/8`` folded into the vertical taps). The loop runs over strips, never
     over centres. Not differentiable (use :func:`harris_response` on the stretched stack for
@@ -93,9 +96,11 @@ def harris_stack(
         k: Harris constant.
         sigma: Gaussian window sigma.
         window: odd Gaussian window size.
-        tile: rows per strip; ``None``: 16 with one torch thread (cache-resident), else 64 per
-            thread (fewer, larger ops when threads share each one: their synchronisation
-            dominated with 16-row strips on a loaded 2-core machine).
+        tile: rows per strip; ``None``: 8 on CPU (cache-resident), ``64 x threads`` on other
+            devices. On CPU with several torch threads the strips are shared out in contiguous
+            bands, one Python thread per torch thread, each running its ops single-threaded
+            (the ops release the GIL): sharing every small op between the threads gained
+            nothing, since their synchronisation cost as much as the op.
         block: columns per block of the horizontal window product.
 
     Returns:
@@ -105,6 +110,27 @@ def harris_stack(
         >>> x = torch.rand(1, 1, 20, 24, generator=torch.Generator().manual_seed(0))
         >>> torch.allclose(harris_stack(x), harris_response(x), atol=1e-7)
         True
+    """
+    return _harris_stack(image, centres, gamma, k=k, sigma=sigma, window=window, tile=tile, block=block)[0]
+
+
+@torch.no_grad()
+def _harris_stack(
+    image: torch.Tensor,
+    centres: torch.Tensor | None = None,
+    gamma: float = 50.0,
+    *,
+    k: float = 0.04,
+    sigma: float = 1.0,
+    window: int = 7,
+    tile: int | None = None,
+    block: int = 32,
+    weights: torch.Tensor | None = None,
+) -> tuple[torch.Tensor, torch.Tensor | None, torch.Tensor | None]:
+    """:func:`harris_stack`, plus (with ``weights (M,)``) ``sum_c w_c R_c`` and ``max_c R_c``.
+
+    The two reductions over the centres are taken strip by strip while the strip's responses
+    are still in cache (``(B, 1, H, W)`` each; ``None`` without ``weights``).
     """
     check_shape(image, "B 1 H W", name="image")
     if window < 1 or window % 2 != 1:
@@ -119,9 +145,11 @@ def harris_stack(
 
         st = image if centres is None else contrast_stretch(image, centres, gamma)
         m = st.shape[1]
-        return harris_response(st.reshape(b * m, 1, h, w), k=k, sigma=sigma, window=window).reshape(
-            b, m, h, w
-        )
+        out = harris_response(st.reshape(b * m, 1, h, w), k=k, sigma=sigma, window=window).reshape(b, m, h, w)
+        if weights is None:
+            return out, None, None
+        wsum = torch.einsum("bmhw,m->bhw", out, weights.to(device=dev, dtype=dt)).unsqueeze(1)
+        return out, wsum, out.amax(dim=1, keepdim=True)
     ax = torch.arange(window, dtype=torch.float64) - r
     g = torch.exp(-ax * ax / (2.0 * sigma * sigma))
     g = (g / g.sum()).to(device=dev, dtype=dt)
@@ -133,54 +161,90 @@ def harris_stack(
         gx = F.pad(image * gamma, (1, 1, 0, 0), mode="replicate")  # (B, 1, H, W + 2)
         gc = (centres * gamma).view(1, m, 1, 1)
     nthreads = torch.get_num_threads()
-    t = min(tile or (16 if nthreads <= 1 else 64 * nthreads), h)
+    cpu = dev.type == "cpu"
+    t = min(tile or (8 if cpu else 64 * nthreads), h)
+    workers = min(nthreads, -(-h // t)) if cpu else 1
     nb = -(-w // block)
     wp = nb * block
     g_h = _band(block, g).t().contiguous()  # (block + 2r, block)
-    bands = {}
+    bands = {tt: _band(tt, g / 64.0) for tt in {t, h % t} if tt}  # the Sobel kernels' 1/8, squared
     out = torch.empty(b, m, h, w, dtype=dt, device=dev)
-    buf = torch.zeros(b, 3 * m, t + 2 * r, wp + 2 * r, dtype=dt, device=dev)
+    wsum = rmax = None
+    if weights is not None:
+        weights = weights.to(device=dev, dtype=dt)
+        wsum = torch.empty(b, 1, h, w, dtype=dt, device=dev)
+        rmax = torch.empty(b, 1, h, w, dtype=dt, device=dev)
     left = [2 * r - i for i in range(r)]  # column -1-i reflects to column 1+i
     right = [r + w - 2 - i for i in range(r)]  # column w+i reflects to column w-2-i
-    for r0 in range(0, h, t):  # strips, not pixels
-        r1 = min(r0 + t, h)
-        tt = r1 - r0
-        a, e = max(r0 - r, 0), min(r1 + r, h)  # rows whose gradient products are needed
-        rows = torch.arange(a - 1, e + 1, device=dev).clamp(0, h - 1)  # replicate padding
-        s = gx[:, :, rows]
-        s = s.expand(b, m, -1, -1) if gc is None else torch.sigmoid_(s - gc)
-        dx = s[..., 2:] - s[..., :-2]
-        ix = dx[..., :-2, :] + dx[..., 2:, :]
-        ix.add_(dx[..., 1:-1, :], alpha=2.0)
-        dy = s[..., 2:, :] - s[..., :-2, :]
-        iy = dy[..., :-2] + dy[..., 2:]
-        iy.add_(dy[..., 1:-1], alpha=2.0)
-        off, n = a - (r0 - r), e - a
-        torch.mul(ix, ix, out=buf[:, :m, off : off + n, r : r + w])
-        torch.mul(ix, iy, out=buf[:, m : 2 * m, off : off + n, r : r + w])
-        torch.mul(iy, iy, out=buf[:, 2 * m :, off : off + n, r : r + w])
-        if off > 0:  # reflect padding above the image: row -j is row j
-            buf[:, :, :off] = buf[:, :, [2 * off - i for i in range(off)]]
-        nbot = (r1 + r) - e
-        if nbot > 0:  # and below it
-            last = off + n - 1
-            buf[:, :, off + n : off + n + nbot] = buf[:, :, [last - 1 - i for i in range(nbot)]]
-        p = buf[:, :, : tt + 2 * r]
-        p[..., :r] = p[..., left]
-        p[..., r + w : 2 * r + w] = p[..., right]
-        if tt not in bands:
-            bands[tt] = _band(tt, g / 64.0)  # the Sobel kernels' 1/8, squared
-        q = torch.matmul(bands[tt], p)  # vertical window: (B, 3M, tt, wp + 2r)
-        sq = q.stride()
-        win = q.as_strided((b, 3 * m, tt, nb, block + 2 * r), (sq[0], sq[1], sq[2], block, 1))
-        o = torch.matmul(win, g_h).reshape(b, 3 * m, tt, wp)[..., :w]  # horizontal window
-        axx, axy, ayy = o[:, :m], o[:, m : 2 * m], o[:, 2 * m :]
-        tr = axx + ayy
-        dst = out[:, :, r0:r1]
-        torch.mul(axx, ayy, out=dst)
-        dst.addcmul_(axy, axy, value=-1.0)
-        dst.addcmul_(tr, tr, value=-k)
-    return out
+
+    def strips(lo: int, hi: int) -> None:  # rows [lo, hi) in strips of t rows
+        buf = torch.zeros(b, 3 * m, t + 2 * r, wp + 2 * r, dtype=dt, device=dev)
+        for r0 in range(lo, hi, t):  # strips, not pixels
+            r1 = min(r0 + t, h)
+            tt = r1 - r0
+            a, e = max(r0 - r, 0), min(r1 + r, h)  # rows whose gradient products are needed
+            if r0 > lo:  # the previous strip's last 2r rows of products are this strip's first
+                buf[:, :, : 2 * r] = buf[:, :, t : t + 2 * r].clone()
+                a = max(r0 + r, a)  # only the new rows below them
+            off, n = a - (r0 - r), e - a  # buf row j holds image row r0 - r + j
+            if n > 0:
+                rows = torch.arange(a - 1, e + 1, device=dev).clamp(0, h - 1)  # replicate padding
+                s = gx[:, :, rows]
+                s = s.expand(b, m, -1, -1) if gc is None else torch.sigmoid_(s - gc)
+                dx = s[..., 2:] - s[..., :-2]
+                ix = dx[..., :-2, :] + dx[..., 2:, :]
+                ix.add_(dx[..., 1:-1, :], alpha=2.0)
+                dy = s[..., 2:, :] - s[..., :-2, :]
+                iy = dy[..., :-2] + dy[..., 2:]
+                iy.add_(dy[..., 1:-1], alpha=2.0)
+                torch.mul(ix, ix, out=buf[:, :m, off : off + n, r : r + w])
+                torch.mul(ix, iy, out=buf[:, m : 2 * m, off : off + n, r : r + w])
+                torch.mul(iy, iy, out=buf[:, 2 * m :, off : off + n, r : r + w])
+            top = -(r0 - r)  # buf row of image row 0
+            if top > 0:  # reflect padding above the image: row -j is row j
+                buf[:, :, :top] = buf[:, :, [2 * top - i for i in range(top)]]
+            nbot = (r1 + r) - h
+            if nbot > 0:  # and below it: row h - 1 + j is row h - 1 - j
+                last = h - 1 - (r0 - r)
+                buf[:, :, last + 1 : last + 1 + nbot] = buf[:, :, [last - 1 - i for i in range(nbot)]]
+            p = buf[:, :, : tt + 2 * r]
+            p[..., :r] = p[..., left]
+            p[..., r + w : 2 * r + w] = p[..., right]
+            q = torch.matmul(bands[tt], p)  # vertical window: (B, 3M, tt, wp + 2r)
+            sq = q.stride()
+            win = q.as_strided((b, 3 * m, tt, nb, block + 2 * r), (sq[0], sq[1], sq[2], block, 1))
+            # horizontal window: the overlapping blocks copied out once, then one matrix product
+            o = torch.mm(win.reshape(-1, block + 2 * r), g_h).view(b, 3 * m, tt, wp)[..., :w]
+            axx, axy, ayy = o[:, :m], o[:, m : 2 * m], o[:, 2 * m :]
+            tr = axx + ayy
+            dst = out[:, :, r0:r1]
+            torch.mul(axx, ayy, out=dst)
+            dst.addcmul_(axy, axy, value=-1.0)
+            dst.addcmul_(tr, tr, value=-k)
+            if weights is not None:  # the reductions over the centres, while dst is in cache
+                wsum[:, 0, r0:r1] = torch.einsum("bmhw,m->bhw", dst, weights)
+                rmax[:, 0, r0:r1] = dst.amax(dim=1)
+
+    if workers <= 1:
+        strips(0, h)
+        return out, wsum, rmax
+    # CPU, several threads: each thread takes a band of whole strips and runs its ops on one
+    # intra-op thread (the ops release the GIL); one op split over threads gained nothing
+    n_strips = -(-h // t)
+    per = -(-n_strips // workers) * t  # rows per worker, a multiple of t
+    inference = torch.is_inference_mode_enabled()
+
+    def work(lo: int) -> None:
+        torch.set_num_threads(1)  # this thread's ops only
+        with torch.inference_mode(inference), torch.no_grad():
+            strips(lo, min(lo + per, h))
+
+    try:
+        with ThreadPoolExecutor(workers) as pool:
+            list(pool.map(work, range(0, h, per)))
+    finally:
+        torch.set_num_threads(nthreads)
+    return out, wsum, rmax
 
 
 class Harris(nn.Module):

@@ -78,8 +78,45 @@ def _blur(x: torch.Tensor, sigma: float) -> torch.Tensor:
 
 
 def _erode(mask: torch.Tensor, size: int) -> torch.Tensor:
-    p = size // 2
-    return -F.max_pool2d(-mask, size, stride=1, padding=p)
+    """Minimum over a ``size`` x ``size`` window (borders see only the image); bool masks stay bool.
+
+    A bool mask is eroded by ANDs of shifted slices, one 1-D pass per axis (several times
+    cheaper than ``max_pool2d`` on CPU, same result).
+    """
+    if mask.dtype != torch.bool:
+        p = size // 2
+        return -F.max_pool2d(-mask, size, stride=1, padding=p)
+    out = mask
+    for dim in (-1, -2):
+        n = out.shape[dim]
+        r = min(size // 2, n - 1)
+        acc = out.clone()
+        for d in range(1, r + 1):  # out[i] &= in[i + d] and in[i - d] where inside the image
+            acc.narrow(dim, 0, n - d).logical_and_(out.narrow(dim, d, n - d))
+            acc.narrow(dim, d, n - d).logical_and_(out.narrow(dim, 0, n - d))
+        out = acc
+    return out
+
+
+def level_scale(k: int, device=None) -> tuple[torch.Tensor, torch.Tensor]:
+    """``S`` mapping pyramid level-``k`` pixel coordinates to level 0 (box pyramid, factor 2), and ``S^-1``.
+
+    Convention:
+        coarse pixel ``i`` sits at fine ``2^k i + (2^k - 1) / 2``; a homography between
+        level-``k`` frames ``H_k`` is ``S^-1 H S`` of the level-0 one.
+
+    Example:
+        >>> S, Sinv = level_scale(1)
+        >>> S.tolist()
+        [[2.0, 0.0, 0.5], [0.0, 2.0, 0.5], [0.0, 0.0, 1.0]]
+    """
+    f = float(2**k)
+    o = (f - 1) / 2
+    S = torch.tensor([[f, 0, o], [0, f, o], [0, 0, 1]], dtype=torch.float64, device=device)
+    Sinv = torch.tensor(
+        [[1 / f, 0, -o / f], [0, 1 / f, -o / f], [0, 0, 1]], dtype=torch.float64, device=device
+    )
+    return S, Sinv
 
 
 def _sample(img: torch.Tensor, px: torch.Tensor, py: torch.Tensor) -> torch.Tensor:
@@ -95,8 +132,12 @@ def _ref_stack(ref: torch.Tensor, ref_ok: torch.Tensor) -> torch.Tensor:
     The mask is eroded by 3x3: the gradient and the bilinear sampling see a 1-px neighbourhood.
     """
     g = spatial_gradient(ref, mode="sobel", normalized=True)[0]  # (C, 2, H, W)
-    ok = _erode((ref_ok > 0.999).to(ref.dtype), 3)[0]
+    ok = _erode(ref_ok > 0.999, 3).to(ref.dtype)[0]
     return torch.cat([ref[0], g[:, 0], g[:, 1], ok], dim=0)[None]
+
+
+_PAIRS = ((0, 0), (0, 1), (0, 2), (1, 1), (1, 2), (2, 2))  # the distinct (i, j) of sum_c w G_i G_j
+_SYM = [0, 1, 2, 1, 3, 4, 2, 4, 5]  # row-major 3x3 (i, j) -> its entry in _PAIRS
 
 
 def _level_gn(
@@ -117,11 +158,22 @@ def _level_gn(
     gradient there (``ref_stack``, see :func:`_ref_stack`), refits the per-channel mapping
     ``P_c`` on the valid samples and takes one weighted Gauss-Newton step on
     ``ref_c(H x) - P_c(src_c(x))`` (gradient by the chain rule through ``H``).
+
+    Layout: every per-sample quantity is ``(C, K)`` (channel-major, contiguous) and invalid
+    samples get weight 0 instead of being gathered out. The 8x8 normal matrix is assembled
+    from the 3 geometric gradient rows ``G = (g_x, g_y, -d)`` and the 3 coordinate rows
+    ``B = (x_n, y_n, 1)`` of the Jacobian ``J_(i,a) = G_i B_a``: ``sum_c w G_i G_j`` is
+    reduced over channels first, then contracted with the per-point ``B_a B_b`` (fixed per
+    level) in one small matrix product, so no ``(K, C, 8)`` Jacobian is materialised.
+    Precision: the homography, the point coordinates, the intensity-mapping fit and the 8x8
+    system are float64; the per-sample residuals and gradients are in the frames' dtype
+    (at least float32; the reference samples come from ``grid_sample`` in that dtype anyway).
     """
     C, h, w = src.shape[1:]
     hr, wr = ref_stack.shape[-2:]
     dev = src.device
     f64 = torch.float64
+    wdt = torch.promote_types(src.dtype, torch.float32)  # per-sample working dtype
     # sample points: valid source pixels away from the border, the most textured first
     cand = src_ok.any(dim=1)[0].clone()
     cand[:2], cand[-2:], cand[:, :2], cand[:, -2:] = False, False, False, False
@@ -137,63 +189,70 @@ def _level_gn(
         flat = flat.sort().values
     ys = (flat // w).to(f64)
     xs = (flat % w).to(f64)
-    s = src[0].flatten(1)[:, flat].T.to(f64)  # (K, C)
-    s_ok = src_ok[0].flatten(1)[:, flat].T  # (K, C)
+    s = src[0].flatten(1)[:, flat].to(f64)  # (C, K)
+    s_ok = src_ok[0].flatten(1)[:, flat]  # (C, K)
     t = 2 * s - 1  # better conditioned basis than s^k
-    phi = torch.stack([t**k for k in range(degree + 1)], dim=-1)  # (K, C, D)
-    dphi = torch.stack([k * t ** max(k - 1, 0) * 2 for k in range(degree + 1)], dim=-1)
-    phi_c = phi.permute(1, 0, 2)  # (C, K, D)
+    phi = torch.stack([t**k for k in range(degree + 1)], dim=1)  # (C, D, K)
+    dphi = torch.stack([k * t ** max(k - 1, 0) * 2 for k in range(degree + 1)], dim=1)
     cx, cy, sc = (w - 1) / 2, (h - 1) / 2, max(h, w) / 2
     T = torch.tensor([[1 / sc, 0, -cx / sc], [0, 1 / sc, -cy / sc], [0, 0, 1]], dtype=f64, device=dev)
     Tinv = torch.linalg.inv(T)
     xn, yn = (xs - cx) / sc, (ys - cy) / sc
-    b = torch.stack([xn, yn, torch.ones_like(xn)], dim=1)[:, None, :]  # (K, 1, 3)
+    B = torch.stack([xn, yn, torch.ones_like(xn)])  # (3, K)
+    BB = (B[:, None] * B[None]).reshape(9, -1).T  # (K, 9): B_a B_b
+    xnw, ynw = xn.to(wdt), yn.to(wdt)
     pts = torch.stack([xs, ys, torch.ones_like(xs)], dim=1)
     eye = torch.eye(degree + 1, dtype=f64, device=dev)
+    n_all = s_ok.numel()
+    stride = max(1, n_all // 20000)  # robust scale from a strided subset of the samples
     sigma_r = None
     converged, it, rms, vfrac = False, 0, float("nan"), 0.0
     for it in range(1, iterations + 1):
         q = pts @ H.T
-        z = q[:, 2:3]
-        px, py = q[:, 0] / q[:, 2], q[:, 1] / q[:, 2]
-        smp = _sample(ref_stack, px, py).T.to(f64)  # (K, 4C)
-        v, gu, gv, okr = smp[:, :C], smp[:, C : 2 * C], smp[:, 2 * C : 3 * C], smp[:, 3 * C :]
+        z = q[:, 2]
+        px, py = q[:, 0] / z, q[:, 1] / z
+        smp = _sample(ref_stack, px, py).to(wdt)  # (4C, K)
+        v, gu, gv, okr = smp[:C], smp[C : 2 * C], smp[2 * C : 3 * C], smp[3 * C :]
         inside = (px >= 1) & (px <= wr - 2) & (py >= 1) & (py <= hr - 2)
-        valid = s_ok & (okr > 0.999) & inside[:, None]  # (K, C)
+        valid = s_ok & (okr > 0.999) & inside  # (C, K)
         nv = int(valid.sum())
-        vfrac = float(valid.any(dim=1).to(f64).mean()) * n_cand / (h * w)
+        vfrac = float(valid.any(dim=0).to(f64).mean()) * n_cand / (h * w)
         if nv < 16 * (8 + degree + 1):
             return H, False, it, float("nan"), vfrac
-        vm = valid.to(f64).T[:, :, None]  # (C, K, 1)
+        m = valid.to(f64)
         # 1. per-channel intensity mapping, least squares on the valid samples (normal equations)
-        pw = phi_c * vm
-        a = torch.linalg.solve(pw.transpose(1, 2) @ phi_c + 1e-9 * eye, pw.transpose(1, 2) @ v.T[:, :, None])
-        a = a[:, :, 0]  # (C, D)
-        target = (phi * a[None]).sum(-1)
-        slope = (dphi * a[None]).sum(-1)
+        pw = phi * m[:, None]
+        a = torch.linalg.solve(pw @ phi.transpose(1, 2) + 1e-9 * eye, pw @ v.to(f64)[:, :, None])  # (C, D, 1)
+        a = a.transpose(1, 2)  # (C, 1, D)
+        target = (a @ phi)[:, 0].to(wdt)  # (C, K)
+        slope = (a @ dphi)[:, 0].to(wdt)
         # 2. geometric step: d ref(H(x)) / dx by the chain rule, then the homography Jacobian
-        u, vv = px[:, None], py[:, None]
-        gx = (gu * (H[0, 0] - u * H[2, 0]) + gv * (H[1, 0] - vv * H[2, 0])) * (sc / z)
-        gy = (gu * (H[0, 1] - u * H[2, 1]) + gv * (H[1, 1] - vv * H[2, 1])) * (sc / z)
-        d = gx * xn[:, None] + gy * yn[:, None]
-        J = torch.cat([gx[..., None] * b, gy[..., None] * b, -d[..., None] * b[..., :2]], dim=-1)[valid]
-        e = (v - target)[valid]
-        wn = 1.0 / (1.0 + slope[valid] ** 2)
+        Hw = H.to(wdt)
+        pxw, pyw, r = px.to(wdt), py.to(wdt), (sc / z).to(wdt)
+        gx = (gu * (Hw[0, 0] - pxw * Hw[2, 0]) + gv * (Hw[1, 0] - pyw * Hw[2, 0])) * r
+        gy = (gu * (Hw[0, 1] - pxw * Hw[2, 1]) + gv * (Hw[1, 1] - pyw * Hw[2, 1])) * r
+        G = (gx, gy, -(gx * xnw + gy * ynw))
+        mw = valid.to(wdt)
+        e = (v - target) * mw
+        wn = mw / (1.0 + slope * slope)
         en = e * wn.sqrt()
         wts = wn
         if sigma_r is not None and huber > 0:
             thr = huber * sigma_r
-            wts = wn * torch.where(en.abs() <= thr, torch.ones_like(e), thr / en.abs().clamp_min(1e-12))
-        Jw = J * wts[:, None]
-        A = Jw.T @ J
+            wts = wn * (thr / en.abs().clamp_min(thr))  # Huber: 1 inside the threshold
+        Gw = [g * wts for g in G]
+        P = torch.stack([(Gw[i] * G[j]).sum(dim=0) for i, j in _PAIRS]).to(f64)[_SYM]  # (9, K)
+        A = (P @ BB).view(3, 3, 3, 3).permute(0, 2, 1, 3).reshape(9, 9)[:8, :8]
+        gvec = (torch.stack([(g * e).sum(dim=0) for g in Gw]).to(f64) @ B.T).reshape(9)[:8]
         A = A + damping * torch.diag(torch.diagonal(A)) + 1e-12 * torch.eye(8, dtype=f64, device=dev)
         try:
-            dp = torch.linalg.solve(A, -(Jw.T @ e))
+            dp = torch.linalg.solve(A, -gvec)
         except RuntimeError:
             return H, False, it, float("nan"), vfrac
-        sub = en[:: max(1, en.numel() // 20000)]  # robust scale from a strided subset
-        sigma_r = float(1.4826 * (sub - sub.median()).abs().median()) + 1e-6
-        rms = float(((wts * e**2).sum() / wts.sum()).sqrt())
+        sub = en.T.reshape(-1)[::stride][valid.T.reshape(-1)[::stride]]
+        if sub.numel() > 0:
+            sigma_r = float(1.4826 * (sub - sub.median()).abs().median()) + 1e-6
+        rms = float(((wts * e * e).sum() / wts.sum()).sqrt())
         D = torch.tensor(
             [[1 + dp[0], dp[1], dp[2]], [dp[3], 1 + dp[4], dp[5]], [dp[6], dp[7], 1.0]], dtype=f64, device=dev
         )
@@ -229,6 +288,8 @@ def refine_homography(
     max_points: int = 60_000,
     clip_margin: int = 2,
     reference_cache: dict | None = None,
+    coarse_points: float = 0.25,
+    coarse_tol: float = 0.02,
 ) -> RefineResult:
     r"""Refine ``H_ref_src`` so that ``ref_c(H x)`` matches ``P_c(src_c(x))`` for polynomials ``P_c``.
 
@@ -239,8 +300,11 @@ def refine_homography(
     information) or outside the masks (source pixels also within ``clip_margin`` of those),
     and ``1 / (1 + P_c'^2)`` otherwise (the noise of the mapped source grows with the
     mapping's slope); ``rho`` is Huber with threshold ``huber`` x
-    the robust residual scale (0 = least squares). Each level uses at most ``max_points`` source
-    pixels (the largest gradients).
+    the robust residual scale (0 = least squares). The finest level uses at most ``max_points``
+    source pixels (the largest gradients), the coarser levels ``coarse_points`` of that and stop
+    at the looser ``coarse_tol``: they only have to bring the estimate into the finest level's
+    basin, whose fixed point is the answer (on the 8 x 1 MP ``srtorch bench`` burst this halves
+    the refinement's cost and moves no corner by more than 2e-5 px).
 
     Convention:
         ``H_ref_src`` maps src pixel coords to ref pixel coords (3x3); images ``(1, C, H, W)``
@@ -270,6 +334,9 @@ def refine_homography(
         reference_cache: optional dict, reused across calls with the same ``ref`` (and options):
             holds the reference's pyramid and gradients (a burst refines every frame against one
             reference).
+        coarse_points: fraction of ``max_points`` used on the levels above the finest.
+        coarse_tol: ``tol`` of the levels above the finest (full-resolution pixels; the larger
+            of the two applies).
 
     Returns:
         :class:`RefineResult`.
@@ -319,19 +386,20 @@ def refine_homography(
             reference_cache.update(key=key, stacks=ref_pyr)
     src_pyr = prepare(src, mask_src)
     nl = min(len(ref_pyr), len(src_pyr))
-    S = torch.tensor([[2.0, 0, 0.5], [0, 2.0, 0.5], [0, 0, 1]], dtype=torch.float64, device=src.device)
-    Sinv = torch.linalg.inv(S)
+    S, Sinv = level_scale(1, src.device)
     H = H0
     for _ in range(nl - 1):
         H = Sinv @ H @ S
     converged, it, rms, vfrac = False, 0, float("nan"), 0.0
     for lev in range(nl - 1, -1, -1):
         s, so = src_pyr[lev]
-        so = (so > 0.999).to(dt)
+        so = so > 0.999
         if clip_margin > 0:
             so = _erode(so, 2 * clip_margin + 1)
+        mp = max_points if lev == 0 else max(int(max_points * coarse_points), 1)
+        tl = (tol if lev == 0 else max(tol, coarse_tol)) * 2.0**-lev  # in level-lev pixels
         H, converged, it, rms, vfrac = _level_gn(
-            ref_pyr[lev], s, so > 0.5, H, iterations, degree, tol * 2.0**-lev, huber, damping, max_points
+            ref_pyr[lev], s, so, H, iterations, degree, tl, huber, damping, mp
         )
         if lev > 0:
             H = S @ H @ Sinv

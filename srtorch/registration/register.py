@@ -24,7 +24,7 @@ from srtorch.core.checks import BurstError, check_choice, check_finite, check_sh
 from srtorch.features.detect import detect_keypoints, to_gray
 from srtorch.registration.ncc import NCCMatches, apply_homography, ncc_match
 from srtorch.registration.ransac import ransac_homography
-from srtorch.registration.refine import refine_homography
+from srtorch.registration.refine import level_scale, refine_homography
 
 __all__ = ["BurstRegistration", "PairRegistration", "check_homography", "register_burst", "register_pair"]
 
@@ -163,6 +163,7 @@ def register_pair(
     refine_max_points: int = 60_000,
     reference_cache: dict | None = None,
     generator: torch.Generator | None = None,
+    check_inputs: bool = True,
 ) -> PairRegistration:
     """Estimate ``H_ref_src`` between two frames (features, NCC, RANSAC, refit, intensity refinement).
 
@@ -203,6 +204,8 @@ def register_pair(
         reference_cache: dict reused across calls with the same ``ref`` (see
             :func:`~srtorch.registration.refine.refine_homography`).
         generator: seeds RANSAC.
+        check_inputs: check that the frames are finite (``False`` when the caller has, e.g.
+            :func:`register_burst` for the whole burst).
 
     Returns:
         :class:`PairRegistration`.
@@ -217,14 +220,14 @@ def register_pair(
         (True, [-2.0, -1.0])
     """
     check_choice(matcher, MATCHERS, "matcher")
-    rc, sc = (_as_frame_1(x, n) for x, n in ((ref, "ref"), (src, "src")))
+    rc, sc = (_as_frame_1(x, n, check_inputs) for x, n in ((ref, "ref"), (src, "src")))
     if rc.shape[1] != sc.shape[1]:
         rc, sc = to_gray(rc), to_gray(sc)
     rg, sg = to_gray(rc), to_gray(sc)
     nan = torch.full((3, 3), float("nan"), dtype=torch.float64, device=sg.device)
     if matcher == "ncc":
         k = feature_level(tuple(sg.shape[-2:]), feature_max_size)
-        S, Sinv = _level_scale(k, sg.device)
+        S, Sinv = level_scale(k, sg.device)
         rk, sk = downsample(rg, k), downsample(sg, k)
         if keypoints_ref is None:
             keypoints_ref = detect_keypoints(rk, detector, threshold_rel=1e-3, top_n=top_n)[0].points
@@ -301,15 +304,7 @@ def downsample(x: torch.Tensor, k: int) -> torch.Tensor:
     return x if k == 0 else F.avg_pool2d(x, 2**k)
 
 
-def _level_scale(k: int, device) -> tuple[torch.Tensor, torch.Tensor]:
-    """``S`` mapping level-``k`` pixel coordinates to full resolution, and its inverse."""
-    f = float(2**k)
-    o = (f - 1) / 2
-    S = torch.tensor([[f, 0, o], [0, f, o], [0, 0, 1]], dtype=torch.float64, device=device)
-    return S, torch.linalg.inv(S)
-
-
-def _as_frame_1(x: torch.Tensor, name: str) -> torch.Tensor:
+def _as_frame_1(x: torch.Tensor, name: str, finite: bool = True) -> torch.Tensor:
     check_tensor(x, name)
     if x.dim() == 3:
         x = x[None]
@@ -317,7 +312,8 @@ def _as_frame_1(x: torch.Tensor, name: str) -> torch.Tensor:
         check_shape(x, "1 C H W", name=name)
     if x.shape[1] not in (1, 3):
         to_gray(x)  # raises the shape error
-    check_finite(x, name)
+    if finite:
+        check_finite(x, name)
     return x
 
 
@@ -452,6 +448,7 @@ def register_burst(
     opts = dict(pair_options)
     do_refine = opts.pop("refine", True)
     opts.pop("reference_cache", None)
+    opts.pop("check_inputs", None)
     ref_cache: dict = {}
     for p, direction in sequence:
         i = order[p]
@@ -472,6 +469,7 @@ def register_burst(
             generator=generator,
             refine=do_refine and not (refine_to_reference and a != reference),
             reference_cache=ref_cache if a == reference else None,
+            check_inputs=False,
             **opts,
         )
         n_inl[i] = res.n_inliers

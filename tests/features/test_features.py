@@ -65,7 +65,8 @@ class TestHarrisStack:
     """The fused strip kernels (CIFT's CPU path) against the plain per-image Harris."""
 
     @pytest.mark.parametrize(
-        ("h", "w", "tile", "block"), [(48, 56, 16, 32), (37, 29, 8, 16), (7, 9, 16, 32), (20, 70, 64, 8)]
+        ("h", "w", "tile", "block"),
+        [(48, 56, 16, 32), (37, 29, 8, 16), (7, 9, 16, 32), (20, 70, 64, 8), (17, 11, 1, 4), (31, 13, 3, 8)],
     )
     def test_equals_harris_of_each_stretch(self, rng, h, w, tile, block):
         x = torch.rand(2, 1, h, w, generator=rng, dtype=torch.float64)
@@ -75,6 +76,43 @@ class TestHarrisStack:
             harris_stack(x, c, 50.0, tile=tile, block=block), ref, rtol=1e-10, atol=1e-14
         )
         torch.testing.assert_close(harris_stack(x, tile=tile, block=block), harris_response(x))
+
+    @pytest.mark.parametrize("h", [61, 8, 300])
+    def test_threads_share_strips_same_numbers(self, rng, h):
+        # with several torch threads the strips are shared out to Python threads: same numbers
+        # as one thread, any grad / inference mode of the caller, thread count restored
+        x = torch.rand(1, 1, h, 40, generator=rng, dtype=torch.float64)
+        c = torch.linspace(0, 1, 4, dtype=torch.float64)
+        before = torch.get_num_threads()
+        try:
+            torch.set_num_threads(1)
+            one = harris_stack(x, c, 50.0, tile=8)
+            torch.set_num_threads(3)
+            torch.testing.assert_close(harris_stack(x, c, 50.0, tile=8), one, rtol=0, atol=0)
+            assert torch.get_num_threads() == 3
+            with torch.inference_mode():
+                torch.testing.assert_close(harris_stack(x, c, 50.0, tile=8), one, rtol=0, atol=0)
+            xg = x.clone().requires_grad_(True)
+            torch.testing.assert_close(harris_stack(xg, c, 50.0, tile=8), one, rtol=0, atol=0)
+        finally:
+            torch.set_num_threads(before)
+
+    def test_fused_reductions_over_centres(self, rng):
+        from srtorch.features.harris import _harris_stack
+
+        x = torch.rand(2, 1, 50, 33, generator=rng, dtype=torch.float64)
+        c = torch.linspace(0, 1, 6, dtype=torch.float64)
+        wts = torch.rand(6, generator=rng, dtype=torch.float64)
+        before = torch.get_num_threads()
+        try:
+            for nt in (1, 2):
+                torch.set_num_threads(nt)
+                for h in (50, 5):  # strips, and the small-image fallback
+                    sig, area, rmax = _harris_stack(x[..., :h, :], c, 50.0, tile=8, weights=wts)
+                    torch.testing.assert_close(area, torch.einsum("bmhw,m->bhw", sig, wts)[:, None])
+                    torch.testing.assert_close(rmax, sig.amax(dim=1, keepdim=True), rtol=0, atol=0)
+        finally:
+            torch.set_num_threads(before)
 
     def test_small_image_fallback_and_float32(self, rng):
         x = torch.rand(1, 1, 5, 6, generator=rng)

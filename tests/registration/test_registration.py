@@ -144,6 +144,41 @@ class TestRefine:
             torch.testing.assert_close(a.H_ref_src, b.H_ref_src)
         assert "stacks" in cache
 
+    def test_coarse_levels_do_not_change_the_answer(self, rng):
+        # fewer points and a looser tolerance above the finest level: the same fixed point
+        ref = _scene(rng, 224, 256)
+        H = _homography(1.1, -0.7, deg=0.3, size=(224, 256))
+        src = _crf(_frame(ref, H), 0.7)
+        start = _homography(0.3, -0.2, size=(224, 256))
+        opts = {"levels": 2, "max_points": 20000}
+        old = refine_homography(ref, src, start, coarse_points=1.0, coarse_tol=0.0, **opts)
+        new = refine_homography(ref, src, start, **opts)
+        assert old.accepted and new.accepted
+        assert float(corner_error(new.H_ref_src, old.H_ref_src, (224, 256))) < 2e-3
+        assert float(corner_error(new.H_ref_src, H, (224, 256))) < 0.02
+
+    def test_bool_erosion_equals_min_filter(self, rng):
+        import torch.nn.functional as F
+
+        from srtorch.registration.refine import _erode
+
+        for shape, size in [((1, 3, 37, 41), 5), ((1, 1, 2, 9), 3), ((1, 2, 6, 5), 7)]:
+            m = torch.rand(shape, generator=rng) > 0.1
+            ref = -F.max_pool2d(-m.double(), size, stride=1, padding=size // 2)
+            assert torch.equal(_erode(m, size), ref > 0.5)
+            torch.testing.assert_close(_erode(m.double(), size), ref)
+
+    def test_level_scale(self):
+        from srtorch.registration.refine import level_scale
+
+        S, Sinv = level_scale(2)
+        torch.testing.assert_close(S @ Sinv, torch.eye(3, dtype=torch.float64))
+        # coarse pixel 0 of a 4x box pyramid covers fine pixels 0..3: its centre is 1.5
+        torch.testing.assert_close(
+            (S @ torch.tensor([0.0, 0.0, 1.0], dtype=torch.float64))[:2],
+            torch.tensor([1.5, 1.5], dtype=torch.float64),
+        )
+
     def test_channel_mismatch(self, rng):
         with pytest.raises(ValueError, match="same channels"):
             refine_homography(torch.rand(1, 3, 32, 32), torch.rand(1, 1, 32, 32), torch.eye(3))
@@ -253,8 +288,11 @@ def test_memorial_bracket_registers_consistently(data_dir):
     wrong order (10-20 px corner shifts) and luma refinement was biased on the coloured
     windows. Frames 0066-0070 still show 0.4-3 px corner shifts (a 0.7 % vertical scale /
     0.4 degree shear that NCC + RANSAC alone and the intensity refinement agree on to
-    ~0.2 px): probably a real residual deformation of the translation-registered frames,
-    so the bound here is loose.
+    ~0.2 px). That deformation is in the data (the README: PhotoCD film scans registered by
+    hand with feature points): independent per-tile template matching finds the same
+    non-translational displacements, which our homography explains better than the best
+    translation or affine fit (benchmarks/results/registration.md, session 3); so the bound
+    here is loose.
     """
     from srtorch.io import read_image
 
