@@ -13,8 +13,14 @@ range ``f(t_ref q)`` (PSNR / SSIM, 8 px border dropped):
 (a) bicubic of the reference; (b) SR ignoring photometry (raw frames, unit
 weights); (c) SR with the affine photometric model (unit weights); (d) the
 intensity-domain SR with IMFs and unit weights; (e) the same with the hat
-certainty (Table 3); all steepest descent with exact line search (``sd``,
-``--iters`` iterations, default 15) from the interpolated reference, no robust weights.
+certainty (Table 3); (e) + ring: the hat times the saturation-ring certainty
+(``saturation_ring_certainty``: no weight within 1 LR px of the reference's clipped
+pixels, where blurring the radiance before the response breaks model 3.8); (e) + ring
++ noise: also divided by the squared IMF slope (``mapping_noise_certainty``); all
+steepest descent with exact line search (``sd``, ``--iters`` iterations, default 15)
+or ``--method``, from the interpolated reference, no robust weights. (f) is also
+rendered in the reference's tonal range, ``f(t_ref q)`` (``f_tonal``), and scored
+like (a)-(e).
 (f) irradiance-domain SR + HDR with the true CRF (compared in radiance after the
 optimal scale: relative RMSE, and in the pixels saturated in the reference: the
 median relative error and the correlation, beside the reference's bicubic
@@ -35,7 +41,18 @@ Run:  python -m benchmarks.photometric_sr_kodak          (subset: 3 photos, 192 
           --no-hdr --no-figures --no-memorial --name photometric_sr_tv
                                    ((b)-(e) with another solver; lam 1e-4 was chosen on the
                                     held-out photos kodim02, kodim07, kodim12)
-Writes benchmarks/results/photometric_sr.json and docs/img/photometric_sr_*.png.
+      python -m benchmarks.photometric_sr_kodak --scales 2 --method map_tv --sr-options '{"lam": 1e-4}'
+          --hdr-method map_tv --hdr-options '{"lam": 1e-4}' --no-memorial --name photometric_sr_s3
+                                   (session 3: all cases incl. the new certainties and (f) with map_tv;
+                                    lam and the certainties' settings chosen on held-out Oxford graf
+                                    and HDR+ crops; split by photo with --images X --name Y and
+                                    joined with --merge Y1 Y2 Y3 --name photometric_sr_s3)
+      python -m benchmarks.photometric_sr_kodak --decompose --method map_tv --sr-options '{"lam": 1e-4}'
+          --hdr-method map_tv --hdr-options '{"lam": 1e-4}' --name photometric_sr_gap
+                                   (the gap decomposition of (e) at x2: true IMF, no noise, equal
+                                    exposures, diagnostic generators that blur after the response,
+                                    the new certainties, (f) in the reference's range; per region)
+Writes benchmarks/results/<name>.json and docs/img/photometric_sr_*.png.
 """
 
 from __future__ import annotations
@@ -124,8 +141,17 @@ def chroma(x: torch.Tensor) -> torch.Tensor:
 
 def run_case(name: str, img: torch.Tensor, F: int, crf, args, g: torch.Generator) -> dict:
     from srtorch.operators import upsample_to_hr
-    from srtorch.pipelines.burst_hdr import irradiance_domain_sr
-    from srtorch.pipelines.burst_sr import intensity_domain_sr, register_frames
+    from srtorch.pipelines.burst_hdr import (
+        irradiance_domain_sr,
+        mapping_noise_certainty,
+        saturation_ring_certainty,
+    )
+    from srtorch.pipelines.burst_sr import (
+        certainty_weights,
+        estimate_photometric,
+        intensity_domain_sr,
+        register_frames,
+    )
     from srtorch.pipelines.synthetic import synthetic_photometric_burst
 
     q = crf.inverse(img) * args.brightness
@@ -156,6 +182,8 @@ def run_case(name: str, img: torch.Tensor, F: int, crf, args, g: torch.Generator
         "c_affine": ("affine", "unit"),
         "d_imf_unit": ("imf", "unit"),
         "e_imf_hat": ("imf", "hat"),
+        "e_imf_hat_ring": ("imf", "hat_ring"),  # (e) + the saturation-ring certainty (session 3)
+        "e_imf_hat_ring_nw": ("imf", "hat_ring_nw"),  # ... and the IMF-slope noise weight (session 3)
     }
     sat_any = (sb.frames >= 0.999).any(0)  # (C, h, w) saturated in some frame
     sat_hr = upsample_to_hr(sat_any.float()[None], F)[0].amax(0) > 0.5
@@ -167,9 +195,15 @@ def run_case(name: str, img: torch.Tensor, F: int, crf, args, g: torch.Generator
         for key, (ph, w) in cases.items():
             if args.cases and key not in args.cases:
                 continue
-            if hk == "est" and key in ("c_affine", "d_imf_unit"):
+            if hk == "est" and key in ("c_affine", "d_imf_unit", "e_imf_hat_ring"):
                 continue  # estimated homographies: the key comparisons only (time)
             t0 = time.perf_counter()
+            if w in ("hat_ring", "hat_ring_nw"):  # IMF estimated as (e) does, then the certainty
+                ph = estimate_photometric(frames, H, 0, "imf")
+                w0 = certainty_weights(frames, "hat")
+                if w == "hat_ring_nw":
+                    w0 = mapping_noise_certainty(frames, ph, w0)
+                w = saturation_ring_certainty(frames, H, w0)
             res, _ = intensity_domain_sr(
                 frames,
                 H,
@@ -184,7 +218,7 @@ def run_case(name: str, img: torch.Tensor, F: int, crf, args, g: torch.Generator
             x = res.x[0].clamp(0, 1)
             m = metrics(x, truth, border)
             m["time_s"] = time.perf_counter() - t0
-            if key in ("d_imf_unit", "e_imf_hat") and bool(sat_hr.any()):
+            if key.startswith(("d_", "e_")) and bool(sat_hr.any()):
                 m["chroma_ratio_in_saturated"] = float(
                     chroma(x)[sat_hr].mean() / chroma(truth)[sat_hr].mean()
                 )
@@ -198,8 +232,21 @@ def run_case(name: str, img: torch.Tensor, F: int, crf, args, g: torch.Generator
             continue
         t0 = time.perf_counter()
         hdr = irradiance_domain_sr(
-            frames, H, F, texp, crf=crf, reference=0, method="sd", psf=psf, max_iter=args.iters
+            frames,
+            H,
+            F,
+            texp,
+            crf=crf,
+            reference=0,
+            method=args.hdr_method,
+            psf=psf,
+            max_iter=args.iters,
+            **json.loads(args.hdr_options),
         )
+        # (f) rendered in the reference's tonal range f(t_ref q), against the same truth as (a)-(e)
+        mt = metrics(hdr["reference_range"], truth, border)
+        mt["time_s"] = time.perf_counter() - t0
+        out[f"f_tonal/{hk}"] = mt
         qe, qt = hdr["radiance"], sb.radiance
         b = border
         qi, ti = qe[:, b:-b, b:-b], qt[:, b:-b, b:-b]
@@ -222,10 +269,190 @@ def run_case(name: str, img: torch.Tensor, F: int, crf, args, g: torch.Generator
         out[f"f_sr_hdr/{hk}"] = f
         if hk == "true":
             keep["f"] = hdr["tonemapped"]
+            keep["f_tonal"] = hdr["reference_range"]
             keep["f_radiance"] = qe
     keep["truth"], keep["bicubic"] = truth, bic.clamp(0, 1)
     out["_images"] = keep
     out["_sat"] = sat_hr
+    return out
+
+
+# ----------------------------------------------------------------------------- gap decomposition
+
+
+def _diagnostic_frames(
+    sb, q: torch.Tensor, F: int, crf, order: str, g: torch.Generator, exposures=EXPOSURES
+) -> torch.Tensor:
+    """The same burst (homographies, PSF, noise level) with the blur *after* the response.
+
+    ``"after_ref"``: the intensity-domain model (3.8) exactly, ``z_i = g_ir(H_i x)`` with
+    ``x = f(t_ref q)`` the truth and ``g_ir`` the true IMF into frame i's range;
+    ``"after_own"``: ``z_i = H_i f(t_i q)`` (each frame blurred after its own response).
+    Diagnostic only: the physical order (blur in radiance, eq. 3.12) is the benchmark's.
+    """
+    from srtorch.operators import burst_operator, gaussian_psf
+    from srtorch.photometric.imf import apply_imf, imf_from_crf
+
+    op = burst_operator(sb.H_ref_src.float(), F, gaussian_psf(PSF_HR, dtype=q.dtype), tuple(q.shape[-2:]))
+    n = len(exposures)
+    if order == "after_ref":
+        y = op.A(sb.truth[None])[0]
+        luts = torch.stack([imf_from_crf(crf, t / exposures[0]) for t in exposures])
+        z = apply_imf(y, luts)
+    else:
+        scenes = torch.stack([crf(q * t).clamp(0, 1) for t in exposures])  # (N, C, H, W)
+        z = torch.stack([op.A(scenes[i][None])[0, i] for i in range(n)])
+    z = (z + NOISE * torch.randn(z.shape, generator=g)).clamp(0, 1)
+    return torch.round(z * 255) / 255
+
+
+def _regions(truth: torch.Tensor, border: int) -> dict[str, torch.Tensor]:
+    """Per-channel HR masks: clipped in the truth, within 2 px of it, edges (top quartile), flat."""
+    import torch.nn.functional as Fn
+
+    sat = truth >= 0.999
+    near = Fn.max_pool2d(sat[None].float(), 5, 1, 2)[0] > 0
+    gm = Fn.pad((truth[:, :, 1:] - truth[:, :, :-1]).abs(), (0, 1)) + Fn.pad(
+        (truth[:, 1:] - truth[:, :-1]).abs(), (0, 0, 0, 1)
+    )
+    inner = torch.zeros_like(sat)
+    inner[:, border:-border, border:-border] = True
+    edge = (gm >= gm[inner & ~near].quantile(0.75)) & ~near
+    return {
+        "clipped": sat & inner,
+        "clip_edge": near & ~sat & inner,
+        "edge": edge & inner,
+        "flat": ~near & ~edge & inner,
+    }
+
+
+def _region_stats(x: torch.Tensor, truth: torch.Tensor, R: dict[str, torch.Tensor]) -> dict:
+    e = (x.clamp(0, 1) - truth) ** 2
+    tot = sum(float(e[m].sum()) for m in R.values())
+    out = {}
+    for k, m in R.items():
+        mse = float(e[m].mean()) if bool(m.any()) else float("nan")
+        out[k] = {"psnr": -10 * float(np.log10(max(mse, 1e-12))), "error_share": float(e[m].sum()) / tot}
+    return out
+
+
+def decompose_case(name: str, img: torch.Tensor, crf, args, seed: int) -> dict:
+    """(e)'s gap to 2.5 dB at x2, one factor at a time, on one photo (true homographies)."""
+    from srtorch.operators import upsample_to_hr
+    from srtorch.photometric.imf import imf_from_crf
+    from srtorch.pipelines.burst_hdr import (
+        irradiance_domain_sr,
+        mapping_noise_certainty,
+        saturation_ring_certainty,
+    )
+    from srtorch.pipelines.burst_sr import (
+        PhotometricModel,
+        certainty_weights,
+        estimate_photometric,
+        intensity_domain_sr,
+    )
+    from srtorch.pipelines.synthetic import synthetic_photometric_burst
+
+    F, border, psf = 2, 8, PSF_HR / 2
+    q = crf.inverse(img) * args.brightness
+    opts = json.loads(args.sr_options)
+
+    def burst(exposures, **kw):
+        return synthetic_photometric_burst(
+            q,
+            F,
+            exposures,
+            crf,
+            psf_sigma=psf,
+            max_shift=2.0,
+            generator=torch.Generator().manual_seed(seed),
+            **kw,
+        )
+
+    sb = burst(EXPOSURES, noise_std=NOISE)
+    H, truth = sb.H_ref_src.float(), sb.truth
+    R = _regions(truth, border)
+    out: dict = {
+        "image": name,
+        "scale": F,
+        "region_fraction": {k: float(m.float().mean()) for k, m in R.items()},
+    }
+
+    def rec(key, x, t0, bic=None):
+        m = metrics(x, truth, border)
+        m["regions"] = _region_stats(x, truth, R)
+        m["time_s"] = time.perf_counter() - t0
+        if bic is not None:  # the bicubic of this variant's own reference frame
+            m["bicubic_psnr"] = metrics(bic, truth, border)["psnr"]
+        out[key] = m
+        print(name, key, round(m["psnr"], 2), flush=True)
+
+    def sr(frames, pm, W, Hs=H):
+        res, ex = intensity_domain_sr(
+            frames, Hs, F, photometric=pm, weights=W, method=args.method, psf=psf, max_iter=args.iters, **opts
+        )
+        return res.x[0].clamp(0, 1), ex
+
+    t0 = time.perf_counter()
+    rec("a_bicubic", upsample_to_hr(sb.frames[:1], F)[0], t0)
+    z = sb.frames
+    pm = estimate_photometric(z, H, 0, "imf")
+    hat = certainty_weights(z, "hat")
+    t0 = time.perf_counter()
+    rec("e", sr(z, pm, hat)[0], t0)
+    true_pm = PhotometricModel(
+        "imf", luts=torch.stack([imf_from_crf(crf, EXPOSURES[0] / t) for t in EXPOSURES])
+    )
+    me, mt = pm.apply(z), true_pm.apply(z)
+    out["imf_mapped_rmse"] = [
+        float((((me[i] - mt[i]) ** 2 * hat[i]).sum() / hat[i].sum().clamp_min(1)).sqrt())
+        for i in range(len(z))
+    ]
+    t0 = time.perf_counter()
+    rec("e_true_imf", sr(z, true_pm, hat)[0], t0)
+    t0 = time.perf_counter()
+    rec("e_ring", sr(z, pm, saturation_ring_certainty(z, H, hat))[0], t0)
+    t0 = time.perf_counter()
+    rec("e_noise_w", sr(z, pm, mapping_noise_certainty(z, pm, hat))[0], t0)
+    t0 = time.perf_counter()
+    rec(
+        "e_ring_noise_w",
+        sr(z, pm, saturation_ring_certainty(z, H, mapping_noise_certainty(z, pm, hat)))[0],
+        t0,
+    )
+    zn = burst(EXPOSURES, noise_std=0.0, levels=None).frames
+    t0 = time.perf_counter()
+    rec("e_noiseless", sr(zn, "imf", "hat")[0], t0)
+    zq = burst([1.0] * len(EXPOSURES), noise_std=NOISE).frames
+    t0 = time.perf_counter()
+    rec("eq_exposure", sr(zq, "none", "hat")[0], t0)
+    for order in ("after_ref", "after_own"):
+        zd = _diagnostic_frames(sb, q, F, crf, order, torch.Generator().manual_seed(seed + 1))
+        t0 = time.perf_counter()
+        rec(f"diag_{order}_e", sr(zd, "imf", "hat")[0], t0, bic=upsample_to_hr(zd[:1], F)[0])
+    sbq = burst([1.0] * len(EXPOSURES), noise_std=NOISE)
+    eq = [1.0] * len(EXPOSURES)
+    zdq = _diagnostic_frames(sbq, q, F, crf, "after_ref", torch.Generator().manual_seed(seed + 1), eq)
+    t0 = time.perf_counter()
+    rec(
+        "diag_after_ref_eq",
+        sr(zdq, "none", "hat", sbq.H_ref_src.float())[0],
+        t0,
+        bic=upsample_to_hr(zdq[:1], F)[0],
+    )
+    t0 = time.perf_counter()
+    hdr = irradiance_domain_sr(
+        z,
+        H,
+        F,
+        EXPOSURES,
+        crf=crf,
+        method=args.hdr_method,
+        psf=psf,
+        max_iter=args.iters,
+        **json.loads(args.hdr_options),
+    )
+    rec("f_tonal", hdr["reference_range"], t0)
     return out
 
 
@@ -318,6 +545,60 @@ def memorial(root: Path, args) -> dict:
     return out
 
 
+def summarise(cases: list[dict], scales) -> dict:
+    """Means over the photos per factor and method (PSNR, SSIM, gain over bicubic, (f) radiance errors)."""
+    summary: dict = {}
+    for F in scales:
+        rows = [c for c in cases if c["scale"] == F]
+        keys = sorted({k for r in rows for k in r if isinstance(r[k], dict) and "psnr" in r[k]})
+        sF = {}
+        for k in keys:
+            rk = [r for r in rows if k in r]
+            sF[k] = {m: float(np.mean([r[k][m] for r in rk])) for m in ("psnr", "ssim")}
+            sF[k]["gain_db_vs_bicubic"] = sF[k]["psnr"] - float(np.mean([r["bicubic"]["psnr"] for r in rk]))
+            sF[k]["n"] = len(rk)
+            for extra in ("chroma_ratio_in_saturated", "psnr_in_saturated", "time_s"):
+                vals = [r[k][extra] for r in rk if extra in r[k]]
+                if vals:
+                    sF[k][extra] = float(np.mean(vals))
+        for hk in ("true", "est"):
+            fk = f"f_sr_hdr/{hk}"
+            fr = [r for r in rows if fk in r]
+            if fr:
+                sat_rows = [r[fk]["saturated_in_ref"] for r in fr if "saturated_in_ref" in r[fk]]
+                sF[fk] = {"rel_rmse": float(np.mean([r[fk]["rel_rmse"] for r in fr])), "n": len(fr)}
+                if sat_rows:
+                    for m in sat_rows[0]:
+                        sF[fk][m] = float(np.mean([s[m] for s in sat_rows]))
+        summary[str(F)] = sF
+    return summary
+
+
+def summarise_gap(rows: list[dict]) -> dict:
+    """Means over the photos of the gap decomposition (PSNR, gains, per-region PSNR and error share)."""
+    keys = [k for k in rows[0] if isinstance(rows[0][k], dict) and "psnr" in rows[0][k]]
+    mean = {}
+    for k in keys:
+        mean[k] = {"psnr": float(np.mean([r[k]["psnr"] for r in rows]))}
+        mean[k]["gain_db_vs_bicubic"] = mean[k]["psnr"] - float(
+            np.mean([r["a_bicubic"]["psnr"] for r in rows])
+        )
+        if "bicubic_psnr" in rows[0][k]:
+            mean[k]["gain_db_vs_own_bicubic"] = mean[k]["psnr"] - float(
+                np.mean([r[k]["bicubic_psnr"] for r in rows])
+            )
+        for reg in rows[0][k]["regions"]:
+            mean[k][f"psnr_{reg}"] = float(np.mean([r[k]["regions"][reg]["psnr"] for r in rows]))
+            mean[k][f"share_{reg}"] = float(np.mean([r[k]["regions"][reg]["error_share"] for r in rows]))
+    return mean
+
+
+def _centre_crop(root: Path, name: str, c: int) -> torch.Tensor:
+    full = load_rgb(root / "kodak24" / f"{name}.png")
+    H, W = full.shape[-2:]
+    return full[:, (H - c) // 2 : (H - c) // 2 + c, (W - c) // 2 : (W - c) // 2 + c].contiguous()
+
+
 def main(argv=None) -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--all", action="store_true", help="all 24 Kodak photos")
@@ -335,10 +616,17 @@ def main(argv=None) -> None:
         "--cases",
         nargs="*",
         default=None,
-        choices=["b_none", "c_affine", "d_imf_unit", "e_imf_hat"],
+        choices=["b_none", "c_affine", "d_imf_unit", "e_imf_hat", "e_imf_hat_ring", "e_imf_hat_ring_nw"],
         help="only these of (b)-(e) (default all)",
     )
     p.add_argument("--no-hdr", action="store_true", help="skip (f), the irradiance-domain SR + HDR")
+    p.add_argument("--hdr-method", default="sd", help="solver of (f) (default sd, the dissertation's)")
+    p.add_argument("--hdr-options", default="{}", help="JSON solver options of (f)")
+    p.add_argument(
+        "--decompose",
+        action="store_true",
+        help="the gap decomposition of (e) at x2 instead (diagnostic generators; writes --name's JSON)",
+    )
     p.add_argument("--no-figures", action="store_true", help="do not (re)write docs/img/photometric_sr_*.png")
     p.add_argument("--brightness", type=float, default=2.0)
     p.add_argument("--no-estimate", action="store_true")
@@ -347,8 +635,39 @@ def main(argv=None) -> None:
     p.add_argument(
         "--memorial-only", action="store_true", help="only the Memorial part (merged into --name's JSON)"
     )
+    p.add_argument(
+        "--merge",
+        nargs="*",
+        default=None,
+        help="merge these result names (runs split by photo) into --name's JSON and stop",
+    )
     args = p.parse_args(argv)
     root = data_root()
+    if args.merge:
+        from benchmarks.common import RESULTS
+
+        parts = [json.loads((RESULTS / f"{n}.json").read_text()) for n in args.merge]
+        if "mean" in parts[0]:  # --decompose parts
+            rows = [c for part in parts for c in part["cases"]]
+            merged = {"meta": run_metadata(), "args": parts[0]["args"], "merged_from": args.merge}
+            merged.update(images=[r["image"] for r in rows], mean=summarise_gap(rows), cases=rows)
+            save_json(args.name, merged)
+            for k, v in merged["mean"].items():
+                print(f"  {k:20s} " + " ".join(f"{m}={val:.2f}" for m, val in v.items()))
+            return
+        cases = [c for part in parts for c in part["cases"]]
+        scales = sorted({c["scale"] for c in cases})
+        merged = {"meta": run_metadata(), "args": parts[0]["args"], "merged_from": args.merge}
+        merged["images"] = [c["image"] for c in cases if c["scale"] == scales[0]]
+        merged["summary"] = summarise(cases, scales)
+        merged["cases"] = cases
+        merged["part_total_time_s"] = [part.get("total_time_s") for part in parts]
+        save_json(args.name, merged)
+        for F, sF in merged["summary"].items():
+            print(f"x{F}")
+            for k, v in sF.items():
+                print(f"  {k:22s} " + " ".join(f"{m}={val:.3f}" for m, val in v.items()))
+        return
     if args.memorial_only:
         from benchmarks.common import RESULTS
 
@@ -363,12 +682,21 @@ def main(argv=None) -> None:
     crf = emor_crf(root)
     names = [f"kodim{k:02d}" for k in range(1, 25)] if args.all else args.images
     t_start = time.perf_counter()
+    if args.decompose:
+        rows = [
+            decompose_case(nm, _centre_crop(root, nm, args.crop), crf, args, 2000 + int(nm[-2:]))
+            for nm in names
+        ]
+        mean = summarise_gap(rows)
+        out = {"meta": run_metadata(), "args": vars(args), "images": names, "mean": mean, "cases": rows}
+        out["total_time_s"] = time.perf_counter() - t_start
+        save_json(args.name, out)
+        for k, v in mean.items():
+            print(f"  {k:20s} " + " ".join(f"{m}={val:.2f}" for m, val in v.items()))
+        return
     cases = []
     for nm in names:
-        full = load_rgb(root / "kodak24" / f"{nm}.png")
-        H, W = full.shape[-2:]
-        c = args.crop
-        img = full[:, (H - c) // 2 : (H - c) // 2 + c, (W - c) // 2 : (W - c) // 2 + c].contiguous()
+        img = _centre_crop(root, nm, args.crop)
         for F in args.scales:
             g = torch.Generator().manual_seed(1000 * F + int(nm[-2:]))
             r = run_case(nm, img, F, crf, args, g)
@@ -400,34 +728,17 @@ def main(argv=None) -> None:
                         (ims["bicubic"], "bicubic"),
                         (ims["c_affine"], "affine"),
                         (ims["e_imf_hat"], "IMF + hat"),
-                        (ims["f"], "SR+HDR (gamma 0.5)"),
+                        *(
+                            [(ims["e_imf_hat_ring_nw"], "+ ring + noise")]
+                            if "e_imf_hat_ring_nw" in ims
+                            else []
+                        ),
+                        *([(ims["f_tonal"], "SR+HDR, ref. range")] if "f_tonal" in ims else []),
+                        *([(ims["truth"], "ground truth")] if "f_tonal" in ims else []),
                     ],
                     zoom=2,
                 )
-    summary: dict = {}
-    for F in args.scales:
-        rows = [c for c in cases if c["scale"] == F]
-        keys = sorted({k for r in rows for k in r if isinstance(r[k], dict) and "psnr" in r[k]})
-        sF = {}
-        for k in keys:
-            rk = [r for r in rows if k in r]
-            sF[k] = {m: float(np.mean([r[k][m] for r in rk])) for m in ("psnr", "ssim")}
-            sF[k]["gain_db_vs_bicubic"] = sF[k]["psnr"] - float(np.mean([r["bicubic"]["psnr"] for r in rk]))
-            sF[k]["n"] = len(rk)
-            for extra in ("chroma_ratio_in_saturated", "psnr_in_saturated", "time_s"):
-                vals = [r[k][extra] for r in rk if extra in r[k]]
-                if vals:
-                    sF[k][extra] = float(np.mean(vals))
-        for hk in ("true", "est"):
-            fk = f"f_sr_hdr/{hk}"
-            fr = [r for r in rows if fk in r]
-            if fr:
-                sat_rows = [r[fk]["saturated_in_ref"] for r in fr if "saturated_in_ref" in r[fk]]
-                sF[fk] = {"rel_rmse": float(np.mean([r[fk]["rel_rmse"] for r in fr])), "n": len(fr)}
-                if sat_rows:
-                    for m in sat_rows[0]:
-                        sF[fk][m] = float(np.mean([s[m] for s in sat_rows]))
-        summary[str(F)] = sF
+    summary = summarise(cases, args.scales)
     out = {"meta": run_metadata(), "args": vars(args), "images": names, "summary": summary, "cases": cases}
     if not args.no_memorial:
         out["memorial"] = memorial(root, args)
