@@ -13,6 +13,13 @@ first call (grid built), and three peers in the same process:
   approach of deepinv's ``adjoint_function``.
 
 Run: ``python -m benchmarks.operators_speed [--size 1000] [--frames 8] [--repeats 5] [--threads N]``.
+
+Pair mode (session 3): ``python -m benchmarks.operators_speed --pair-sizes 2000,512 [--pair-threads 1,2]``
+times one solver iteration's operator pair ``A x`` + ``A_adjoint y`` (8 frames, RGB, x2, Gaussian PSF
+σ = 2 HR px, 13 x 13, float32) with the blur as banded 1-D products (``blur_method="auto"``, the
+default since 2026-12-13) against the depthwise convolution (``blur_method="conv"``, before), the two
+interleaved in the same process, for each torch thread count; wall and process CPU time, medians.
+JSON: ``benchmarks/results/operators_pair_speed.json``.
 """
 
 from __future__ import annotations
@@ -115,6 +122,68 @@ def bench_one(sigma_lr: float, H, x, F: int, repeats: int, dev) -> dict:
     }
 
 
+def bench_pair(S: int, n: int, F: int, threads: int, repeats: int) -> dict:
+    """Median wall / CPU seconds of ``A x`` + ``A_adjoint y``, conv vs banded blur, interleaved."""
+    from srtorch.operators import burst_operator, gaussian_psf
+    from srtorch.synth import random_homographies
+
+    torch.set_num_threads(threads)
+    g = torch.Generator().manual_seed(0)
+    H = random_homographies(n, (S // F, S // F), generator=g, dtype=torch.float32)[0]
+    x = torch.rand(1, 3, S, S, generator=g)
+    psf = gaussian_psf(2.0)
+    ops = {m: burst_operator(H, F, psf, (S, S), blur_method=m) for m in ("conv", "auto")}
+    times: dict[str, list[tuple[float, float]]] = {m: [] for m in ops}
+    out = {}
+    with torch.no_grad():
+        y = ops["conv"].A(x)
+        for m, op in ops.items():  # warm-up (grids, banded matrices)
+            out[m] = (op.A(x), op.A_adjoint(y))
+        for _ in range(repeats):
+            for m, op in ops.items():
+                w0, c0 = time.perf_counter(), time.process_time()
+                op.A(x)
+                op.A_adjoint(y)
+                times[m].append((time.perf_counter() - w0, time.process_time() - c0))
+    a0, b0 = out["conv"]
+    a1, b1 = out["auto"]
+    row = {"hr_size": S, "frames": n, "threads": threads, "repeats": repeats}
+    for m, v in times.items():
+        row[f"{m}_wall_s"] = statistics.median(w for w, _ in v)
+        row[f"{m}_cpu_s"] = statistics.median(c for _, c in v)
+    row["wall_ratio_conv_over_auto"] = row["conv_wall_s"] / row["auto_wall_s"]
+    row["cpu_ratio_conv_over_auto"] = row["conv_cpu_s"] / row["auto_cpu_s"]
+    row["rel_diff_A"] = float((a1 - a0).norm() / a0.norm())
+    row["rel_diff_A_adjoint"] = float((b1 - b0).norm() / b0.norm())
+    return row
+
+
+def main_pair(args) -> int:
+    import os
+
+    rows = []
+    for S in (int(v) for v in args.pair_sizes.split(",")):
+        for th in (int(v) for v in args.pair_threads.split(",")):
+            load0 = os.getloadavg()[0]
+            r = bench_pair(S, args.frames, args.scale, th, args.repeats)
+            r["load_1min_before_after"] = [load0, os.getloadavg()[0]]
+            rows.append(r)
+            print(
+                f"HR {S}x{S} x{args.frames} frames, {th} thread(s): pair conv {r['conv_wall_s']:.3f}s wall "
+                f"/ {r['conv_cpu_s']:.3f}s CPU, banded {r['auto_wall_s']:.3f}s / {r['auto_cpu_s']:.3f}s; "
+                f"conv/banded wall {r['wall_ratio_conv_over_auto']:.2f}x, "
+                f"CPU {r['cpu_ratio_conv_over_auto']:.2f}x; "
+                f"rel. diff A {r['rel_diff_A']:.1e}, A^T {r['rel_diff_A_adjoint']:.1e}; "
+                f"load {r['load_1min_before_after'][0]:.1f}->{r['load_1min_before_after'][1]:.1f}",
+                flush=True,
+            )
+    out = save_json(
+        "operators_pair_speed", {"config": {"scale": args.scale, "psf_sigma_hr": 2.0}, "rows": rows}
+    )
+    print(f"wrote {out}")
+    return 0
+
+
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--size", type=int, default=1000, help="HR size (square)")
@@ -123,7 +192,13 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--repeats", type=int, default=5)
     p.add_argument("--device", default="cpu")
     p.add_argument("--threads", type=int, default=0, help="torch CPU threads (0: leave the default)")
+    p.add_argument(
+        "--pair-sizes", default="", help="pair mode: HR sizes, e.g. 2000,512 (conv vs banded blur)"
+    )
+    p.add_argument("--pair-threads", default="1,2", help="pair mode: torch thread counts")
     args = p.parse_args(argv)
+    if args.pair_sizes:
+        return main_pair(args)
     if args.threads > 0:
         torch.set_num_threads(args.threads)
 

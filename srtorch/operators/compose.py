@@ -21,7 +21,13 @@ from srtorch.core.checks import check_choice, check_shape
 from srtorch.operators.base import Compose, LinearOperator
 from srtorch.operators.blur import Blur
 from srtorch.operators.downsample import Downsample
-from srtorch.operators.functional.blur import BorderMode, blur_decimate, blur_decimate_adjoint
+from srtorch.operators.functional.blur import (
+    BLUR_METHODS,
+    BlurMethod,
+    BorderMode,
+    blur_decimate,
+    blur_decimate_adjoint,
+)
 from srtorch.operators.functional.sampling import check_factor, lr_size
 from srtorch.operators.functional.warp import scale_homography
 from srtorch.operators.mosaic import CFASample
@@ -39,7 +45,10 @@ class BurstOperator(Compose):
     groups of frames sampled in parallel, :meth:`Warp.chunks`); only the LR frames
     are transposed, and the adjoint overwrites its own HR buffer. Build it with
     :func:`burst_operator`. Attributes: ``scale``, ``hr_size``, ``lr_size``,
-    ``n_frames``, ``cfa``, ``warp``, ``blur`` (``None`` without a PSF), ``down``, ``mosaic``.
+    ``n_frames``, ``cfa``, ``warp``, ``blur`` (``None`` without a PSF), ``down``, ``mosaic``,
+    ``blur_method`` (the ``method`` of :func:`~srtorch.operators.functional.blur_decimate`:
+    ``"auto"`` uses two banded 1-D passes for a separable PSF on the CPU, ``"conv"`` the
+    strided depthwise convolution; both are the same map to rounding, each with its exact adjoint).
     """
 
     def __init__(
@@ -48,6 +57,8 @@ class BurstOperator(Compose):
         blur: Blur | None,
         down: Downsample,
         mosaic: CFASample | None = None,
+        *,
+        blur_method: BlurMethod = "auto",
     ) -> None:
         ops: list[LinearOperator] = [down] + ([blur] if blur is not None else []) + [warp]
         if mosaic is not None:
@@ -61,6 +72,7 @@ class BurstOperator(Compose):
         self.hr_size = warp.hr_size
         self.lr_size = lr_size(warp.hr_size, down.factor)
         self.cfa = None if mosaic is None else mosaic.pattern
+        self.blur_method = blur_method
 
     @property
     def n_frames(self) -> int:
@@ -82,12 +94,14 @@ class BurstOperator(Compose):
             # one kernel for all channels: blur the warp's (B T, C, N / T, H, W) layout
             # directly (the strided convolution evaluates the blur at the kept pixels only)
             T = self.warp.chunks(x)
-            z = blur_decimate(self.warp.A_chunks(x, T), psf, self.scale, self.blur.border)
+            z = blur_decimate(
+                self.warp.A_chunks(x, T), psf, self.scale, self.blur.border, method=self.blur_method
+            )
             y = self._to_frames(z, x.shape[0], T)
         elif psf is None:
             y = self.down.A(self.warp.A(x))
         else:
-            y = blur_decimate(self.warp.A(x), psf, self.scale, self.blur.border)
+            y = blur_decimate(self.warp.A(x), psf, self.scale, self.blur.border, method=self.blur_method)
         if self.mosaic is not None:
             y = self.mosaic.A(y)
         return y
@@ -107,10 +121,17 @@ class BurstOperator(Compose):
             # layout the warp's adjoint reads, and are ours to overwrite
             T = self.warp.chunks(y)
             z = blur_decimate_adjoint(
-                self._from_frames(y, T), self.blur.psf, self.scale, self.hr_size, self.blur.border
+                self._from_frames(y, T),
+                self.blur.psf,
+                self.scale,
+                self.hr_size,
+                self.blur.border,
+                method=self.blur_method,
             )
             return self.warp.A_adjoint_chunks(z, T, overwrite=True)
-        y = blur_decimate_adjoint(y, self.blur.psf, self.scale, self.hr_size, self.blur.border)
+        y = blur_decimate_adjoint(
+            y, self.blur.psf, self.scale, self.hr_size, self.blur.border, method=self.blur_method
+        )
         return self.warp.A_adjoint(y)
 
     def in_shape(self, y: torch.Tensor) -> tuple[int, ...]:
@@ -127,6 +148,7 @@ def burst_operator(
     *,
     border: BorderMode = "zero",
     coords: Literal["lr", "hr"] = "lr",
+    blur_method: BlurMethod = "auto",
 ) -> BurstOperator:
     """The observation operator of a burst: ``y_k = (M) D(F) C(psf) W(H_k) x``.
 
@@ -144,6 +166,9 @@ def burst_operator(
         cfa: Bayer pattern (``"RGGB"``...) to end with CFA sampling, or ``None``.
         border: border mode of the blur.
         coords: ``"lr"`` or ``"hr"``, the grid ``H_ref_src`` is expressed on.
+        blur_method: ``"auto"`` (banded 1-D products for a separable PSF on the CPU, else
+            the convolution), ``"conv"`` or ``"separable"``; see
+            :func:`~srtorch.operators.functional.blur_decimate`.
 
     Returns:
         A :class:`BurstOperator` mapping ``(B, C, H, W)`` to ``(B, N, C, h, w)``
@@ -164,4 +189,6 @@ def burst_operator(
     blur = None if psf is None else Blur(psf, border)
     down = Downsample(F, hr_size)
     mosaic = None if cfa is None else CFASample(cfa)
-    return BurstOperator(warp, blur, down, mosaic)
+    return BurstOperator(
+        warp, blur, down, mosaic, blur_method=check_choice(blur_method, BLUR_METHODS, "blur method")
+    )

@@ -97,3 +97,88 @@ class TestBlur:
             Blur(1.0, "wrap")
         with pytest.raises(ValueError, match="psf must have shape"):
             blur(torch.rand(1, 3, 5, 5), torch.rand(2, 3, 3))
+
+
+class TestSeparableBlurDecimate:
+    """The rank-one PSF path (banded 1-D products) is the same map as the convolution."""
+
+    @staticmethod
+    def _kernels(rng):
+        yield gaussian_psf(1.3, 7, dtype=torch.float64)
+        # non-symmetric, even-sized rank-one kernel (origin k // 2 off the centre)
+        yield torch.outer(
+            torch.rand(4, dtype=torch.float64, generator=rng),
+            torch.rand(3, dtype=torch.float64, generator=rng),
+        )
+
+    @pytest.mark.parametrize("mode", BORDER_MODES)
+    @pytest.mark.parametrize("F_", [1, 2, 3])
+    # (160, 120) at F = 2 uses one batch over all planes; the others go plane by plane
+    @pytest.mark.parametrize("size", [(160, 120), (131, 97), (12, 5)])
+    def test_equals_conv_and_adjoint(self, rng, mode, F_, size):
+        x = torch.rand(2, 3, *size, dtype=torch.float64, generator=rng)
+        for k in self._kernels(rng):
+            y = blur_decimate(x, k, F_, mode, method="separable")
+            torch.testing.assert_close(
+                y, blur_decimate(x, k, F_, mode, method="conv"), rtol=1e-12, atol=1e-14
+            )
+            r = torch.rand(y.shape, dtype=torch.float64, generator=rng)
+            z = blur_decimate_adjoint(r, k, F_, size, mode, method="separable")
+            ref = blur_decimate_adjoint(r, k, F_, size, mode, method="conv")
+            torch.testing.assert_close(z, ref, rtol=1e-12, atol=1e-14)
+            lhs, rhs = (y * r).sum(), (x * z).sum()
+            assert float((lhs - rhs).abs() / (y.norm() * r.norm())) < 1e-13
+
+    def test_interior_blocks_are_batched(self):
+        from importlib import import_module
+
+        fb = import_module("srtorch.operators.functional.blur")
+        op = fb._band(gaussian_psf(2.0, dtype=torch.float64)[:, 6], 400, 2, "zero", torch.float64, "cpu")
+        for plan in (op.fwd_rows, op.adj_rows, op.fwd_cols, op.adj_cols):
+            assert plan.ref is not None and plan.k1 - plan.k0 >= 3  # most blocks in one product
+            assert len(plan.rest) <= 4
+
+    def test_float32_close_to_conv(self, rng):
+        x = torch.rand(1, 4, 3, 64, 80, generator=rng)
+        k = gaussian_psf(2.0)
+        y = blur_decimate(x, k, 2)  # auto: separable on the CPU
+        torch.testing.assert_close(y, blur_decimate(x, k, 2, method="conv"), rtol=1e-5, atol=1e-6)
+
+    def test_auto_falls_back_to_conv(self, rng):
+        x = torch.rand(1, 2, 20, 18, dtype=torch.float64, generator=rng)
+        k = torch.rand(5, 5, dtype=torch.float64, generator=rng)  # not rank one
+        torch.testing.assert_close(blur_decimate(x, k, 2), blur_decimate(x, k, 2, method="conv"))
+        # differentiated: the convolution carries the gradient
+        g = gaussian_psf(1.0, 5, dtype=torch.float64)
+        xg = x.clone().requires_grad_()
+        blur_decimate(xg, g, 2).sum().backward()
+        assert xg.grad is not None and float(xg.grad.abs().sum()) > 0
+        kg = g.clone().requires_grad_()
+        assert torch.autograd.gradcheck(lambda t: blur_decimate(x, t, 2), (kg,))
+
+    def test_exceptions(self, rng):
+        x = torch.rand(1, 2, 20, 18, dtype=torch.float64, generator=rng)
+        with pytest.raises(ValueError, match="rank-one PSF"):
+            blur_decimate(x, torch.rand(5, 5, dtype=torch.float64, generator=rng), 2, method="separable")
+        with pytest.raises(ValueError, match="unknown blur method 'fft'"):
+            blur_decimate(x, gaussian_psf(1.0, 5), 2, method="fft")
+        with pytest.raises(ValueError, match="does not differentiate"):
+            blur_decimate(x.requires_grad_(), gaussian_psf(1.0, 5), 2, method="separable")
+
+
+@pytest.mark.cuda
+def test_separable_blur_decimate_cuda(rng):
+    # "auto" keeps the convolution on the GPU; the banded path also runs there and agrees
+    dev = torch.device("cuda")
+    x = torch.rand(2, 3, 70, 64, dtype=torch.float64, generator=rng).to(dev)
+    k = gaussian_psf(1.5, 9, dtype=torch.float64, device=dev)
+    y = blur_decimate(x, k, 2, method="separable")
+    assert y.device.type == "cuda"
+    torch.testing.assert_close(y, blur_decimate(x, k, 2), rtol=1e-12, atol=1e-14)
+    r = torch.rand(y.shape, dtype=torch.float64, device=dev)
+    torch.testing.assert_close(
+        blur_decimate_adjoint(r, k, 2, (70, 64), method="separable"),
+        blur_decimate_adjoint(r, k, 2, (70, 64)),
+        rtol=1e-12,
+        atol=1e-14,
+    )

@@ -159,3 +159,19 @@ def test_operators_for_the_same_homographies_share_one_grid(rng):
     gc.collect()
     burst_operator(H, 2, 1.0, (10, 12)).warp.grid(torch.float32, torch.device("cpu"))  # prunes dead entries
     assert len(warp_mod._GRIDS) <= alive
+
+
+@pytest.mark.parametrize("size", [(80, 60), (41, 37)])
+def test_blur_methods_agree_and_are_exact(rng, size):
+    # default (auto): the Gaussian PSF runs as banded 1-D products on the CPU; "conv" is the
+    # depthwise convolution; same map, each with its exact adjoint
+    lr = (-(-size[0] // 2), -(-size[1] // 2))
+    H = random_test_homographies(4, lr, batch=1, generator=rng)
+    op = burst_operator(H, 2, gaussian_psf(2.0, dtype=torch.float64), size)
+    ref = burst_operator(H, 2, gaussian_psf(2.0, dtype=torch.float64), size, blur_method="conv")
+    assert op.blur_method == "auto" and ref.blur_method == "conv"
+    x = torch.rand(1, 3, *size, dtype=torch.float64, generator=rng)
+    y = torch.rand(1, 4, 3, *lr, dtype=torch.float64, generator=rng)
+    torch.testing.assert_close(op.A(x), ref.A(x), rtol=1e-12, atol=1e-14)
+    torch.testing.assert_close(op.A_adjoint(y), ref.A_adjoint(y), rtol=1e-12, atol=1e-14)
+    assert check_adjoint(op, (1, 3, *size), generator=rng) < 1e-12

@@ -14,12 +14,21 @@ Convention:
 
     The padding is a linear index map, and the adjoint folds the padded border
     back onto the pixels it copied (exact in every mode).
+
+On the CPU, :func:`blur_decimate` and :func:`blur_decimate_adjoint` apply a rank-one
+(separable, e.g. Gaussian) PSF ``psf = u v^T`` as two 1-D passes, each a product with the
+banded matrix of "pad, convolve, decimate" along one axis (``K_rows`` of size
+``ceil(H / F) x H``, ``K_cols``), computed block by block with dense matrix products on
+the band only: ``y = K_rows x K_cols^T`` and its exact adjoint ``K_rows^T y K_cols``. The
+border modes are folded into the matrices. This is the same linear map as the 2-D
+convolution (to rounding) and cheaper than the depthwise convolution on the CPU (15-40 %,
+``benchmarks/results/operators.md``); ``method="conv"`` keeps the convolution.
 """
 
 from __future__ import annotations
 
 import math
-from typing import Literal
+from typing import Literal, NamedTuple
 
 import torch
 import torch.nn.functional as F
@@ -27,7 +36,9 @@ import torch.nn.functional as F
 from srtorch.core.checks import ShapeError, check_choice, check_tensor
 
 __all__ = [
+    "BLUR_METHODS",
     "BORDER_MODES",
+    "BlurMethod",
     "BorderMode",
     "blur",
     "blur_adjoint",
@@ -38,6 +49,8 @@ __all__ = [
 
 BorderMode = Literal["zero", "reflect", "replicate", "circular"]
 BORDER_MODES: tuple[str, ...] = ("zero", "reflect", "replicate", "circular")
+BlurMethod = Literal["auto", "conv", "separable"]
+BLUR_METHODS: tuple[str, ...] = ("auto", "conv", "separable")
 
 
 def gaussian_psf(
@@ -238,7 +251,12 @@ def blur_adjoint(y: torch.Tensor, psf: torch.Tensor, border: BorderMode = "zero"
 
 
 def blur_decimate(
-    x: torch.Tensor, psf: torch.Tensor, factor: int, border: BorderMode = "zero"
+    x: torch.Tensor,
+    psf: torch.Tensor,
+    factor: int,
+    border: BorderMode = "zero",
+    *,
+    method: BlurMethod = "auto",
 ) -> torch.Tensor:
     """``D(F) · blur``: the blur evaluated only at the kept pixels ``(F i, F j)`` (a strided convolution).
 
@@ -249,6 +267,10 @@ def blur_decimate(
         psf: ``(kh, kw)`` or ``(C, kh, kw)``.
         factor: integer ``F >= 1``.
         border: border mode of the blur.
+        method: ``"conv"`` (strided depthwise convolution), ``"separable"`` (two banded
+            1-D passes, for a rank-one ``(kh, kw)`` PSF; see the module docstring) or
+            ``"auto"``: separable on the CPU when the PSF is rank one to the working
+            precision and neither ``x`` nor ``psf`` is being differentiated, else conv.
 
     Returns:
         ``(..., C, ceil(H / F), ceil(W / F))``.
@@ -258,10 +280,18 @@ def blur_decimate(
         >>> k = gaussian_psf(1.0, 5)
         >>> torch.allclose(blur_decimate(x, k, 2), blur(x, k)[..., ::2, ::2], atol=1e-6)
         True
+        >>> torch.allclose(blur_decimate(x, k, 2, method="separable"), blur_decimate(x, k, 2, method="conv"))
+        True
     """
     C = _check(x, psf, border, "x")
     lead = x.shape[:-3]
     H, W = x.shape[-2:]
+    uv = _separable(x, psf, method)
+    if uv is not None:
+        kr = _band(uv[0], H, factor, border, x.dtype, x.device)
+        kc = _band(uv[1], W, factor, border, x.dtype, x.device)
+        y = _band_cols(_band_rows(x.reshape(-1, H, W), kr.fwd_rows), kc.fwd_cols)
+        return y.reshape(*lead, C, kr.n_out, kc.n_out)
     L = math.prod(lead)
     wts = _weights(psf, C, L, x.dtype, x.device)
     y = _padded_conv(x.reshape(1, L * C, H, W), wts, _pads(psf), border, factor)
@@ -274,6 +304,8 @@ def blur_decimate_adjoint(
     factor: int,
     hr_size: tuple[int, int],
     border: BorderMode = "zero",
+    *,
+    method: BlurMethod = "auto",
 ) -> torch.Tensor:
     """Exact adjoint of :func:`blur_decimate` (zero insertion, correlation, border fold in one step).
 
@@ -283,14 +315,32 @@ def blur_decimate_adjoint(
         factor: ``F``.
         hr_size: ``(H, W)`` of the high-resolution image.
         border: as in the forward map.
+        method: as in :func:`blur_decimate` (the same choice gives the exact adjoint of
+            the same discrete map; the two methods agree to rounding).
 
     Returns:
         ``(..., C, H, W)``.
+
+    Example:
+        >>> k = gaussian_psf(1.0, 5, dtype=torch.float64)
+        >>> x, r = torch.rand(1, 2, 7, 6, dtype=torch.float64), torch.rand(1, 2, 4, 3, dtype=torch.float64)
+        >>> lhs = (blur_decimate(x, k, 2, method="separable") * r).sum()
+        >>> rhs = (x * blur_decimate_adjoint(r, k, 2, (7, 6), method="separable")).sum()
+        >>> bool(torch.isclose(lhs, rhs, rtol=1e-12))
+        True
     """
     C = _check(y, psf, border, "y")
     lead = y.shape[:-3]
     h, w = y.shape[-2:]
     H, W = hr_size
+    uv = _separable(y, psf, method)
+    if uv is not None:
+        kr = _band(uv[0], H, factor, border, y.dtype, y.device)
+        kc = _band(uv[1], W, factor, border, y.dtype, y.device)
+        if (h, w) != (kr.n_out, kc.n_out):
+            raise ShapeError(f"y must have size {(kr.n_out, kc.n_out)} for HR size {(H, W)}, got {(h, w)}")
+        z = _band_rows(_band_cols(y.reshape(-1, h, w), kc.adj_cols), kr.adj_rows)
+        return z.reshape(*lead, C, H, W)
     L = math.prod(lead)
     wts = _weights(psf, C, L, y.dtype, y.device)
     pads = _pads(psf)
@@ -317,3 +367,244 @@ def blur_decimate_adjoint(
     )
     assert z.shape[-2:] == (Hp, Wp)
     return _unpad(z, (H, W), pads, border).reshape(*lead, C, H, W)
+
+
+# ---------------------------------------------------------------------------------------------
+# separable (rank-one PSF) path: banded 1-D operators applied by blocks of dense matrix products.
+# A 1-D operator K (n_out x n_in) is cut into blocks of `bs` output rows. Away from the borders
+# every block is the same small matrix `ref` (bs x width) applied to a window that moves by
+# `step` inputs per block, so all those blocks are ONE batched product over a strided view of
+# the input (few large calls: small ones are slow with several threads on a busy machine); the
+# few other blocks (borders, reflect/circular folds) are applied one by one on their band.
+
+#: LR columns per block of the column pass, and LR rows per block of the row pass (doubled with
+#: several torch threads, see :func:`_band`); a divisor of the LR size near them when there is one
+_BLOCK = 16
+_ROW_BLOCK = 20
+
+
+class _Block(NamedTuple):
+    start: int
+    stop: int
+    segments: tuple[tuple[int, int, torch.Tensor], ...]  # (lo, hi, K[start:stop, lo:hi])
+
+
+class _Plan(NamedTuple):
+    """How to apply one 1-D banded operator ``K`` (``n_out x n_in``)."""
+
+    n_out: int
+    n_in: int
+    bs: int  # output rows per block
+    step: int  # window shift per block
+    start0: int  # window start of block 0 (may be negative)
+    width: int
+    ref: torch.Tensor | None  # (bs, width): the interior block, or None
+    k0: int  # interior blocks [k0, k1)
+    k1: int
+    rest: tuple[_Block, ...]  # every other block
+
+
+class _BandOp(NamedTuple):
+    n_out: int  # the LR size
+    fwd_rows: _Plan  # K, for _band_rows
+    adj_rows: _Plan  # K^T, for _band_rows
+    fwd_cols: _Plan  # K, for _band_cols
+    adj_cols: _Plan  # K^T, for _band_cols
+
+
+#: banded operators by (u, n, F, border, dtype, device); solvers call A / A^T many times
+_BAND_CACHE: dict[tuple, _BandOp] = {}
+
+
+def _separable(x: torch.Tensor, psf: torch.Tensor, method: str) -> tuple[torch.Tensor, torch.Tensor] | None:
+    """``(u, v)`` with ``psf = u v^T`` when the separable path applies, else ``None``."""
+    check_choice(method, BLUR_METHODS, "blur method")
+    if method == "conv":
+        return None
+    grad = torch.is_grad_enabled() and (x.requires_grad or psf.requires_grad)
+    if method == "auto" and (x.device.type != "cpu" or grad or psf.ndim != 2):
+        return None
+    if psf.ndim != 2:
+        raise ShapeError(f"the separable blur needs a (kh, kw) PSF, got {tuple(psf.shape)}")
+    if grad:
+        raise ValueError("the separable blur does not differentiate (out= products); use method='conv'")
+    k = psf.detach().to(torch.float64)
+    a = k.abs()
+    r, c = divmod(int(a.argmax()), k.shape[1])
+    peak = float(a[r, c])
+    if peak > 0:
+        u, v = k[:, c], k[r, :] / k[r, c]
+        # rank one to the working precision of the data and of the PSF
+        eps = torch.finfo(torch.promote_types(psf.dtype, x.dtype)).eps
+        if float((k - u[:, None] * v[None, :]).abs().max()) <= 8 * eps * peak:
+            return u, v
+    if method == "separable":
+        raise ValueError("the separable blur needs a rank-one PSF (e.g. a Gaussian); use method='conv'")
+    return None
+
+
+def _band_matrix(u: torch.Tensor, n: int, factor: int, border: str) -> torch.Tensor:
+    """Dense ``(ceil(n / F), n)`` float64 matrix of 1-D "pad, convolve with ``u``, keep every F-th"."""
+    k = u.numel()
+    c = k // 2
+    before = k - 1 - c
+    n_out = -(-n // factor)
+    # out[i] = sum_q u[q] xpad(F i + c - q), xpad indexed from -before
+    pos = factor * torch.arange(n_out)[:, None] + c - torch.arange(k)[None, :]  # (n_out, k)
+    vals = u[None, :].expand(n_out, k)
+    if border == "zero":
+        keep = (pos >= 0) & (pos < n)
+        rows = torch.arange(n_out)[:, None].expand(n_out, k)[keep]
+        cols, vals = pos[keep], vals[keep]
+    else:
+        idx = _border_index(n, before, c, border, None)
+        rows = torch.arange(n_out)[:, None].expand(n_out, k).reshape(-1)
+        cols, vals = idx[(pos + before).reshape(-1)], vals.reshape(-1)
+    m = torch.zeros(n_out, n, dtype=torch.float64)
+    m.index_put_((rows, cols), vals.to(torch.float64), accumulate=True)
+    return m
+
+
+def _general_block(m: torch.Tensor, s: int, e: int, dtype, device) -> _Block:
+    """Block ``m[s:e]`` with the runs of columns where it is non-zero (gaps of < 16 merged)."""
+    segs: list[list[int]] = []
+    for j in torch.nonzero(m[s:e].ne(0).any(0)).flatten().tolist():
+        if segs and j - segs[-1][1] < 16:
+            segs[-1][1] = j + 1
+        else:
+            segs.append([j, j + 1])
+    return _Block(s, e, tuple((lo, hi, m[s:e, lo:hi].to(dtype=dtype, device=device)) for lo, hi in segs))
+
+
+def _plan(m: torch.Tensor, bs: int, step: int, dtype, device) -> _Plan:
+    """Find the interior blocks of ``m`` (equal to the middle one, shifted by ``step``) and the rest."""
+    n_out, n_in = m.shape
+    nk = -(-n_out // bs)
+    km = nk // 2
+    nz = torch.nonzero(m[km * bs : (km + 1) * bs].ne(0).any(0)).flatten()
+    k0 = k1 = start0 = width = 0
+    ref = None
+    if nz.numel() and (km + 1) * bs <= n_out:
+        lo, hi = int(nz[0]), int(nz[-1]) + 1
+        start0, width = lo - km * step, hi - lo
+        ref64 = m[km * bs : (km + 1) * bs, lo:hi]
+        count = int(ref64.ne(0).sum())
+
+        def interior(k: int) -> bool:
+            a = start0 + k * step
+            if (k + 1) * bs > n_out or a < 0 or a + width > n_in:
+                return False
+            blk = m[k * bs : (k + 1) * bs]
+            return bool(torch.equal(blk[:, a : a + width], ref64)) and int(blk.ne(0).sum()) == count
+
+        k0, k1 = km, km + 1
+        while k0 > 0 and interior(k0 - 1):
+            k0 -= 1
+        while k1 < nk and interior(k1):
+            k1 += 1
+        ref = ref64.to(dtype=dtype, device=device)
+    rest = tuple(
+        _general_block(m, k * bs, min((k + 1) * bs, n_out), dtype, device)
+        for k in range(nk)
+        if not k0 <= k < k1 or ref is None
+    )
+    return _Plan(n_out, n_in, bs, step, start0, width, ref, k0, k1, rest)
+
+
+def _block_size(n_lr: int, target: int) -> int:
+    """LR rows per block: a divisor of ``n_lr`` near ``target`` if any (one batch for all planes)."""
+    for d in range(target // 4 + 1):
+        for b in (target + d, target - d):
+            if b >= 4 and n_lr % b == 0:
+                return b
+    return target
+
+
+def _band(u: torch.Tensor, n: int, factor: int, border: str, dtype, device) -> _BandOp:
+    """The banded operator of one axis, cached; plans for both passes and both directions."""
+    # along rows the products are one (bs x width) @ (width x W) per block and plane, each a
+    # fork/join of the BLAS threads: with several threads, blocks twice as tall (half the calls;
+    # on a busy machine a join waits for a descheduled thread); along columns, few large products
+    row_block = _ROW_BLOCK if torch.get_num_threads() == 1 else 2 * _ROW_BLOCK
+    key = (tuple(u.tolist()), n, int(factor), border, dtype, str(device), row_block)
+    op = _BAND_CACHE.get(key)
+    if op is None:
+        F_ = int(factor)
+        m = _band_matrix(u.cpu(), n, F_, border)
+        br, bc = _block_size(m.shape[0], row_block), _block_size(m.shape[0], _BLOCK)
+        op = _BandOp(
+            m.shape[0],
+            _plan(m, br, F_ * br, dtype, device),
+            _plan(m.T, F_ * br, br, dtype, device),
+            _plan(m, bc, F_ * bc, dtype, device),
+            _plan(m.T, F_ * bc, bc, dtype, device),
+        )
+        if len(_BAND_CACHE) >= 64:
+            _BAND_CACHE.pop(next(iter(_BAND_CACHE)))
+        _BAND_CACHE[key] = op
+    return op
+
+
+def _band_rows(x: torch.Tensor, plan: _Plan) -> torch.Tensor:
+    """``K x`` along the rows of every plane of ``x`` ``(P, n_in, W)`` -> ``(P, n_out, W)``."""
+    x = x.contiguous()
+    P, n_in, W = x.shape
+    bs, step, nk = plan.bs, plan.step, -(-plan.n_out // plan.bs)
+    out = x.new_empty(P, plan.n_out, W)
+    if plan.ref is not None:
+        base = x.storage_offset()
+        if plan.n_out == nk * bs and n_in == nk * step:
+            # block k of plane p is block j = p nk + k of the stacked planes: one batch for all;
+            # the blocks whose window crosses a plane edge are recomputed below (they are in rest)
+            j0 = max(0, -(plan.start0 // step))  # first window that starts inside x
+            j1 = min(P * nk, (P * n_in - plan.start0 - plan.width) // step + 1)
+            if j1 > j0:
+                win = x.as_strided(
+                    (j1 - j0, plan.width, W), (step * W, W, 1), base + (j0 * step + plan.start0) * W
+                )
+                torch.bmm(plan.ref.expand(j1 - j0, bs, plan.width), win, out=out.view(P * nk, bs, W)[j0:j1])
+        else:
+            nb = plan.k1 - plan.k0
+            for p in range(P):
+                win = x.as_strided(
+                    (nb, plan.width, W),
+                    (step * W, W, 1),
+                    base + (p * n_in + plan.start0 + plan.k0 * step) * W,
+                )
+                o = out[p, plan.k0 * bs : plan.k1 * bs].view(nb, bs, W)
+                torch.bmm(plan.ref.expand(nb, bs, plan.width), win, out=o)
+    for b in plan.rest:
+        o = out[:, b.start : b.stop]
+        if not b.segments:
+            o.zero_()
+        for i, (lo, hi, m) in enumerate(b.segments):
+            if i == 0:
+                torch.matmul(m, x[:, lo:hi], out=o)
+            else:
+                o.add_(torch.matmul(m, x[:, lo:hi]))
+    return out
+
+
+def _band_cols(x: torch.Tensor, plan: _Plan) -> torch.Tensor:
+    """``x K^T`` along the columns of ``x`` ``(P, h, n_in)`` -> ``(P, h, n_out)``."""
+    P, h, n_in = x.shape
+    x2 = x.reshape(P * h, n_in).contiguous()
+    R, bs = P * h, plan.bs
+    out = x2.new_empty(R, plan.n_out)
+    if plan.ref is not None:
+        nb = plan.k1 - plan.k0
+        win = x2.as_strided(
+            (nb, R, plan.width), (plan.step, n_in, 1), x2.storage_offset() + plan.start0 + plan.k0 * plan.step
+        )
+        z = torch.bmm(win, plan.ref.T.expand(nb, plan.width, bs))  # (nb, R, bs)
+        out.as_strided((nb, R, bs), (bs, plan.n_out, 1), out.storage_offset() + plan.k0 * bs).copy_(z)
+    for b in plan.rest:
+        o = out[:, b.start : b.stop]
+        if not b.segments:
+            o.zero_()
+        for i, (lo, hi, m) in enumerate(b.segments):
+            if i == 0:
+                torch.mm(x2[:, lo:hi], m.T, out=o)
+            else:
+                o.add_(x2[:, lo:hi] @ m.T)
+    return out.reshape(P, h, plan.n_out)
