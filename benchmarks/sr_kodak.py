@@ -24,6 +24,10 @@ Run:  python -m benchmarks.sr_kodak            (subset: 6 photos, 256 px crops, 
                                                 on the image itself - not a fair method)
       python -m benchmarks.sr_kodak --all --scales 2 --methods map_tgv map_lctv map_tv
                                               (session 3: the stronger colour priors vs map_tv)
+      python -m benchmarks.sr_kodak --all --scales 2 --methods map_tgv --interpolation bicubic \
+          --name sr_kodak_tgv_x2_all_bicubic      (session 3: bicubic warp in the model, issue 3)
+      python -m benchmarks.sr_kodak --scales 2 --methods map_tgv --no-estimate --gen-warp lanczos4 \
+          [--interpolation bicubic] --name ...    (the same with a Lanczos-4 burst generator)
 """
 
 from __future__ import annotations
@@ -45,6 +49,9 @@ from benchmarks.common import data_root, save_json
 
 SUBSET = ["kodim01", "kodim03", "kodim05", "kodim08", "kodim13", "kodim19"]
 NOISE = 0.01
+#: OpenCV interpolation of the burst generator's warp (INTER_CUBIC: Keys' cubic, a = -0.75 -- the same
+#: kernel as srtorch's ``interpolation="bicubic"``; sr_tune's ``--gen-warp lanczos4`` changes it)
+GEN_WARP = cv2.INTER_CUBIC
 #: torch CPU threads. 1 by default: on the shared, oversubscribed 2-core machine two threads made
 #: every small convolution ~100x slower (OpenMP barrier waits), see benchmarks/results/sr.md.
 THREADS = int(os.environ.get("SRTORCH_BENCH_THREADS", "1"))
@@ -96,7 +103,7 @@ def make_burst_cv2(img: np.ndarray, F: int, n: int, crop: int, g: torch.Generato
             big,
             M,
             (big.shape[1], big.shape[0]),
-            flags=cv2.INTER_CUBIC | cv2.WARP_INVERSE_MAP,
+            flags=GEN_WARP | cv2.WARP_INVERSE_MAP,
             borderMode=cv2.BORDER_REFLECT,
         )
         bl = cv2.GaussianBlur(wbig, (k, k), sigma, borderType=cv2.BORDER_REFLECT)
@@ -150,7 +157,9 @@ def _metrics(est: torch.Tensor, gt: torch.Tensor, border: int) -> dict[str, floa
     return {"psnr": float(psnr(e, gt, border=border)[0]), "ssim": float(ssim(e, gt, border=border)[0])}
 
 
-def run_case(name, img, F, n, crop, methods, g, estimate=True, psf_lr=1.0, oracle=None):
+def run_case(
+    name, img, F, n, crop, methods, g, estimate=True, psf_lr=1.0, oracle=None, interpolation="bilinear"
+):
     from srtorch.operators import upsample_to_hr
     from srtorch.solvers import super_resolve
 
@@ -189,9 +198,10 @@ def run_case(name, img, F, n, crop, methods, g, estimate=True, psf_lr=1.0, oracl
             if best is None or m_["psnr"] > best["psnr"]:
                 best = {**m_, "lam": lam, "time_s": float("nan")}
         out["results"]["map_tv_oracle_lam/true"] = best
+    kw = {} if interpolation == "bilinear" else {"interpolation": interpolation}
     for m in methods:
         t, tc = time.perf_counter(), time.process_time()
-        r = super_resolve(y, H, F, method=m, psf=psf_lr)
+        r = super_resolve(y, H, F, method=m, psf=psf_lr, **kw)
         dt = time.perf_counter() - t
         out["results"][f"{m}/true"] = {
             **_metrics(r.x, x, border),
@@ -203,7 +213,7 @@ def run_case(name, img, F, n, crop, methods, g, estimate=True, psf_lr=1.0, oracl
         if H_est is not None:
             Hf = torch.where(torch.isfinite(H_est), H_est, torch.eye(3).expand_as(H_est))
             t, tc = time.perf_counter(), time.process_time()
-            r = super_resolve(y, Hf, F, method=m, psf=psf_lr, frame_mask=valid)
+            r = super_resolve(y, Hf, F, method=m, psf=psf_lr, frame_mask=valid, **kw)
             dt = time.perf_counter() - t
             out["results"][f"{m}/est"] = {
                 **_metrics(r.x, x, border),
@@ -310,7 +320,21 @@ def main(argv=None) -> int:
     ap.add_argument(
         "--psf-sigma", type=float, default=1.0, help="PSF sigma in LR px (default 1, the issue's)"
     )
+    ap.add_argument(
+        "--interpolation",
+        default="bilinear",
+        choices=["bilinear", "bicubic"],
+        help="warp kernel of the srtorch observation model (default bilinear, the library default)",
+    )
+    ap.add_argument(
+        "--gen-warp",
+        default="cubic",
+        choices=["cubic", "lanczos4"],
+        help="OpenCV interpolation of the burst generator's warp (default cubic, all recorded figures)",
+    )
     a = ap.parse_args(argv)
+    global GEN_WARP
+    GEN_WARP = {"cubic": cv2.INTER_CUBIC, "lanczos4": cv2.INTER_LANCZOS4}[a.gen_warp]
     if a.child:
         _child(*json.loads(a.child))
         return 0
@@ -339,6 +363,7 @@ def main(argv=None) -> int:
                 estimate=not a.no_estimate,
                 psf_lr=a.psf_sigma,
                 oracle=a.oracle_lams,
+                interpolation=a.interpolation,
             )
             cases.append(c)
             line = {k: round(v["psnr"], 2) for k, v in c["results"].items()}

@@ -11,6 +11,12 @@ noise-aware ``lam`` of ``map_tv``). The ``*_conv`` entries are convergence check
 
 Run:  python -m benchmarks.sr_tune [--scales 2 4] [--methods map_tv] [--images graf hdrplus]
       python -m benchmarks.sr_tune --methods map_tv map_lctv map_tgv --images graf hdrplus  (session 3)
+      python -m benchmarks.sr_tune --methods map_tgv --defaults --images graf hdrplus \
+          --interpolation bilinear bicubic --name sr_tune_interp   (session 3: the warp's kernel)
+      (add --gen-warp lanczos4 --name sr_tune_interp_lanczos: bursts warped with Lanczos-4 instead
+       of OpenCV's bicubic, so the bicubic model is not the generator's own kernel)
+      python -m benchmarks.sr_tune --operator-timing   (CPU time of one burst operator A / A^T,
+          bilinear vs bicubic warp, same process, 1 thread; results/sr_warp_timing.json)
 """
 
 from __future__ import annotations
@@ -19,6 +25,7 @@ import argparse
 import itertools
 import json
 import sys
+import time
 
 import cv2
 import numpy as np
@@ -60,6 +67,34 @@ GRID = {
 }
 
 
+def operator_timing(reps: int = 7) -> dict:
+    """CPU time (min of ``reps``) of ``A`` and ``A^T`` of one x2 burst operator, per warp kernel."""
+    from srtorch.operators import burst_operator, gaussian_psf
+
+    g = torch.Generator().manual_seed(0)
+    N, hr = 8, 256
+    H = torch.eye(3).repeat(N, 1, 1)
+    H[1:, :2, 2] = torch.rand(N - 1, 2, generator=g) * 3 - 1.5
+    ops = {
+        m: burst_operator(H, 2, gaussian_psf(2.0), (hr, hr), interpolation=m) for m in ("bilinear", "bicubic")
+    }
+    x = torch.rand(1, 3, hr, hr, generator=g)
+    y = ops["bilinear"].A(x)
+    t_ = {m: {"A": [], "A_adjoint": []} for m in ops}
+    for _ in range(reps):  # interleaved, so load changes hit both kernels alike
+        for m, op in ops.items():
+            t = time.process_time()
+            op.A(x)
+            t_[m]["A"].append(time.process_time() - t)
+            t = time.process_time()
+            op.A_adjoint(y)
+            t_[m]["A_adjoint"].append(time.process_time() - t)
+    res = {m: {k: min(v) for k, v in d.items()} for m, d in t_.items()}
+    res["ratio_bicubic"] = {k: res["bicubic"][k] / res["bilinear"][k] for k in ("A", "A_adjoint")}
+    res["setup"] = {"frames": N, "hr": hr, "channels": 3, "scale": 2, "threads": torch.get_num_threads()}
+    return res
+
+
 def main(argv=None) -> int:
     from srtorch.solvers import super_resolve
 
@@ -70,12 +105,35 @@ def main(argv=None) -> int:
     ap.add_argument("--images", nargs="*", default=["graf"], choices=sorted(HELD_OUT))
     ap.add_argument("--noise", type=float, default=None, help="noise sigma of the bursts (default 0.01)")
     ap.add_argument("--name", default="sr_tune", help="results/<name>.json")
+    ap.add_argument(
+        "--interpolation",
+        nargs="*",
+        default=["bilinear"],
+        choices=["bilinear", "bicubic"],
+        help="warp kernel(s) of the observation model, each run in turn (default bilinear)",
+    )
+    ap.add_argument("--defaults", action="store_true", help="only the methods' default options")
+    ap.add_argument(
+        "--gen-warp",
+        default="cubic",
+        choices=["cubic", "lanczos4", "linear"],
+        help="OpenCV interpolation of the burst generator's warp (default cubic, as sr_kodak)",
+    )
+    ap.add_argument("--operator-timing", action="store_true", help="time A / A^T per warp kernel, then stop")
     a = ap.parse_args(argv)
     torch.set_num_threads(THREADS)
-    if a.noise is not None:
-        import benchmarks.sr_kodak as sk
+    if a.operator_timing:
+        res = operator_timing()
+        print(json.dumps(res, indent=1))
+        print(save_json("sr_warp_timing", res))
+        return 0
+    import benchmarks.sr_kodak as sk
 
+    if a.noise is not None:
         sk.NOISE = a.noise
+    sk.GEN_WARP = {"cubic": cv2.INTER_CUBIC, "lanczos4": cv2.INTER_LANCZOS4, "linear": cv2.INTER_LINEAR}[
+        a.gen_warp
+    ]
     crops = []
     for key in a.images:
         rel, boxes = HELD_OUT[key]
@@ -89,22 +147,36 @@ def main(argv=None) -> int:
     for F in a.scales:
         g = torch.Generator().manual_seed(99)
         cases = [make_burst_cv2(c, F, 8, a.crop, g) for c in crops]
-        for m in a.methods or GRID:
-            for opts in GRID[m]:
-                ps = []
+        for m, interp in itertools.product(a.methods or GRID, a.interpolation):
+            for opts in [{}] if a.defaults else GRID[m]:
+                ps, ts, cs = [], [], []
+                kw = {} if interp == "bilinear" else {"interpolation": interp}
                 for y, H, x in cases:
-                    r = super_resolve(y, H, F, method=m.removesuffix("_conv"), **opts)
+                    t, tc = time.perf_counter(), time.process_time()
+                    r = super_resolve(y, H, F, method=m.removesuffix("_conv"), **kw, **opts)
+                    ts.append(time.perf_counter() - t)
+                    cs.append(time.process_time() - tc)
                     ps.append(_metrics(r.x, x, 4 * F)["psnr"] - _metrics(_bic(y, F), x, 4 * F)["psnr"])
                 row = {
                     "scale": F,
                     "method": m,
                     "options": opts,
+                    "interpolation": interp,
                     "gain_db": float(np.mean(ps)),
                     "per_crop_db": [round(v, 3) for v in ps],
+                    "time_s": [round(v, 3) for v in ts],
+                    "cpu_s": [round(v, 3) for v in cs],
                 }
                 out.append(row)
                 print(json.dumps(row), flush=True)
-    print(save_json(a.name, {"images": a.images, "noise": a.noise, "rows": out}))
+    payload = {
+        "images": a.images,
+        "noise": a.noise,
+        "interpolation": a.interpolation,
+        "gen_warp": a.gen_warp,
+        "rows": out,
+    }
+    print(save_json(a.name, payload))
     return 0
 
 

@@ -3,7 +3,8 @@
 Convention:
     HR reference image ``x`` ``(B, C, H, W)`` -> low-resolution frames
     ``(B, N, C, h, w)`` (``(B, N, 1, h, w)`` with a CFA), ``h = ceil(H / F)``:
-    warp ``W_k`` (``frame_k(p) = x(H_hr[k] p)``, bilinear, zero outside), PSF blur
+    warp ``W_k`` (``frame_k(p) = x(H_hr[k] p)``, bilinear by default or bicubic,
+    zero outside), PSF blur
     ``C`` (true convolution, stated border mode), offset-0 decimation ``D(F)``
     (LR pixel ``i`` at HR pixel ``F i``) and optional CFA sampling ``M``.
     Homographies map frame pixels to reference pixels; by default they are given
@@ -29,7 +30,7 @@ from srtorch.operators.functional.blur import (
     blur_decimate_adjoint,
 )
 from srtorch.operators.functional.sampling import check_factor, lr_size
-from srtorch.operators.functional.warp import scale_homography
+from srtorch.operators.functional.warp import Interpolation, scale_homography
 from srtorch.operators.mosaic import CFASample
 from srtorch.operators.warp import Warp
 
@@ -149,6 +150,7 @@ def burst_operator(
     border: BorderMode = "zero",
     coords: Literal["lr", "hr"] = "lr",
     blur_method: BlurMethod = "auto",
+    interpolation: Interpolation = "bilinear",
 ) -> BurstOperator:
     """The observation operator of a burst: ``y_k = (M) D(F) C(psf) W(H_k) x``.
 
@@ -169,6 +171,8 @@ def burst_operator(
         blur_method: ``"auto"`` (banded 1-D products for a separable PSF on the CPU, else
             the convolution), ``"conv"`` or ``"separable"``; see
             :func:`~srtorch.operators.functional.blur_decimate`.
+        interpolation: the warp's kernel, ``"bilinear"`` (default) or ``"bicubic"``
+            (see :class:`~srtorch.operators.Warp`).
 
     Returns:
         A :class:`BurstOperator` mapping ``(B, C, H, W)`` to ``(B, N, C, h, w)``
@@ -185,7 +189,7 @@ def burst_operator(
     F = check_factor(scale)
     check_choice(coords, ("lr", "hr"), "homography coordinates")
     H = scale_homography(H_ref_src, F) if coords == "lr" else H_ref_src
-    warp = Warp(H, hr_size)
+    warp = Warp(H, hr_size, interpolation=interpolation)
     blur = None if psf is None else Blur(psf, border)
     down = Downsample(F, hr_size)
     mosaic = None if cfa is None else CFASample(cfa)

@@ -1,7 +1,7 @@
 """Homography warp operator ``W(H_ref_src)``: reference HR image -> one warped copy per frame.
 
 Convention:
-    ``frame_k(p) = x(H_ref_src[k] p)``, bilinear, zero outside, pixel centres at
+    ``frame_k(p) = x(H_ref_src[k] p)``, bilinear (or bicubic), zero outside, pixel centres at
     integer coordinates (kornia ``warp_perspective(x, inverse(H), align_corners=True)``).
     ``H_ref_src`` is in the pixel coordinates of the grid the operator acts on (the
     HR grid inside :func:`~srtorch.operators.burst_operator`; convert LR-pixel
@@ -17,6 +17,8 @@ import torch
 from srtorch.core.checks import ShapeError, check_shape
 from srtorch.operators.base import LinearOperator
 from srtorch.operators.functional.warp import (
+    Interpolation,
+    check_interpolation,
     homography_grid,
     identity_frames,
     normalize_homographies,
@@ -78,6 +80,9 @@ class Warp(LinearOperator):
             for :meth:`A_chunks` / :meth:`A_adjoint_chunks` (``None``: automatic, see
             :meth:`chunks`). ``grid_sample`` parallelises over its batch only, so a
             single image warped into ``N`` frames would otherwise run on one thread.
+        interpolation: ``"bilinear"`` (default, 2x2 taps) or ``"bicubic"`` (4x4 taps,
+            ``grid_sample``'s cubic convolution with ``a = -0.75``); the adjoint uses the
+            same kernel, so it stays exact either way.
 
     Example:
         >>> H = torch.eye(3).repeat(2, 1, 1); H[1, 0, 2] = 0.5
@@ -94,6 +99,7 @@ class Warp(LinearOperator):
         *,
         cache_grid: bool = True,
         frame_chunks: int | None = None,
+        interpolation: Interpolation = "bilinear",
     ) -> None:
         super().__init__()
         self.register_buffer("H_ref_src", normalize_homographies(H_ref_src))
@@ -101,6 +107,7 @@ class Warp(LinearOperator):
         self.out_size = tuple(out_size) if out_size is not None else self.hr_size
         self.cache_grid = cache_grid
         self.frame_chunks = frame_chunks
+        self.interpolation = check_interpolation(interpolation)
         self._grid_cache: tuple[tuple, tuple[torch.Tensor, torch.Tensor | None]] | None = None
 
     def grid(self, dtype: torch.dtype, device: torch.device) -> tuple[torch.Tensor, torch.Tensor | None]:
@@ -134,7 +141,9 @@ class Warp(LinearOperator):
             if grid.shape[0] != 1:
                 raise ShapeError(f"x has {x.shape[0]} batch items but H_ref_src has {grid.shape[0]}")
             grid = grid.expand(x.shape[0], *grid.shape[1:])
-        return warp_with_grid(x, grid, self.n_frames, ident, channel_major=True)
+        return warp_with_grid(
+            x, grid, self.n_frames, ident, channel_major=True, interpolation=self.interpolation
+        )
 
     def chunks(self, x: torch.Tensor) -> int:
         """Frame groups ``T`` for an input like ``x``: a divisor of ``N``, at most the torch threads.
@@ -165,7 +174,7 @@ class Warp(LinearOperator):
             return self.A_channel_major(x)
         check_shape(x, "B C H W", name="x", B=1, H=self.hr_size[0], W=self.hr_size[1])
         grid, ident = self.grid(x.dtype, x.device)
-        return warp_chunks(x, grid, self.n_frames, chunks, ident)
+        return warp_chunks(x, grid, self.n_frames, chunks, ident, interpolation=self.interpolation)
 
     def A_adjoint_chunks(  # noqa: N802
         self, z: torch.Tensor, chunks: int, *, overwrite: bool = False
@@ -180,14 +189,16 @@ class Warp(LinearOperator):
         grid, ident = self.grid(z.dtype, z.device)
         if T == 1 and grid.shape[0] not in (1, z.shape[0]):
             raise ShapeError(f"z has {z.shape[0]} batch items but H_ref_src has {grid.shape[0]}")
-        return warp_adjoint_chunks(z, grid, self.hr_size, T, ident, overwrite=overwrite)
+        return warp_adjoint_chunks(
+            z, grid, self.hr_size, T, ident, overwrite=overwrite, interpolation=self.interpolation
+        )
 
     def A_adjoint(self, y: torch.Tensor) -> torch.Tensor:  # noqa: N802
         check_shape(y, "B N C h w", name="y", N=self.n_frames, h=self.out_size[0], w=self.out_size[1])
         grid, ident = self.grid(y.dtype, y.device)
         if grid.shape[0] not in (1, y.shape[0]):
             raise ShapeError(f"y has {y.shape[0]} batch items but H_ref_src has {grid.shape[0]}")
-        return warp_adjoint_with_grid(y, grid, self.hr_size, ident)
+        return warp_adjoint_with_grid(y, grid, self.hr_size, ident, interpolation=self.interpolation)
 
     def in_shape(self, y: torch.Tensor) -> tuple[int, ...]:
         return (y.shape[0], y.shape[2], *self.hr_size)

@@ -95,12 +95,14 @@ def make_operator(
     dtype: torch.dtype,
     device: torch.device,
     cfa: str | None = None,
+    interpolation: str = "bilinear",
 ):
     """The burst operator ``D C W_i`` for LR homographies; a float ``psf`` is a Gaussian σ in LR pixels.
 
     With ``cfa`` (a Bayer pattern such as ``"RGGB"``, named by the top-left 2x2 block of
     every frame) the operator ends with the CFA sampling: ``M(cfa) D C W_i`` maps an RGB
     HR image ``(B, 3, H, W)`` to mosaics ``(B, N, 1, h, w)`` (one-step SR, "OSR").
+    ``interpolation`` is the warp's kernel (``"bilinear"``, default, or ``"bicubic"``).
 
     Example:
         >>> op = make_operator(torch.eye(3)[None], 2, 1.0, (8, 8), dtype=torch.float32,
@@ -111,7 +113,9 @@ def make_operator(
     from srtorch.operators import burst_operator
 
     k = _psf_kernel(psf, scale, dtype, device)
-    return burst_operator(H_ref_src.to(dtype=dtype, device=device), scale, k, hr_size, cfa)
+    return burst_operator(
+        H_ref_src.to(dtype=dtype, device=device), scale, k, hr_size, cfa, interpolation=interpolation
+    )
 
 
 def coverage_mask(
@@ -183,6 +187,7 @@ def super_resolve(
     max_output_pixels: int | None = MAX_OUTPUT_PIXELS,
     cfa: str | None = None,
     demosaic_method: str | None = None,
+    interpolation: str = "bilinear",
     **options: Any,
 ) -> SRResult:
     """Super-resolve a registered burst by ``F`` with one of the :data:`SOLVERS`.
@@ -232,6 +237,8 @@ def super_resolve(
             (a tile crop would shift the CFA phase): ``tile`` must be ``None`` or 0.
         demosaic_method: with ``cfa``, the :func:`srtorch.demosaic.demosaic` method of
             the initial estimate (default :data:`srtorch.demosaic.DEFAULT_METHOD`).
+        interpolation: the warp ``W(H_i)`` of the observation model, ``"bilinear"``
+            (default) or ``"bicubic"`` (4x4 cubic convolution, ``a = -0.75``).
         **options: method options (e.g. ``lam``, ``T``); unknown ones raise ``TypeError``.
 
     Returns:
@@ -257,6 +264,9 @@ def super_resolve(
     t0 = time.perf_counter()
     solver = SOLVERS[method]
     F = check_factor(scale)
+    from srtorch.operators.functional.warp import check_interpolation
+
+    interpolation = check_interpolation(interpolation)
     s = check_shape(burst, "B N C h w", name="burst")
     B, N, C, h, w = s["B"], s["N"], s["C"], s["h"], s["w"]
     C_out = C
@@ -320,6 +330,8 @@ def super_resolve(
         check_shape(x0, "B C H W", name="x0", B=B, C=C_out, H=hr_size[0], W=hr_size[1])
     tile = resolve_tile(tile, hr_size)
     common = dict(psf=psf, method=method, reference=reference, init=init, max_iter=max_iter, tol=tol)
+    if interpolation != "bilinear":  # the tiles' own operators (tiling forwards unknown keywords)
+        common["interpolation"] = interpolation
     if tile and (h > tile + 2 * halo or w > tile + 2 * halo):
         if cfa is not None:
             raise ValueError(
@@ -348,7 +360,9 @@ def super_resolve(
 
     y = burst
     k = _psf_kernel(psf, F, burst.dtype, burst.device)
-    op = make_operator(Hs, F, k, hr_size, dtype=burst.dtype, device=burst.device, cfa=cfa)
+    op = make_operator(
+        Hs, F, k, hr_size, dtype=burst.dtype, device=burst.device, cfa=cfa, interpolation=interpolation
+    )
     cov = coverage_mask(Hs, (h, w), hr_size, F, _psf_margin(k)).to(dtype=burst.dtype, device=burst.device)
     wts = cov if weights is None else weights.to(dtype=burst.dtype, device=burst.device) * cov
     if x0 is None and cfa is not None:

@@ -1,4 +1,4 @@
-"""Homography warp by bilinear interpolation, and its exact adjoint (functional core).
+"""Homography warp by bilinear (default) or bicubic interpolation, and its exact adjoint (functional core).
 
 Convention:
     ``H_ref_src`` maps pixel coordinates ``(x, y)`` of a source frame to those of
@@ -6,24 +6,32 @@ Convention:
     coordinates (``align_corners=True``). Warping the reference image ``x`` gives
     the source frame ``frame(p) = x(H_ref_src p)``, i.e. kornia's
     ``warp_perspective(x, inverse(H_ref_src), dsize, align_corners=True)``.
-    Interpolation is bilinear; samples outside the reference image count as zero
-    (each of the four taps separately, exactly as ``grid_sample(padding_mode="zeros")``).
+    Interpolation is bilinear by default (``interpolation="bicubic"``: Keys' cubic
+    convolution with ``a = -0.75``, 4x4 taps, as ``grid_sample(mode="bicubic")``);
+    samples outside the reference image count as zero (each tap separately,
+    exactly as ``grid_sample(padding_mode="zeros")``).
 
-The adjoint is the transpose of the same bilinear interpolation: every source
-pixel's value is scattered back to the four reference pixels it was read from,
-with the same weights (``grid_sample``'s input gradient). It is exact,
-borders included, and differentiable in both the data and the homography.
+The adjoint is the transpose of the same interpolation: every source pixel's
+value is scattered back to the reference pixels it was read from (four taps
+bilinear, sixteen bicubic), with the same weights (``grid_sample``'s input
+gradient). It is exact, borders included, and differentiable in both the data
+and the homography.
 """
 
 from __future__ import annotations
 
+from typing import Literal
+
 import torch
 import torch.nn.functional as F
 
-from srtorch.core.checks import ShapeError, check_shape, check_tensor
+from srtorch.core.checks import ShapeError, check_choice, check_shape, check_tensor
 from srtorch.core.dtypes import linalg_dtype
 
 __all__ = [
+    "INTERPOLATIONS",
+    "Interpolation",
+    "check_interpolation",
     "homography_grid",
     "identity_frames",
     "normalize_homographies",
@@ -35,6 +43,21 @@ __all__ = [
     "warp_homography_adjoint",
     "warp_with_grid",
 ]
+
+
+Interpolation = Literal["bilinear", "bicubic"]
+#: interpolation kernels of the warp, by name -> ``grid_sampler_2d`` mode code
+INTERPOLATIONS: dict[str, int] = {"bilinear": 0, "bicubic": 2}
+
+
+def check_interpolation(interpolation: str) -> str:
+    """Validate an interpolation name (``"bilinear"`` or ``"bicubic"``).
+
+    Example:
+        >>> check_interpolation("bicubic")
+        'bicubic'
+    """
+    return check_choice(interpolation, tuple(INTERPOLATIONS), "warp interpolation")
 
 
 def scale_homography(H_lr: torch.Tensor, factor: float) -> torch.Tensor:
@@ -144,6 +167,8 @@ def warp_homography(
     x: torch.Tensor,
     H_ref_src: torch.Tensor,
     out_size: tuple[int, int] | None = None,
+    *,
+    interpolation: Interpolation = "bilinear",
 ) -> torch.Tensor:
     """Warp the reference image into every frame: ``frame_k(p) = x(H_ref_src[k] p)``.
 
@@ -157,6 +182,8 @@ def warp_homography(
         H_ref_src: ``(B, N, 3, 3)`` or ``(N, 3, 3)`` homographies in the pixel
             coordinates of the grid ``x`` lives on.
         out_size: ``(h, w)`` of the frames; default ``(H, W)``.
+        interpolation: ``"bilinear"`` (default) or ``"bicubic"`` (``grid_sample``'s
+            cubic convolution, ``a = -0.75``, zero outside tap by tap).
 
     Returns:
         ``(B, N, C, h, w)`` frames.
@@ -175,7 +202,7 @@ def warp_homography(
     N = Hs.shape[1]
     h, w = out_size if out_size is not None else (Hh, Wh)
     grid = homography_grid(Hs, (Hh, Wh), (h, w), dtype=x.dtype)
-    return warp_with_grid(x, grid, N, identity_frames(Hs, (Hh, Wh), (h, w)))
+    return warp_with_grid(x, grid, N, identity_frames(Hs, (Hh, Wh), (h, w)), interpolation=interpolation)
 
 
 def identity_frames(
@@ -184,7 +211,7 @@ def identity_frames(
     """``(B, N)`` mask of frames whose homography is exactly the identity, or ``None``.
 
     Such frames are copied exactly instead of resampled (normalised grid coordinates
-    are not exact in floating point, so bilinear sampling at "integer" positions
+    are not exact in floating point, so sampling at "integer" positions
     would mix in ~1e-16 (float64) to ~1e-5 (float32, large images) of the
     neighbours). ``None`` when the sizes differ, when no frame is the identity, or
     when ``H_ref_src`` is being differentiated (the resampling path carries the
@@ -209,16 +236,20 @@ def warp_with_grid(
     identity: torch.Tensor | None = None,
     *,
     channel_major: bool = False,
+    interpolation: Interpolation = "bilinear",
 ) -> torch.Tensor:
     """:func:`warp_homography` with a precomputed :func:`homography_grid` ``(B, N h, w, 2)``.
 
-    ``identity`` is an optional ``(B, N)`` mask of :func:`identity_frames` copied exactly.
+    ``identity`` is an optional ``(B, N)`` mask of :func:`identity_frames` copied exactly
+    (both kernels interpolate: weight 1 at the sample, 0 at the other taps).
     ``channel_major=True`` returns the contiguous ``(B, C, N, h, w)`` layout instead of
     the ``(B, N, C, h, w)`` view (saves a copy when the next step does not care).
+    ``interpolation``: ``"bilinear"`` (default) or ``"bicubic"``.
     """
     B, C = x.shape[:2]
     h, w = grid.shape[1] // n_frames, grid.shape[2]
-    out = F.grid_sample(x, grid.to(x.dtype), mode="bilinear", padding_mode="zeros", align_corners=True)
+    mode = check_interpolation(interpolation)
+    out = F.grid_sample(x, grid.to(x.dtype), mode=mode, padding_mode="zeros", align_corners=True)
     out = out.reshape(B, C, n_frames, h, w)
     if identity is not None:
         for b, k in _pairs(identity, B, n_frames):  # usually one frame: the reference
@@ -239,6 +270,8 @@ def warp_homography_adjoint(
     y: torch.Tensor,
     H_ref_src: torch.Tensor,
     in_size: tuple[int, int],
+    *,
+    interpolation: Interpolation = "bilinear",
 ) -> torch.Tensor:
     """Exact adjoint of :func:`warp_homography`: scatter every frame back and sum over frames.
 
@@ -246,6 +279,7 @@ def warp_homography_adjoint(
         y: ``(B, N, C, h, w)`` frames.
         H_ref_src: ``(B, N, 3, 3)`` or ``(N, 3, 3)`` homographies (as in the forward map).
         in_size: ``(H, W)`` of the reference image.
+        interpolation: that of the forward map (``"bilinear"`` or ``"bicubic"``).
 
     Returns:
         ``(B, C, H, W)``.
@@ -267,7 +301,8 @@ def warp_homography_adjoint(
     if Hs.shape[1] != N:
         raise ShapeError(f"y has {N} frames but H_ref_src has {Hs.shape[1]}")
     grid = homography_grid(Hs, (Hh, Wh), (h, w), dtype=y.dtype)
-    return warp_adjoint_with_grid(y, grid, in_size, identity_frames(Hs, (Hh, Wh), (h, w)))
+    ident = identity_frames(Hs, (Hh, Wh), (h, w))
+    return warp_adjoint_with_grid(y, grid, in_size, ident, interpolation=interpolation)
 
 
 def warp_adjoint_with_grid(
@@ -275,10 +310,12 @@ def warp_adjoint_with_grid(
     grid: torch.Tensor,
     in_size: tuple[int, int],
     identity: torch.Tensor | None = None,
+    *,
+    interpolation: Interpolation = "bilinear",
 ) -> torch.Tensor:
     """:func:`warp_homography_adjoint` with a precomputed :func:`homography_grid` (and identity mask)."""
     # the frames as channel-major chunks of one (T = 1): the same scatter as warp_adjoint_chunks
-    return warp_adjoint_chunks(y.transpose(1, 2), grid, in_size, 1, identity)
+    return warp_adjoint_chunks(y.transpose(1, 2), grid, in_size, 1, identity, interpolation=interpolation)
 
 
 def warp_chunks(
@@ -287,6 +324,8 @@ def warp_chunks(
     n_frames: int,
     chunks: int,
     identity: torch.Tensor | None = None,
+    *,
+    interpolation: Interpolation = "bilinear",
 ) -> torch.Tensor:
     """:func:`warp_with_grid` of one image into ``N`` frames, as ``T = chunks`` batch items.
 
@@ -301,6 +340,7 @@ def warp_chunks(
         n_frames: ``N``; ``chunks`` must divide it.
         chunks: ``T``.
         identity: optional ``(1, N)`` mask of frames copied exactly.
+        interpolation: ``"bilinear"`` (default) or ``"bicubic"``.
 
     Returns:
         ``(B T, C, N / T, h, w)``: frame ``k`` at ``[k // (N / T), :, k % (N / T)]``.
@@ -318,7 +358,8 @@ def warp_chunks(
     if T == 1:
         if grid.shape[0] != x.shape[0]:
             grid = grid.expand(x.shape[0], *grid.shape[1:])
-        return warp_with_grid(x, grid, N, identity, channel_major=True)
+        return warp_with_grid(x, grid, N, identity, channel_major=True, interpolation=interpolation)
+    mode = check_interpolation(interpolation)
     if x.shape[0] != 1 or grid.shape[0] != 1 or N % T:
         raise ShapeError(f"chunked warp needs one image and T | N, got B={x.shape[0]}, N={N}, T={T}")
     C = x.shape[1]
@@ -327,7 +368,7 @@ def warp_chunks(
     out = F.grid_sample(
         x.expand(T, *x.shape[1:]),
         grid.to(x.dtype).reshape(T, n * h, w, 2),
-        mode="bilinear",
+        mode=mode,
         padding_mode="zeros",
         align_corners=True,
     ).reshape(T, C, n, h, w)
@@ -345,12 +386,14 @@ def warp_adjoint_chunks(
     identity: torch.Tensor | None = None,
     *,
     overwrite: bool = False,
+    interpolation: Interpolation = "bilinear",
 ) -> torch.Tensor:
     """Exact adjoint of :func:`warp_chunks`: ``(B T, C, N / T, h, w)`` -> ``(B, C, H, W)``.
 
     Each chunk is scattered back by ``grid_sample``'s input gradient (in parallel over
     the chunks) and the chunks are summed. Identity frames are added directly (they
     were copied); ``overwrite=True`` allows zeroing them in ``z`` in place.
+    ``interpolation`` must be that of the forward map.
 
     Example:
         >>> H = torch.eye(3, dtype=torch.float64).repeat(1, 4, 1, 1); H[0, 1:, 0, 2] = 0.3
@@ -363,6 +406,7 @@ def warp_adjoint_chunks(
         True
     """
     T = int(chunks)
+    mode = INTERPOLATIONS[check_interpolation(interpolation)]
     BT, C, n, h, w = z.shape
     B = BT // T
     N = n * T
@@ -388,7 +432,7 @@ def warp_adjoint_chunks(
                 z[k // n, :, k % n] = 0
     shape_ref = z.new_zeros(BT, C, Hh, Wh)  # a real zero tensor (see warp_adjoint_with_grid)
     gx, _ = torch.ops.aten.grid_sampler_2d_backward(
-        z.reshape(BT, C, n * h, w), shape_ref, grid, 0, 0, True, [True, False]
+        z.reshape(BT, C, n * h, w), shape_ref, grid, mode, 0, True, [True, False]
     )
     if T > 1:
         gx = gx.sum(0, keepdim=True)
