@@ -39,7 +39,19 @@ HELP = "super-resolve a burst of frames (images or raw files) into one larger, s
 
 #: the names of ``srtorch.solvers.SOLVERS`` and its default, spelled out so that
 #: ``srtorch --help`` does not import torch (a test keeps them in sync)
-METHODS = ("btv", "cg", "ibp", "map_gmrf", "map_huber", "map_lctv", "map_tgv", "map_tikhonov", "map_tv", "pocs", "sd")
+METHODS = (
+    "btv",
+    "cg",
+    "ibp",
+    "map_gmrf",
+    "map_huber",
+    "map_lctv",
+    "map_tgv",
+    "map_tikhonov",
+    "map_tv",
+    "pocs",
+    "sd",
+)
 DEFAULT_METHOD = "map_gmrf"
 
 
