@@ -263,7 +263,7 @@ def sr_tgv_Bredies2010(
             state["b"] = b0 + _bview(mu, b0) * Lt(u1 * v)
             term = QuadraticTerm(mu, L, Lt, u1)
             inner = Loop("cg", max_iter=int(inner_iter), tol=0.0)
-            x_new, Ax = cg_solve(op, y, x, w, [term], inner, state)
+            x_new, Ax = cg_solve(op, y, x, w, [term], inner, state, track=False)
             stop = loop.step(x, x_new, cost=c, step=float("nan"))
             x = x_new
             if stop:

@@ -222,7 +222,7 @@ def sr_lumchrom_Farsiu2006(
             # ½ μ Σ u |∇(Tx)|²: its gradient is the prior's gradient at the current x
             term = QuadraticTerm(mu, L, Lt, u)
             inner = Loop("cg", max_iter=int(inner_iter), tol=0.0)
-            x_new, Ax = cg_solve(op, y, x, w, [term], inner, state)
+            x_new, Ax = cg_solve(op, y, x, w, [term], inner, state, track=False)
             stop = loop.step(x, x_new, cost=c, step=float("nan"))
             x = x_new
             if stop:

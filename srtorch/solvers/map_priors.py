@@ -246,7 +246,9 @@ def _huber_irls(op, y, x0, w, mu, T, inner_iter, loop: Loop) -> SRResult:
         a = L.apply(x).abs()
         u = torch.where(a <= T, torch.ones_like(a), T / a.clamp_min(T))
         inner = Loop("cg", max_iter=inner_iter, tol=0.0)
-        x_new, Ax = cg_solve(op, y, x, w, [QuadraticTerm(mu, L.apply, L.adjoint, u)], inner, state)
+        x_new, Ax = cg_solve(
+            op, y, x, w, [QuadraticTerm(mu, L.apply, L.adjoint, u)], inner, state, track=False
+        )
         stop = loop.step(x, x_new, cost=c, step=float("nan"))
         x = x_new
         if stop:

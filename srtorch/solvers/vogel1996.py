@@ -218,7 +218,7 @@ def sr_tv_Vogel1996(
             # ½ μ' Σ u |∇x|² with μ' = μ: its gradient μ ∇ᵀ(u ∇x) is the TV gradient at the current x
             term = QuadraticTerm(mu, grad_fwd, grad_fwd_adjoint, u)
             inner = Loop("cg", max_iter=int(inner_iter), tol=0.0)
-            x_new, Ax = cg_solve(op, y, x, w, [term], inner, state)
+            x_new, Ax = cg_solve(op, y, x, w, [term], inner, state, track=False)
             stop = loop.step(x, x_new, cost=c, step=float("nan"))
             x = x_new
             if stop:
