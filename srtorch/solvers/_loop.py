@@ -158,16 +158,6 @@ def _broadcast(a: tuple[int, ...], b: tuple[int, ...]) -> tuple[int, ...] | None
     return tuple(out)
 
 
-def _check_finite_fast(t: torch.Tensor, name: str) -> None:
-    """:func:`~srtorch.core.checks.check_finite` with a one-pass fast path: NaN and ±inf propagate
-    into the sum, so a finite sum proves a finite tensor (about 14x cheaper than ``isfinite``); a
-    non-finite sum (or one that overflowed) falls back to the exact check and its message."""
-    with torch.no_grad():
-        total = float(t.sum())
-    if not math.isfinite(total):
-        check_finite(t, name)
-
-
 def prepare(
     op: Any,
     y: torch.Tensor,
@@ -199,13 +189,13 @@ def prepare(
         raise ValueError(f"max_iter must be >= 0, got {max_iter}")
     if not (tol >= 0 and math.isfinite(tol)):
         raise ValueError(f"tol must be a finite number >= 0, got {tol}")
-    _check_finite_fast(y, "y (observations)")
-    _check_finite_fast(x0, "x0 (initial estimate)")
+    check_finite(y, "y (observations)")
+    check_finite(x0, "x0 (initial estimate)")
     if weights is not None:
         check_weights_shape(weights, y, "y")
         if _broadcast(tuple(weights.shape), tuple(y.shape)) != tuple(y.shape):
             raise ShapeError(f"weights {tuple(weights.shape)} are larger than y {tuple(y.shape)}")
-        _check_finite_fast(weights, "weights")
+        check_finite(weights, "weights")
         if bool((weights < 0).any()):
             raise ValueError("weights must be >= 0")
         weights = weights.to(dtype=y.dtype, device=y.device)
