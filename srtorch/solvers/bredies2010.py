@@ -61,8 +61,8 @@ from srtorch.solvers._loop import (
     prepare,
     reject_options,
 )
-from srtorch.solvers.cg import QuadraticTerm, cg_solve
-from srtorch.solvers.farsiu2006 import opponent
+from srtorch.solvers.cg import QuadraticTerm, lagged_cg
+from srtorch.solvers.farsiu2006 import _groups_to_channels, _opponent_grad, _opponent_grad_adjoint
 from srtorch.solvers.vogel1996 import grad_fwd, grad_fwd_adjoint
 
 __all__ = ["TGVSR", "jacobian_fwd", "jacobian_fwd_adjoint", "sr_tgv_Bredies2010"]
@@ -182,13 +182,7 @@ def sr_tgv_Bredies2010(
     split = C == 3
     dt, dev = x0.dtype, x0.device
     if split:
-
-        def L(x: torch.Tensor) -> torch.Tensor:
-            return grad_fwd(opponent(x))
-
-        def Lt(z: torch.Tensor) -> torch.Tensor:
-            return opponent(grad_fwd_adjoint(z), inverse=True)
-
+        L, Lt = _opponent_grad, _opponent_grad_adjoint
         gw = torch.tensor([1.0, float(chroma_weight)], dtype=dt, device=dev).view(1, 2, 1, 1, 1)
         # which transformed channels carry a v field (luminance; chroma with chroma_tgv)
         vmask = torch.tensor([1.0, float(chroma_tgv), float(chroma_tgv)], dtype=dt, device=dev)
@@ -207,9 +201,7 @@ def sr_tgv_Bredies2010(
 
     def per_channel(u: torch.Tensor) -> torch.Tensor:
         """Group weights ``(B, G, 1, h, w)`` to the channels of ``z``."""
-        if split:
-            return torch.cat([u[:, :1], u[:, 1:2].expand(-1, 2, -1, -1, -1)], 1)
-        return u
+        return _groups_to_channels(u) if split else u
 
     e2 = eps * eps
     a0 = float(alpha0)
@@ -225,24 +217,21 @@ def sr_tgv_Bredies2010(
                 second = second[:, :1]
             return _bsum(first) + a0 * _bsum(second)
 
-        def cost(x: torch.Tensor, Ax: torch.Tensor, v: torch.Tensor) -> torch.Tensor:
+        v = torch.zeros_like(L(x0))  # the auxiliary field, updated before every x step
+
+        def cost(x: torch.Tensor, Ax: torch.Tensor) -> torch.Tensor:
             return data_cost(y - Ax, w) + mu * prior(x, v)
 
-        x = x0
-        v = torch.zeros_like(L(x0))
-        state: dict[str, torch.Tensor] = {}
-        Ax = op.A(x)
-        state["Ax"] = Ax
-        state["AtWAx"] = op.A_adjoint(Ax if w is None else w * Ax)
         b0 = op.A_adjoint(y if w is None else w * y)
-        for _ in loop:
-            c = cost(x, Ax, v)
+
+        def term_at(x: torch.Tensor, state: dict[str, torch.Tensor]) -> QuadraticTerm:
+            nonlocal v
             gx = L(x)
             # --- v update: (U1 + α0 Jᵀ U0 J) v = U1 ∇x on the masked channels, CG from the current v
             u1 = per_channel((group_sq(gx - v) + e2).rsqrt() * gw)
             u0 = per_channel((group_sq(jacobian_fwd(v)) + e2).rsqrt() * gw) * a0
 
-            def normal_v(p: torch.Tensor, u1=u1, u0=u0) -> torch.Tensor:
+            def normal_v(p: torch.Tensor) -> torch.Tensor:
                 return (u1 * p + jacobian_fwd_adjoint(u0 * jacobian_fwd(p))) * vmask
 
             r = (u1 * gx) * vmask - normal_v(v)
@@ -261,14 +250,9 @@ def sr_tgv_Bredies2010(
             # --- x update: (HᵀWH + μ Lᵀ U1 L) x = HᵀWy + μ Lᵀ U1 v, warm-started CG
             u1 = per_channel((group_sq(gx - v) + e2).rsqrt() * gw)
             state["b"] = b0 + _bview(mu, b0) * Lt(u1 * v)
-            term = QuadraticTerm(mu, L, Lt, u1)
-            inner = Loop("cg", max_iter=int(inner_iter), tol=0.0)
-            x_new, Ax = cg_solve(op, y, x, w, [term], inner, state, track=False)
-            stop = loop.step(x, x_new, cost=c, step=float("nan"))
-            x = x_new
-            if stop:
-                break
-        return loop.result(x, final_cost=cost(x, Ax, v))
+            return QuadraticTerm(mu, L, Lt, u1)
+
+        return lagged_cg(op, y, x0, w, loop, cost, term_at, inner_iter)
 
 
 class TGVSR(SolverModule):

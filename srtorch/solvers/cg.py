@@ -36,7 +36,7 @@ from srtorch.solvers._loop import (
     reject_options,
 )
 
-__all__ = ["ConjugateGradientSR", "DifferenceTerm", "QuadraticTerm", "cg_solve", "sr_cg"]
+__all__ = ["ConjugateGradientSR", "DifferenceTerm", "QuadraticTerm", "cg_solve", "lagged_cg", "sr_cg"]
 
 
 @dataclass
@@ -244,6 +244,43 @@ def cg_solve(
         st["Ax"], st["AtWAx"] = Ax, AtWAx
     loop.info["final_cost"] = float(cost(x, Ax).detach().sum()) if track else nan
     return x, Ax
+
+
+def lagged_cg(
+    op: Any,
+    y: torch.Tensor,
+    x0: torch.Tensor,
+    w: torch.Tensor | None,
+    loop: Loop,
+    cost: Callable[[torch.Tensor, torch.Tensor], torch.Tensor],
+    term_at: Callable[[torch.Tensor, dict[str, torch.Tensor]], QuadraticTerm],
+    inner_iter: int,
+) -> SRResult:
+    """The outer loop of lagged-diffusivity / IRLS solvers: freeze, solve, repeat.
+
+    Each of ``loop``'s iterations records ``cost(x, H x)``, freezes the prior's
+    weights at the current ``x`` (``term_at(x, state)`` returns the quadratic term;
+    it may also set ``state["b"]`` when the frozen problem has a linear prior term)
+    and runs ``inner_iter`` warm-started CG steps (:func:`cg_solve`, with ``H x`` and
+    ``Hᵀ W H x`` carried in ``state``, bookkeeping off). Returns the
+    :class:`~srtorch.solvers._loop.SRResult` with ``final_cost = cost(x, H x)``.
+    Used by :func:`~srtorch.solvers.vogel1996.sr_tv_Vogel1996`, the Huber MAP,
+    :func:`~srtorch.solvers.farsiu2006.sr_lumchrom_Farsiu2006` and
+    :func:`~srtorch.solvers.bredies2010.sr_tgv_Bredies2010`.
+    """
+    x = x0
+    Ax = op.A(x)
+    state: dict[str, torch.Tensor] = {"Ax": Ax, "AtWAx": op.A_adjoint(Ax if w is None else w * Ax)}
+    for _ in loop:
+        c = cost(x, Ax)
+        term = term_at(x, state)
+        inner = Loop("cg", max_iter=int(inner_iter), tol=0.0)
+        x_new, Ax = cg_solve(op, y, x, w, [term], inner, state, track=False)
+        stop = loop.step(x, x_new, cost=c, step=float("nan"))
+        x = x_new
+        if stop:
+            break
+    return loop.result(x, final_cost=cost(x, Ax))
 
 
 def sr_cg(

@@ -61,7 +61,7 @@ from srtorch.solvers._loop import (
     prepare,
     reject_options,
 )
-from srtorch.solvers.cg import QuadraticTerm, cg_solve
+from srtorch.solvers.cg import QuadraticTerm, lagged_cg
 from srtorch.solvers.vogel1996 import grad_fwd, grad_fwd_adjoint
 
 __all__ = ["OPPONENT", "LumChromTVSR", "lumchrom_magnitude", "opponent", "sr_lumchrom_Farsiu2006"]
@@ -91,6 +91,21 @@ def opponent(x: torch.Tensor, inverse: bool = False) -> torch.Tensor:
     return torch.einsum("dc,bc...->bd...", T.T if inverse else T, x)
 
 
+def _opponent_grad(x: torch.Tensor) -> torch.Tensor:
+    """``∇(T x)``: forward differences of the opponent channels ``(B, 3, 2, H-1, W-1)``."""
+    return grad_fwd(opponent(x))
+
+
+def _opponent_grad_adjoint(z: torch.Tensor) -> torch.Tensor:
+    """Exact adjoint of :func:`_opponent_grad` (``T`` is orthonormal: ``Tᵀ = T⁻¹``)."""
+    return opponent(grad_fwd_adjoint(z), inverse=True)
+
+
+def _groups_to_channels(u: torch.Tensor) -> torch.Tensor:
+    """Per-group weights ``(B, 2, ...)`` (luminance, joint chroma) to the 3 opponent channels."""
+    return torch.cat([u[:, :1], u[:, 1:2].expand(-1, 2, -1, -1, -1)], 1)
+
+
 def lumchrom_magnitude(x: torch.Tensor, eps: float) -> torch.Tensor:
     """``sqrt(|∇·|² + ε²)`` per pixel and group: ``(B, G, 1, H-1, W-1)``.
 
@@ -104,7 +119,7 @@ def lumchrom_magnitude(x: torch.Tensor, eps: float) -> torch.Tensor:
         (torch.Size([1, 2, 1, 3, 3]), 1.7321, True)
     """
     if x.shape[1] == 3:
-        g2 = grad_fwd(opponent(x)).pow(2).sum(2, keepdim=True)
+        g2 = _opponent_grad(x).pow(2).sum(2, keepdim=True)
         g2 = torch.cat([g2[:, :1], g2[:, 1:].sum(1, keepdim=True)], 1)
     else:
         g2 = grad_fwd(x).pow(2).sum((1, 2), keepdim=True)[:, 0:1]
@@ -187,13 +202,7 @@ def sr_lumchrom_Farsiu2006(
     C = x0.shape[1]
     split = C == 3
     if split:
-
-        def L(x: torch.Tensor) -> torch.Tensor:
-            return grad_fwd(opponent(x))
-
-        def Lt(z: torch.Tensor) -> torch.Tensor:
-            return opponent(grad_fwd_adjoint(z), inverse=True)
-
+        L, Lt = _opponent_grad, _opponent_grad_adjoint
         gw = torch.tensor([1.0, float(chroma_weight)], dtype=x0.dtype, device=x0.device).view(1, 2, 1, 1, 1)
     else:
         L, Lt, gw = grad_fwd, grad_fwd_adjoint, None
@@ -208,26 +217,14 @@ def sr_lumchrom_Farsiu2006(
         def cost(x: torch.Tensor, Ax: torch.Tensor) -> torch.Tensor:
             return data_cost(y - Ax, w) + mu * _bsum(magnitude(x))
 
-        x = x0
-        state: dict[str, torch.Tensor] = {}
-        Ax = op.A(x)
-        state["Ax"] = Ax
-        state["AtWAx"] = op.A_adjoint(Ax if w is None else w * Ax)
-        for _ in loop:
-            c = cost(x, Ax)
+        def term_at(x: torch.Tensor, state: dict[str, torch.Tensor]) -> QuadraticTerm:
             u = 1.0 / lumchrom_magnitude(x, eps)  # (B, 2|1, 1, H-1, W-1)
             if split:
-                u = u * gw
-                u = torch.cat([u[:, :1], u[:, 1:2].expand(-1, 2, -1, -1, -1)], 1)
+                u = _groups_to_channels(u * gw)
             # ½ μ Σ u |∇(Tx)|²: its gradient is the prior's gradient at the current x
-            term = QuadraticTerm(mu, L, Lt, u)
-            inner = Loop("cg", max_iter=int(inner_iter), tol=0.0)
-            x_new, Ax = cg_solve(op, y, x, w, [term], inner, state, track=False)
-            stop = loop.step(x, x_new, cost=c, step=float("nan"))
-            x = x_new
-            if stop:
-                break
-        return loop.result(x, final_cost=cost(x, Ax))
+            return QuadraticTerm(mu, L, Lt, u)
+
+        return lagged_cg(op, y, x0, w, loop, cost, term_at, inner_iter)
 
 
 class LumChromTVSR(SolverModule):

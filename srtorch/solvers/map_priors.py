@@ -43,7 +43,7 @@ from torch import nn
 
 from srtorch.core.checks import ShapeError, check_choice
 from srtorch.solvers._loop import Callback, Loop, SRResult, _bsum, grad_mode, kappa, prepare, reject_options
-from srtorch.solvers.cg import QuadraticTerm, cg_solve
+from srtorch.solvers.cg import QuadraticTerm, cg_solve, lagged_cg
 
 __all__ = [
     "CliqueOperator",
@@ -236,24 +236,12 @@ def _huber_irls(op, y, x0, w, mu, T, inner_iter, loop: Loop) -> SRResult:
         d = _bsum(r * r if w is None else w * r * r)
         return 0.5 * d + 0.5 * mu * _bsum(huber(L.apply(x), T))
 
-    x = x0
-    state: dict[str, torch.Tensor] = {}
-    state["AtWAx"], state["Ax"] = None, op.A(x)
-    state["AtWAx"] = op.A_adjoint(state["Ax"] if w is None else w * state["Ax"])
-    Ax = state["Ax"]
-    for _ in loop:
-        c = cost(x, Ax)
+    def term_at(x: torch.Tensor, state: dict[str, torch.Tensor]) -> QuadraticTerm:
         a = L.apply(x).abs()
         u = torch.where(a <= T, torch.ones_like(a), T / a.clamp_min(T))
-        inner = Loop("cg", max_iter=inner_iter, tol=0.0)
-        x_new, Ax = cg_solve(
-            op, y, x, w, [QuadraticTerm(mu, L.apply, L.adjoint, u)], inner, state, track=False
-        )
-        stop = loop.step(x, x_new, cost=c, step=float("nan"))
-        x = x_new
-        if stop:
-            break
-    return loop.result(x, final_cost=cost(x, Ax))
+        return QuadraticTerm(mu, L.apply, L.adjoint, u)
+
+    return lagged_cg(op, y, x0, w, loop, cost, term_at, inner_iter)
 
 
 class MAPSR(nn.Module):

@@ -53,7 +53,7 @@ from srtorch.solvers._loop import (
     prepare,
     reject_options,
 )
-from srtorch.solvers.cg import QuadraticTerm, cg_solve
+from srtorch.solvers.cg import QuadraticTerm, lagged_cg
 
 __all__ = ["SIGMA_REF", "TotalVariationSR", "grad_fwd", "grad_fwd_adjoint", "sr_tv_Vogel1996", "tv_magnitude"]
 
@@ -207,23 +207,12 @@ def sr_tv_Vogel1996(
         def cost(x: torch.Tensor, Ax: torch.Tensor) -> torch.Tensor:
             return data_cost(y - Ax, w) + mu * _bsum(tv_magnitude(x, eps, coupled))
 
-        x = x0
-        state: dict[str, torch.Tensor] = {}
-        Ax = op.A(x)
-        state["Ax"] = Ax
-        state["AtWAx"] = op.A_adjoint(Ax if w is None else w * Ax)
-        for _ in loop:
-            c = cost(x, Ax)
+        def term_at(x: torch.Tensor, state: dict[str, torch.Tensor]) -> QuadraticTerm:
             u = 1.0 / tv_magnitude(x, eps, coupled)  # (B, 1|C, 1, H-1, W-1), broadcasts over (x, y)
             # ½ μ' Σ u |∇x|² with μ' = μ: its gradient μ ∇ᵀ(u ∇x) is the TV gradient at the current x
-            term = QuadraticTerm(mu, grad_fwd, grad_fwd_adjoint, u)
-            inner = Loop("cg", max_iter=int(inner_iter), tol=0.0)
-            x_new, Ax = cg_solve(op, y, x, w, [term], inner, state, track=False)
-            stop = loop.step(x, x_new, cost=c, step=float("nan"))
-            x = x_new
-            if stop:
-                break
-        return loop.result(x, final_cost=cost(x, Ax))
+            return QuadraticTerm(mu, grad_fwd, grad_fwd_adjoint, u)
+
+        return lagged_cg(op, y, x0, w, loop, cost, term_at, inner_iter)
 
 
 class TotalVariationSR(SolverModule):
