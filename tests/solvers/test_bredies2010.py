@@ -9,7 +9,7 @@ from srtorch.operators import upsample_to_hr
 from srtorch.solvers import SOLVERS, make_operator, super_resolve
 from srtorch.solvers.bredies2010 import TGVSR, jacobian_fwd, jacobian_fwd_adjoint, sr_tgv_Bredies2010
 from srtorch.solvers.farsiu2006 import sr_lumchrom_Farsiu2006
-from tests.solvers.conftest import shifts_H, smooth_image
+from tests.solvers.conftest import shifts_H
 
 
 def _psnr(a: torch.Tensor, b: torch.Tensor, border: int) -> float:
@@ -88,35 +88,6 @@ class TestSolver:
         assert p_tgv > p0 + 1.5, (p0, p_tgv)
         assert p_tgv > p_tv + 0.2, (p_tv, p_tgv)
         assert p_tgv > p_lc - 0.1, (p_lc, p_tgv)
-
-    def test_weights_zero_frame_equals_frame_mask(self, clean_burst):
-        x, y, H, F = clean_burst
-        w = torch.ones(1, y.shape[1], 1, 1, 1)
-        w[:, 2] = 0
-        a = super_resolve(y, H, F, method="map_tgv", weights=w, max_iter=3).x
-        keep = torch.tensor([i != 2 for i in range(y.shape[1])])
-        b = super_resolve(y, H, F, method="map_tgv", frame_mask=keep, max_iter=3).x
-        torch.testing.assert_close(a, b)
-
-    def test_batch_independent_and_dtype_follows(self, rng):
-        x = smooth_image(rng, 3, 16, 16, torch.float64)
-        H = shifts_H(3, rng).double()
-        op = make_operator(H, 2, 1.0, (16, 16), dtype=torch.float64, device=x.device)
-        y = op.A(x)
-        y2 = torch.cat([y, y.flip(-1)])
-        both = super_resolve(y2, H, 2, method="map_tgv", max_iter=3).x
-        one = super_resolve(y, H, 2, method="map_tgv", max_iter=3).x
-        assert both.dtype == torch.float64 and both.device == y.device
-        torch.testing.assert_close(both[:1], one)
-
-    def test_differentiable(self, rng):
-        x = smooth_image(rng, 3, 16, 16, torch.float64)
-        H = shifts_H(3, rng).double()
-        op = make_operator(H, 2, 1.0, (16, 16), dtype=torch.float64, device=x.device)
-        y = op.A(x).detach().requires_grad_(True)
-        res = super_resolve(y, H, 2, method="map_tgv", max_iter=2, differentiable=True)
-        res.x.square().sum().backward()
-        assert y.grad is not None and torch.isfinite(y.grad).all()
 
     def test_module_shell_and_bad_options(self, clean_burst):
         x, y, H, F = clean_burst

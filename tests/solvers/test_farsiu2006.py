@@ -135,35 +135,6 @@ class TestSolver:
         assert p_lc > p0 + 2.5, (p0, p_lc)
         assert p_lc > p_tv + 0.15, (p_tv, p_lc)
 
-    def test_weights_zero_frame_equals_frame_mask(self, clean_burst):
-        x, y, H, F = clean_burst
-        w = torch.ones(1, y.shape[1], 1, 1, 1)
-        w[:, 2] = 0
-        a = super_resolve(y, H, F, method="map_lctv", weights=w, max_iter=3).x
-        keep = torch.tensor([i != 2 for i in range(y.shape[1])])
-        b = super_resolve(y, H, F, method="map_lctv", frame_mask=keep, max_iter=3).x
-        torch.testing.assert_close(a, b)
-
-    def test_batch_independent_and_dtype_follows(self, rng):
-        x = smooth_image(rng, 3, 16, 16, torch.float64)
-        H = shifts_H(3, rng).double()
-        op = make_operator(H, 2, 1.0, (16, 16), dtype=torch.float64, device=x.device)
-        y = op.A(x)
-        y2 = torch.cat([y, y.flip(-1)])
-        both = super_resolve(y2, H, 2, method="map_lctv", max_iter=3).x
-        one = super_resolve(y, H, 2, method="map_lctv", max_iter=3).x
-        assert both.dtype == torch.float64 and both.device == y.device
-        torch.testing.assert_close(both[:1], one)
-
-    def test_differentiable(self, rng):
-        x = smooth_image(rng, 3, 16, 16, torch.float64)
-        H = shifts_H(3, rng).double()
-        op = make_operator(H, 2, 1.0, (16, 16), dtype=torch.float64, device=x.device)
-        y = op.A(x).detach().requires_grad_(True)
-        res = super_resolve(y, H, 2, method="map_lctv", max_iter=2, differentiable=True)
-        res.x.square().sum().backward()
-        assert y.grad is not None and torch.isfinite(y.grad).all()
-
     def test_module_shell_and_bad_options(self, clean_burst):
         x, y, H, F = clean_burst
         op = make_operator(H, F, 1.0, tuple(x.shape[-2:]), dtype=x.dtype, device=x.device)
@@ -191,3 +162,39 @@ class TestSolver:
         assert res.x.is_cuda and res.x.dtype == y.dtype
         cpu = super_resolve(y, H, 2, method="map_lctv", max_iter=2).x
         torch.testing.assert_close(res.x.cpu(), cpu, atol=1e-4, rtol=1e-4)
+
+
+class TestLumChromContract:
+    """Shared checks of the two luminance / chrominance solvers (``map_tgv`` builds on this split)."""
+
+    @pytest.mark.parametrize("method", ["map_lctv", "map_tgv"])
+    def test_weights_zero_frame_equals_frame_mask(self, clean_burst, method):
+        x, y, H, F = clean_burst
+        w = torch.ones(1, y.shape[1], 1, 1, 1)
+        w[:, 2] = 0
+        a = super_resolve(y, H, F, method=method, weights=w, max_iter=3).x
+        keep = torch.tensor([i != 2 for i in range(y.shape[1])])
+        b = super_resolve(y, H, F, method=method, frame_mask=keep, max_iter=3).x
+        torch.testing.assert_close(a, b)
+
+    @pytest.mark.parametrize("method", ["map_lctv", "map_tgv"])
+    def test_batch_independent_and_dtype_follows(self, rng, method):
+        x = smooth_image(rng, 3, 16, 16, torch.float64)
+        H = shifts_H(3, rng).double()
+        op = make_operator(H, 2, 1.0, (16, 16), dtype=torch.float64, device=x.device)
+        y = op.A(x)
+        y2 = torch.cat([y, y.flip(-1)])
+        both = super_resolve(y2, H, 2, method=method, max_iter=3).x
+        one = super_resolve(y, H, 2, method=method, max_iter=3).x
+        assert both.dtype == torch.float64 and both.device == y.device
+        torch.testing.assert_close(both[:1], one)
+
+    @pytest.mark.parametrize("method", ["map_lctv", "map_tgv"])
+    def test_differentiable(self, rng, method):
+        x = smooth_image(rng, 3, 16, 16, torch.float64)
+        H = shifts_H(3, rng).double()
+        op = make_operator(H, 2, 1.0, (16, 16), dtype=torch.float64, device=x.device)
+        y = op.A(x).detach().requires_grad_(True)
+        res = super_resolve(y, H, 2, method=method, max_iter=2, differentiable=True)
+        res.x.square().sum().backward()
+        assert y.grad is not None and torch.isfinite(y.grad).all()
