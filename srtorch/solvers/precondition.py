@@ -91,6 +91,8 @@ class FourierPreconditioner:
         tau: floor of the normalised spectrum, in ``(0, 1]``; ``1`` is plain scaling by ``1 / κ``.
         extra: optional ``(B,)`` scalars added to ``κ |Ĉ|² b`` before the floor, e.g. the weight
             ``μ`` of a ridge prior (``μ I`` is diagonal in the DFT too).
+        prior: optional ``(B|1, H, W // 2 + 1)`` symbol of a quadratic prior (``μ Σ |K̂_k|²``)
+            added to the floored data symbol.
 
     Example:
         >>> P = FourierPreconditioner(torch.ones(4, 3), torch.tensor([2.0]), tau=0.1)
@@ -105,11 +107,14 @@ class FourierPreconditioner:
         *,
         tau: float = 0.05,
         extra: torch.Tensor | None = None,
+        prior: torch.Tensor | None = None,
     ) -> None:
         if not 0 < float(tau) <= 1:
             raise ValueError(f"precondition tau must be in (0, 1], got {tau}")
         kap = _safe_kappa(kappa, spectrum.dtype)
         s = spectrum.clamp_min(float(tau))[None] * kap.view(-1, 1, 1)
+        if prior is not None:
+            s = s + prior
         if extra is not None:
             s = s + extra.to(spectrum.dtype).view(-1, 1, 1)
         self.inv = (1.0 / s)[:, None]  # (B, 1, H, W // 2 + 1)
@@ -162,16 +167,9 @@ def fourier_preconditioner(
     psf = None if blur is None else blur.psf
     hr_size = tuple(op.hr_size)
     spec = psf_power_spectrum(psf, hr_size).to(dtype=kappa.dtype, device=kappa.device)
-    P = FourierPreconditioner(spec, kappa, tau=tau, extra=extra)
+    symbol = None
     if prior is not None:
         mu, kernels = prior
         ps = prior_spectrum(kernels.to(dtype=kappa.dtype, device=kappa.device), hr_size)
-        kap = _safe_kappa(kappa, spec.dtype)
-        s = (
-            spec.clamp_min(float(tau))[None] * kap.view(-1, 1, 1)
-            + mu.to(spec.dtype).view(-1, 1, 1) * ps[None]
-        )
-        if extra is not None:
-            s = s + extra.to(spec.dtype).view(-1, 1, 1)
-        P.inv = (1.0 / s)[:, None]
-    return P
+        symbol = mu.to(spec.dtype).view(-1, 1, 1) * ps[None]
+    return FourierPreconditioner(spec, kappa, tau=tau, extra=extra, prior=symbol)
