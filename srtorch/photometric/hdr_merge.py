@@ -31,7 +31,7 @@ from collections.abc import Callable, Sequence
 
 import torch
 
-from srtorch.core.checks import ShapeError, check_choice, check_shape
+from srtorch.core.checks import ShapeError, check_choice, check_finite, check_shape
 from srtorch.photometric._common import prepare_burst, prepare_valid
 from srtorch.photometric.lut import apply_lut
 from srtorch.photometric.response import CameraResponse
@@ -280,8 +280,10 @@ def leave_one_exposure_out(
         True
     """
     check_shape(burst, "N C H W", name="burst")
+    if burst.is_floating_point():
+        check_finite(burst, "burst")  # every pixel (one pass), not only the evaluated ones
     s = max(1, int(stride))
-    # stride first: only the evaluated pixels are checked and merged
+    # stride first: only the evaluated pixels are merged
     bt, t = prepare_burst(burst[..., ::s, ::s], exposure_times)
     if valid is not None and valid.dim() >= 2:
         valid = valid[..., ::s, ::s]

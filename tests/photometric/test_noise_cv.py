@@ -97,6 +97,13 @@ class TestLeaveOneOut:
         with pytest.raises(Exception, match="burst"):
             leave_one_exposure_out(z, TIMES, crf)
 
+    def test_nan_outside_the_stride_is_still_refused(self, noisy):
+        crf, _, z = noisy
+        bad = z[0].clone()
+        bad[1, 0, 1, 1] = float("nan")  # a pixel stride 2 does not evaluate
+        with pytest.raises(ValueError, match="burst holds 1 NaN"):
+            leave_one_exposure_out(bad, TIMES, crf, frames=[2], stride=2)
+
 
 class TestSampling:
     def test_stack_strata_reach_pixels_saturated_in_the_median_frame(self, noisy):
