@@ -71,6 +71,34 @@ class TestCG:
         assert torch.equal(a, sr_cg(op, y, x0, max_iter=5).x)
 
 
+def test_lagged_cg_fixed_weights_reaches_the_regularised_minimiser(dense_problem):
+    """With weights that do not change, the outer loop is restarted CG on one quadratic problem:
+    it must reach that problem's exact minimiser and record a non-increasing objective."""
+    from srtorch.solvers._loop import Loop
+    from srtorch.solvers.cg import QuadraticTerm, lagged_cg
+
+    op, M, _, y = dense_problem
+    x0 = torch.zeros(1, *op.x_shape, dtype=torch.float64)
+    mu = torch.tensor([0.05], dtype=torch.float64)
+    term = QuadraticTerm(mu, lambda x: x, lambda z: z)
+    seen = []
+
+    def term_at(x, state):
+        seen.append(sorted(state))
+        return term
+
+    def cost(x, Ax):
+        return 0.5 * (y - Ax).square().sum() + 0.5 * mu * x.square().sum()
+
+    res = lagged_cg(op, y, x0, None, Loop("t", max_iter=40, tol=0.0), cost, term_at, inner_iter=3)
+    n = M.shape[1]
+    x_map = torch.linalg.solve(M.T @ M + 0.05 * torch.eye(n, dtype=M.dtype), M.T @ y.reshape(-1))
+    assert torch.allclose(res.x.reshape(-1), x_map, atol=1e-9, rtol=1e-9)
+    c = res.history["cost"]
+    assert len(c) == 40 and all(b <= a + 1e-12 for a, b in zip(c, c[1:]))
+    assert seen[0] == ["AtWAx", "Ax"] and len(seen) == 40  # H x and Hᵀ W H x carried from the start
+
+
 class TestCFA:
     def test_bayer_burst_operator(self, rng):
         """Solvers accept an operator whose frames have other channels than x (CFA: 3 -> 1)."""
