@@ -6,6 +6,7 @@ the Gaussian-weighted structure tensor ``A`` (sigma = 1, 7x7 window), ``k = 0.04
 
 from __future__ import annotations
 
+import threading
 from concurrent.futures import ThreadPoolExecutor
 
 import torch
@@ -16,6 +17,13 @@ from srtorch.core.checks import check_shape
 from srtorch.features.structure_tensor import structure_tensor
 
 __all__ = ["Harris", "harris_response", "harris_stack"]
+
+#: Serialises the start of the threaded strip sections of :func:`harris_stack`. A worker's
+#: ``torch.set_num_threads(1)`` sets its own OpenMP / MKL thread count, but also the
+#: process-wide count that a thread reads on its first torch call; the caller puts that back
+#: as soon as its workers have set theirs, under this lock, and every call reads its thread
+#: count under it, so concurrent calls from several Python threads never see another call's 1.
+_THREADS_LOCK = threading.Lock()
 
 
 def harris_response(
@@ -100,7 +108,9 @@ def harris_stack(
             devices. On CPU with several torch threads the strips are shared out in contiguous
             bands, one Python thread per torch thread, each running its ops single-threaded
             (the ops release the GIL): sharing every small op between the threads gained
-            nothing, since their synchronisation cost as much as the op.
+            nothing, since their synchronisation cost as much as the op. Safe to call from
+            several Python threads at once: each call's numbers and the callers' thread
+            counts are unchanged (see ``_THREADS_LOCK``).
         block: columns per block of the horizontal window product.
 
     Returns:
@@ -160,7 +170,8 @@ def _harris_stack(
         m = centres.numel()
         gx = F.pad(image * gamma, (1, 1, 0, 0), mode="replicate")  # (B, 1, H, W + 2)
         gc = (centres * gamma).view(1, m, 1, 1)
-    nthreads = torch.get_num_threads()
+    with _THREADS_LOCK:  # not inside another call's start-up (see _THREADS_LOCK)
+        nthreads = torch.get_num_threads()
     cpu = dev.type == "cpu"
     t = min(tile or (8 if cpu else 64 * nthreads), h)
     workers = min(nthreads, -(-h // t)) if cpu else 1
@@ -233,15 +244,29 @@ def _harris_stack(
     n_strips = -(-h // t)
     per = -(-n_strips // workers) * t  # rows per worker, a multiple of t
     inference = torch.is_inference_mode_enabled()
+    starts = range(0, h, per)
+    spawned, started = threading.Barrier(len(starts)), threading.Barrier(len(starts) + 1)
 
     def work(lo: int) -> None:
-        torch.set_num_threads(1)  # this thread's ops only
+        try:
+            spawned.wait()  # all threads up (nothing above can fail): the window below is short
+            torch.get_num_threads()  # this thread's first torch call: its counts initialised now
+            torch.set_num_threads(1)  # this thread's ops only (and, for now, the process default)
+        finally:
+            started.wait()  # the caller restores the process default before any strip runs
         with torch.inference_mode(inference), torch.no_grad():
             strips(lo, min(lo + per, h))
 
     try:
-        with ThreadPoolExecutor(workers) as pool:
-            list(pool.map(work, range(0, h, per)))
+        with ThreadPoolExecutor(len(starts)) as pool:
+            with _THREADS_LOCK:
+                jobs = [pool.submit(work, lo) for lo in starts]
+                try:
+                    started.wait()
+                finally:
+                    torch.set_num_threads(nthreads)  # the process default and this thread's
+            for j in jobs:
+                j.result()
     finally:
         torch.set_num_threads(nthreads)
     return out, wsum, rmax
