@@ -204,8 +204,9 @@ def register_pair(
         reference_cache: dict reused across calls with the same ``ref`` (see
             :func:`~srtorch.registration.refine.refine_homography`).
         generator: seeds RANSAC.
-        check_inputs: check that the frames are finite (``False`` when the caller has, e.g.
-            :func:`register_burst` for the whole burst).
+        check_inputs: kept for compatibility, ignored: the frames are always checked for
+            NaN / inf (one pass, about 2 ms per RGB megapixel; it used to be skippable for
+            callers that had checked them, such as :func:`register_burst`).
 
     Returns:
         :class:`PairRegistration`.
@@ -220,7 +221,8 @@ def register_pair(
         (True, [-2.0, -1.0])
     """
     check_choice(matcher, MATCHERS, "matcher")
-    rc, sc = (_as_frame_1(x, n, check_inputs) for x, n in ((ref, "ref"), (src, "src")))
+    del check_inputs  # accepted for compatibility; the inputs are always checked
+    rc, sc = (_as_frame_1(x, n) for x, n in ((ref, "ref"), (src, "src")))
     if rc.shape[1] != sc.shape[1]:
         rc, sc = to_gray(rc), to_gray(sc)
     rg, sg = to_gray(rc), to_gray(sc)
@@ -304,7 +306,7 @@ def downsample(x: torch.Tensor, k: int) -> torch.Tensor:
     return x if k == 0 else F.avg_pool2d(x, 2**k)
 
 
-def _as_frame_1(x: torch.Tensor, name: str, finite: bool = True) -> torch.Tensor:
+def _as_frame_1(x: torch.Tensor, name: str) -> torch.Tensor:
     check_tensor(x, name)
     if x.dim() == 3:
         x = x[None]
@@ -312,8 +314,7 @@ def _as_frame_1(x: torch.Tensor, name: str, finite: bool = True) -> torch.Tensor
         check_shape(x, "1 C H W", name=name)
     if x.shape[1] not in (1, 3):
         to_gray(x)  # raises the shape error
-    if finite:
-        check_finite(x, name)
+    check_finite(x, name)
     return x
 
 
@@ -469,7 +470,6 @@ def register_burst(
             generator=generator,
             refine=do_refine and not (refine_to_reference and a != reference),
             reference_cache=ref_cache if a == reference else None,
-            check_inputs=False,
             **opts,
         )
         n_inl[i] = res.n_inliers

@@ -209,6 +209,16 @@ class TestRegisterPair:
         assert not out.ok and out.status.startswith("failed")
         assert bool(torch.isnan(out.H_ref_src).all())
 
+    @pytest.mark.parametrize("check_inputs", [True, False])
+    def test_non_finite_frames_always_refused(self, rng, check_inputs):
+        # check_inputs is accepted for compatibility only: the frames are always checked
+        ref = _scene(rng)
+        bad = ref.clone()
+        bad[0, 0, 5, 7] = float("nan")
+        for a, b in ((ref, bad), (bad, ref)):
+            with pytest.raises(ValueError, match="NaN|finite"):
+                register_pair(a, b, generator=rng, check_inputs=check_inputs)
+
     def test_check_homography(self):
         assert check_homography(torch.eye(3), (100, 100)) is None
         H = torch.eye(3, dtype=torch.float64)
