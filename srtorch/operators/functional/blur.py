@@ -28,6 +28,7 @@ convolution (to rounding) and cheaper than the depthwise convolution on the CPU 
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from typing import Literal, NamedTuple
 
 import torch
@@ -573,15 +574,7 @@ def _band_rows(x: torch.Tensor, plan: _Plan) -> torch.Tensor:
                 )
                 o = out[p, plan.k0 * bs : plan.k1 * bs].view(nb, bs, W)
                 torch.bmm(plan.ref.expand(nb, bs, plan.width), win, out=o)
-    for b in plan.rest:
-        o = out[:, b.start : b.stop]
-        if not b.segments:
-            o.zero_()
-        for i, (lo, hi, m) in enumerate(b.segments):
-            if i == 0:
-                torch.matmul(m, x[:, lo:hi], out=o)
-            else:
-                o.add_(torch.matmul(m, x[:, lo:hi]))
+    _apply_rest(x, out, plan, _rows_product)
     return out
 
 
@@ -598,13 +591,35 @@ def _band_cols(x: torch.Tensor, plan: _Plan) -> torch.Tensor:
         )
         z = torch.bmm(win, plan.ref.T.expand(nb, plan.width, bs))  # (nb, R, bs)
         out.as_strided((nb, R, bs), (bs, plan.n_out, 1), out.storage_offset() + plan.k0 * bs).copy_(z)
+    _apply_rest(x2, out, plan, _cols_product)
+    return out.reshape(P, h, plan.n_out)
+
+
+def _rows_product(m: torch.Tensor, xs: torch.Tensor, out: torch.Tensor | None = None) -> torch.Tensor:
+    """``m @ xs`` for every plane: a block along the rows, ``(b, s) @ (P, s, W)``."""
+    return torch.matmul(m, xs, out=out)
+
+
+def _cols_product(m: torch.Tensor, xs: torch.Tensor, out: torch.Tensor | None = None) -> torch.Tensor:
+    """``xs @ m^T``: a block along the columns, ``(R, s) @ (s, b)``."""
+    return torch.mm(xs, m.T, out=out)
+
+
+def _apply_rest(
+    x: torch.Tensor, out: torch.Tensor, plan: _Plan, product: Callable[..., torch.Tensor]
+) -> None:
+    """Write the blocks of ``plan.rest`` (the border blocks, and any unlike the interior) into ``out``.
+
+    Both axes index the same way: block ``b`` is ``out[:, b.start : b.stop]``, the sum over its
+    column runs ``(lo, hi, m)`` of ``product(m, x[:, lo:hi])`` (:func:`_rows_product` for
+    :func:`_band_rows`, :func:`_cols_product` for :func:`_band_cols`); a block with no run is 0.
+    """
     for b in plan.rest:
         o = out[:, b.start : b.stop]
         if not b.segments:
             o.zero_()
         for i, (lo, hi, m) in enumerate(b.segments):
             if i == 0:
-                torch.mm(x2[:, lo:hi], m.T, out=o)
+                product(m, x[:, lo:hi], out=o)
             else:
-                o.add_(x2[:, lo:hi] @ m.T)
-    return out.reshape(P, h, plan.n_out)
+                o.add_(product(m, x[:, lo:hi]))
