@@ -4,16 +4,28 @@ The frames are read in the order given, registered to the reference with
 :func:`srtorch.registration.register_burst` (or take their ``H_ref_src`` from
 ``--homographies H.json``: a list of 3x3 lists, in low-resolution pixels, one per
 frame in the order given, mapping that frame's pixels to the reference's), and
-super-resolved with :func:`srtorch.solvers.super_resolve`. Frames whose
-registration failed are left out and reported. The result is written atomically;
-an input file is never overwritten.
+super-resolved by the pipeline, :func:`srtorch.pipelines.burst_sr.enhance_burst`.
+Frames whose registration failed are left out and reported. The result is written
+atomically; an input file is never overwritten.
+
+Solver: without ``--method``, the pipeline's default for every burst, equal exposures or
+not (:data:`~srtorch.pipelines.burst_sr.DEFAULT_SOLVER` ``cg`` with
+:data:`~srtorch.pipelines.burst_sr.DEFAULT_SOLVER_OPTIONS`: a small GMRF prior, the Fourier
+preconditioner, 3 iterations; robust re-weighting with
+:data:`~srtorch.pipelines.burst_sr.DEFAULT_ROBUST_OPTIONS`); with ``--hdr`` the
+dissertation's ``sd``. ``--method NAME`` runs that solver with its own defaults inside
+the same pipeline: the certainty weights (``--weights``, hat by default) and the robust
+weights apply to it too; ``--no-robust`` turns the latter off, and
+``--no-robust --weights unit`` is one plain solve of the method (what ``enhance`` ran on
+equal-exposure bursts before 2026-12-13, session 4, when its default was ``map_gmrf``).
+A single frame (deblurring plus interpolation) is solved directly by
+:func:`srtorch.solvers.super_resolve` with the same solver and options, without robust
+weights. ``--interpolation`` picks the warp kernel of the observation model.
 
 Photometry: without any flag (``--photometric auto``) the frames are checked for
 exposure differences (EXIF exposure times, else intensity ratios on the registered
-overlap); when they differ, the burst goes through
-:func:`srtorch.pipelines.burst_sr.enhance_burst` (every frame mapped into the
-reference's tonal range by its intensity mapping function, certainty weights,
-robust weights against motion). ``--hdr`` solves for high-resolution radiance
+overlap); when they differ, every frame is mapped into the reference's tonal range by
+its intensity mapping function. ``--hdr`` solves for high-resolution radiance
 (joint SR + HDR) and writes it to ``--radiance OUT.exr`` (or to OUT when it is an
 ``.exr``), with the tone-mapped image in OUT otherwise.
 
@@ -23,7 +35,8 @@ levels, registration on the green channel, multi-frame demosaicking at ``--scale
 DSR/OSR above (``--raw-mode``), the camera's white balance and colour matrix, then OUT is
 display-encoded sRGB (16-bit for .tif/.png unless ``--bits 8``; an .exr gets linear sRGB
 floats) and ``--linear OUT.tif|.exr`` also writes linear sRGB. ``--homographies`` are then
-in full-resolution mosaic pixels; ``--roi X,Y,W,H`` (X, Y even) processes a crop.
+in full-resolution mosaic pixels; ``--roi X,Y,W,H`` (X, Y even) processes a crop. Their
+SR solver without ``--method`` is the raw pipeline's (:data:`RAW_DEFAULT_METHOD`).
 """
 
 from __future__ import annotations
@@ -37,8 +50,9 @@ from pathlib import Path
 
 HELP = "super-resolve a burst of frames (images or raw files) into one larger, sharper image"
 
-#: the names of ``srtorch.solvers.SOLVERS`` and its default, spelled out so that
-#: ``srtorch --help`` does not import torch (a test keeps them in sync)
+#: the names of ``srtorch.solvers.SOLVERS``, the pipeline's default solver and options and the
+#: raw pipeline's default solver, spelled out so that ``srtorch --help`` does not import torch
+#: (a test keeps them in sync)
 METHODS = (
     "btv",
     "cg",
@@ -52,7 +66,13 @@ METHODS = (
     "pocs",
     "sd",
 )
-DEFAULT_METHOD = "map_gmrf"
+DEFAULT_METHOD = "cg"  # srtorch.pipelines.burst_sr.DEFAULT_SOLVER
+DEFAULT_SUMMARY = (
+    "cg with a GMRF prior (lam 0.01), the Fourier preconditioner and 3 iterations, "
+    "robust weights"
+)  # DEFAULT_SOLVER_OPTIONS, DEFAULT_ROBUST_OPTIONS
+RAW_DEFAULT_METHOD = "map_gmrf"  # srtorch.solvers.DEFAULT_METHOD, used by process_raw_burst
+INTERPOLATIONS = ("bilinear", "bicubic")
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -62,8 +82,17 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("-o", "--output", required=True, help="output image (.png, .tif, .exr ...)")
     parser.add_argument(
         "--method",
-        default=DEFAULT_METHOD,
-        help=f"solver, one of: {', '.join(METHODS)} (default {DEFAULT_METHOD})",
+        default=None,
+        help=f"solver, one of: {', '.join(METHODS)} (default: the pipeline's, {DEFAULT_SUMMARY}; "
+        f"with --hdr sd; raw bursts {RAW_DEFAULT_METHOD}). A named method runs with its own "
+        "defaults, with the certainty and robust weights (see --weights, --no-robust)",
+    )
+    parser.add_argument(
+        "--interpolation",
+        choices=INTERPOLATIONS,
+        default=None,
+        help="warp kernel of the observation model (default bilinear; bicubic: a = -0.75, "
+        "about 2x the CPU time)",
     )
     parser.add_argument("--reference", type=int, default=0, help="index of the reference frame (default 0)")
     parser.add_argument(
@@ -78,7 +107,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument("--bits", type=int, choices=(8, 16), default=None, help="bits of integer outputs")
     parser.add_argument(
-        "--json", metavar="REPORT", help="write a JSON report (method, iterations, costs, timing)"
+        "--json",
+        metavar="REPORT",
+        help="write a JSON report (solver and options used, frames, iterations, costs, timing)",
     )
     parser.add_argument("--force", action="store_true", help="overwrite OUT if it exists (inputs are never)")
     parser.add_argument(
@@ -92,7 +123,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--weights", choices=("hat", "unit", "debevec"), default="hat", help="certainty weights (default hat)"
     )
-    parser.add_argument("--no-robust", action="store_true", help="no down-weighting of moving regions")
+    parser.add_argument(
+        "--no-robust", action="store_true", help="no robust weights (down-weighting of moving regions)"
+    )
     parser.add_argument("--radiance", metavar="OUT.exr", help="with --hdr: also write the HR radiance here")
     parser.add_argument(
         "--report", metavar="DIR", help="write an HTML report (inputs, registration, weights, costs, crops)"
@@ -163,13 +196,12 @@ def run(args: argparse.Namespace) -> int:
     """Run ``srtorch enhance``; returns the exit code."""
     import torch
 
-    from srtorch.cli import EXIT_FAILED, EXIT_OK
-    from srtorch.cli._common import write_json_atomic
     from srtorch.core.checks import SrtorchError
-    from srtorch.io import load_burst, write_image
-    from srtorch.solvers import SOLVERS, super_resolve
+    from srtorch.io import load_burst
+    from srtorch.solvers import SOLVERS
 
-    SOLVERS[args.method]  # unknown method: error listing the choices, before any reading
+    if args.method is not None:
+        SOLVERS[args.method]  # unknown method: error listing the choices, before any reading
     if args.scale < 1:
         raise SrtorchError(f"--scale must be an integer >= 1, got {args.scale}")
     out = Path(args.output)
@@ -224,34 +256,62 @@ def run(args: argparse.Namespace) -> int:
     if n_ok == 1 and not args.quiet:
         print("only one usable frame: the result is deblurred interpolation, not SR", file=sys.stderr)
     exposures = _parse_exposures(args.exposures, n) if args.exposures else burst.exposure_s
-    photometric = args.photometric
-    detection = None
-    if photometric == "auto" and not args.hdr and n > 1:
-        from srtorch.pipelines.burst_sr import detect_exposure_differences
+    ctx = _Context(args, burst, H, valid, status, inputs, paths, out, {"load": t_load, "register": t_reg})
+    if n == 1 and not args.hdr:
+        return _run_single(ctx)
+    return _run_pipeline(ctx, exposures)
 
-        detection = detect_exposure_differences(frames, H, args.reference, exposures)
-        photometric = "imf" if detection["photometric"] else "none"
-        if detection["photometric"] and not args.quiet:
-            print(
-                f"exposure differences found ({detection['source']}): using intensity mapping",
-                file=sys.stderr,
-            )
-    if args.hdr or photometric in ("affine", "imf"):
-        return _run_pipeline(args, burst, H, valid, exposures, photometric, detection, inputs, paths, out)
-    Hv = H[valid].to(frames.dtype)
-    fv = frames[valid][None]
-    ref_new = int(valid[: args.reference].sum())
 
+class _Context:
+    """What :func:`run` hands to the solving paths (the parsed burst, its registration, timings)."""
+
+    def __init__(self, args, burst, H, valid, status, inputs, paths, out, timing) -> None:
+        self.args, self.burst, self.H, self.valid, self.status = args, burst, H, valid, status
+        self.inputs, self.paths, self.out, self.timing = inputs, paths, out, timing
+
+    @property
+    def protect(self) -> list[str]:
+        return [str(p) for p in self.inputs] + self.paths
+
+    def frames_report(self) -> list[dict]:
+        """Per input frame: path, registration status, used, ``H_ref_src`` (``None`` for NaN)."""
+        return [
+            {
+                "path": self.paths[i],
+                "status": self.status[i],
+                "used": bool(self.valid[i]),
+                "H_ref_src": [
+                    [float(v) if math.isfinite(float(v)) else None for v in row] for row in self.H[i].tolist()
+                ],
+            }
+            for i in range(len(self.paths))
+        ]
+
+
+def _solver_options(args: argparse.Namespace) -> dict:
+    """The solver options the flags set (on top of the method's, or the pipeline's, defaults)."""
+    opts: dict = {"interpolation": args.interpolation or "bilinear"}
+    if args.iterations is not None:
+        opts["max_iter"] = args.iterations
+    if args.tile is not None:
+        opts["tile"] = args.tile
+    return opts
+
+
+def _progress(args: argparse.Namespace, desc: str):
+    """``(bar, callback, tile_callback)``: a tqdm bar over solver iterations (``None`` with -q)."""
     bar = None
     if not args.quiet:
         from tqdm.auto import tqdm
 
-        bar = tqdm(desc=f"enhance ({args.method})", leave=False, dynamic_ncols=True, file=sys.stderr)
+        bar = tqdm(desc=desc, leave=False, dynamic_ncols=True, file=sys.stderr)
 
     def on_iter(k, x, info):
         if bar is not None and bar.total is None:  # untiled: one tick per iteration
             bar.update(1)
-            bar.set_postfix(cost=f"{info['cost']:.4g}")
+            cost = info.get("cost")
+            if isinstance(cost, float) and math.isfinite(cost):  # cg(track=False) reports NaN
+                bar.set_postfix(cost=f"{cost:.4g}")
 
     def on_tile(done, total):
         if bar is not None:
@@ -259,58 +319,63 @@ def run(args: argparse.Namespace) -> int:
             bar.n = done
             bar.refresh()
 
+    return bar, on_iter, on_tile
+
+
+def _run_single(ctx: _Context) -> int:
+    """One frame: :func:`srtorch.solvers.super_resolve` with the pipeline's solver (no robust weights)."""
+    import torch
+
+    from srtorch.cli import EXIT_FAILED, EXIT_OK
+    from srtorch.cli._common import write_json_atomic
+    from srtorch.io import write_image
+    from srtorch.pipelines.burst_sr import DEFAULT_SOLVER, DEFAULT_SOLVER_OPTIONS
+    from srtorch.solvers import super_resolve
+
+    args, frames, out = ctx.args, ctx.burst.frames, ctx.out
+    method = args.method or DEFAULT_SOLVER
+    opts = {**(DEFAULT_SOLVER_OPTIONS if args.method is None else {}), **_solver_options(args)}
+    bar, on_iter, on_tile = _progress(args, f"enhance ({method})")
     t2 = time.perf_counter()
-    opts = {}
-    if args.iterations is not None:
-        opts["max_iter"] = args.iterations
-    res = super_resolve(
-        fv,
-        Hv,
-        args.scale,
-        psf=args.psf_sigma if args.psf_sigma > 0 else None,
-        method=args.method,
-        reference=ref_new,
-        tile=args.tile,
-        callback=on_iter,
-        tile_callback=on_tile,
-        **opts,
-    )
+    try:
+        res = super_resolve(
+            frames[None],
+            ctx.H.to(frames.dtype),
+            args.scale,
+            psf=args.psf_sigma if args.psf_sigma > 0 else None,
+            method=method,
+            reference=0,
+            callback=on_iter,
+            tile_callback=on_tile,
+            **opts,
+        )
+    finally:
+        if bar is not None:
+            bar.close()
     t_sr = time.perf_counter() - t2
-    if bar is not None:
-        bar.close()
     x = res.x[0]
     if not bool(torch.isfinite(x).all()):
-        return _fail(args, f"method {args.method} produced non-finite values")
+        return _fail(args, f"method {method} produced non-finite values")
     t3 = time.perf_counter()
-    write_image(
-        out,
-        x.clamp(0, 1) if out.suffix.lower() not in (".exr", ".hdr") else x,
-        bits=args.bits,
-        protect=[str(p) for p in inputs] + paths,
-    )
+    write_image(out, x.clamp(0, 1) if out.suffix.lower() not in (".exr", ".hdr") else x, bits=args.bits,
+                protect=ctx.protect)  # fmt: skip
     t_write = time.perf_counter() - t3
     if args.json:
         report = {
             "output": str(out),
             "scale": args.scale,
-            "method": args.method,
+            "method": method,
+            "solver_options": {k: v for k, v in opts.items() if isinstance(v, (int, float, str, bool))},
+            "robust": False,
+            "robust_options": None,
+            "path": "single frame: super_resolve",
             "psf_sigma_lr": args.psf_sigma,
             "reference": args.reference,
             "size_lr_hw": list(frames.shape[-2:]),
             "size_hr_hw": list(x.shape[-2:]),
-            "frames": [
-                {
-                    "path": paths[i],
-                    "status": status[i],
-                    "used": bool(valid[i]),
-                    "H_ref_src": [
-                        [float(v) if math.isfinite(float(v)) else None for v in row] for row in H[i].tolist()
-                    ],
-                }
-                for i in range(n)
-            ],
+            "frames": ctx.frames_report(),
             "solver": res.to_dict(),
-            "timing_s": {"load": t_load, "register": t_reg, "solve": t_sr, "write": t_write},
+            "timing_s": {**ctx.timing, "solve": t_sr, "write": t_write},
         }
         write_json_atomic(args.json, report)
     if args.report:
@@ -321,29 +386,24 @@ def run(args: argparse.Namespace) -> int:
         summary = SimpleNamespace(
             image=x.clamp(0, 1),
             radiance=None,
-            bicubic=upsample_to_hr(frames[args.reference : args.reference + 1], args.scale)[0].clamp(0, 1),
-            H_ref_src=H,
-            status=status,
-            reference=args.reference,
-            frames_used=[i for i in range(n) if valid[i]],
-            frames_dropped=[
-                {"index": i, "path": paths[i], "reason": status[i]} for i in range(n) if not valid[i]
-            ],
+            bicubic=upsample_to_hr(frames[:1], args.scale)[0].clamp(0, 1),
+            H_ref_src=ctx.H,
+            status=ctx.status,
+            reference=0,
+            frames_used=[0],
+            frames_dropped=[],
             photometric="none",
             history=res.history,
-            method=args.method,
+            method=method,
             sr_info=res.to_dict(),
-            timings={"load": t_load, "registration": t_reg, "sr": t_sr},
+            timings={"load": ctx.timing["load"], "registration": ctx.timing["register"], "sr": t_sr},
         )
-        if _write_report(args, summary, burst) != EXIT_OK:
+        if _write_report(args, summary, ctx.burst) != EXIT_OK:
             return EXIT_FAILED
     if not args.quiet:
-        print(
-            f"wrote {out} ({x.shape[-1]}x{x.shape[-2]}, {n_ok}/{n} frames, {res.iterations} iterations, "
-            f"{t_sr:.1f} s)",
-            file=sys.stderr,
-        )
-    return EXIT_OK if n_ok >= 1 else EXIT_FAILED
+        print(f"wrote {out} ({x.shape[-1]}x{x.shape[-2]}, 1 frame, {method}, {res.iterations} iterations, "
+              f"{t_sr:.1f} s)", file=sys.stderr)  # fmt: skip
+    return EXIT_OK
 
 
 def _parse_roi(text: str) -> tuple[int, int, int, int]:
@@ -377,6 +437,8 @@ def _run_raw(args: argparse.Namespace, burst, out: Path, t0: float) -> int:
         opts["max_iter"] = args.iterations
     if args.tile is not None:
         opts["tile"] = args.tile
+    if args.interpolation is not None:  # the warp of the DSR / OSR solvers
+        opts["interpolation"] = args.interpolation
     if not args.quiet:
         print(f"raw burst: {n} frame(s), CFA {burst.cfa}, scale {args.scale} ...", file=sys.stderr)
     res = process_raw_burst(
@@ -425,54 +487,91 @@ def _parse_exposures(text: str, n: int) -> list[float]:
     return vals
 
 
-def _run_pipeline(args, burst, H, valid, exposures, photometric, detection, inputs, paths, out) -> int:
-    """The photometric / HDR path: :func:`srtorch.pipelines.burst_sr.enhance_burst`."""
+def _run_pipeline(ctx: _Context, exposures) -> int:
+    """Every burst of 2+ frames: :func:`srtorch.pipelines.burst_sr.enhance_burst` (SR, or SR + HDR)."""
     import torch
 
-    from srtorch.cli import EXIT_OK
+    from srtorch.cli import EXIT_FAILED, EXIT_OK
     from srtorch.cli._common import write_json_atomic
     from srtorch.io import write_image
-    from srtorch.pipelines.burst_sr import enhance_burst
+    from srtorch.pipelines.burst_sr import DEFAULT_ROBUST_OPTIONS, enhance_burst
 
-    H_use = torch.where(valid.view(-1, 1, 1), H, torch.full_like(H, float("nan")))
-    opts = {}
-    if args.iterations is not None:
-        opts["max_iter"] = args.iterations
+    args, out = ctx.args, ctx.out
+    valid = ctx.valid
+    H_use = torch.where(valid.view(-1, 1, 1), ctx.H, torch.full_like(ctx.H, float("nan")))
+    opts = _solver_options(args)
+    shown = args.method or ("sd" if args.hdr else DEFAULT_METHOD)
+    bar, on_iter, on_tile = _progress(args, f"enhance ({shown})")
     t0 = time.perf_counter()
-    res = enhance_burst(
-        burst.frames,
-        args.scale,
-        reference=args.reference,
-        method=args.method,
-        photometric=photometric if photometric != "auto" else "none",
-        weights=args.weights,
-        hdr=args.hdr,
-        homographies=H_use,
-        robust=not args.no_robust,
-        psf=args.psf_sigma if args.psf_sigma > 0 else None,
-        exposure_s=exposures,
-        **opts,
-    )
-    protect = [str(p) for p in inputs] + paths
+    try:
+        res = enhance_burst(
+            ctx.burst.frames,
+            args.scale,
+            reference=args.reference,
+            method=args.method,
+            photometric=args.photometric,
+            weights=args.weights,
+            hdr=args.hdr,
+            homographies=H_use,
+            robust=not args.no_robust,
+            psf=args.psf_sigma if args.psf_sigma > 0 else None,
+            exposure_s=exposures,
+            callback=on_iter,
+            tile_callback=on_tile,
+            **opts,
+        )
+    finally:
+        if bar is not None:
+            bar.close()
+    t_sr = time.perf_counter() - t0
+    # the frames this command registered (or was given) keep their own status and reason
+    res.status = list(ctx.status)
+    for d in res.frames_dropped:
+        if not bool(valid[d["index"]]):
+            d["reason"] = ctx.status[d["index"]]
+    if res.detection.get("photometric") and not args.quiet:
+        print(f"exposure differences found ({res.detection['source']}): used intensity mapping",
+              file=sys.stderr)  # fmt: skip
+    img = res.radiance if args.hdr and out.suffix.lower() in (".exr", ".hdr") else res.image
+    if not bool(torch.isfinite(img).all()):
+        return _fail(args, f"method {res.method} produced non-finite values")
+    t3 = time.perf_counter()
     written = []
-    if args.hdr and out.suffix.lower() in (".exr", ".hdr"):
-        written.append(write_image(out, res.radiance, bits=None, protect=protect))
+    if img is res.radiance:
+        written.append(write_image(out, res.radiance, bits=None, protect=ctx.protect))
     else:
-        written.append(write_image(out, res.image.clamp(0, 1), bits=args.bits, protect=protect))
+        written.append(write_image(out, res.image.clamp(0, 1), bits=args.bits, protect=ctx.protect))
     if args.hdr and args.radiance:
-        written.append(write_image(args.radiance, res.radiance, bits=None, protect=protect))
+        written.append(write_image(args.radiance, res.radiance, bits=None, protect=ctx.protect))
+    t_write = time.perf_counter() - t3
     if args.json:
+        robust = res.robust_weights is not None
         report = res.to_dict()
-        report.update({"output": [str(p) for p in written], "scale": args.scale, "detection": detection})
+        report.update(
+            {
+                "output": [str(p) for p in written],
+                "scale": args.scale,
+                "solver_options": res.sr_info.get("options", {}),
+                "robust_options": (
+                    (dict(DEFAULT_ROBUST_OPTIONS) if args.method is None and not args.hdr else {})
+                    if robust
+                    else None
+                ),
+                "path": "pipeline: enhance_burst",
+                "psf_sigma_lr": args.psf_sigma,
+                "size_lr_hw": list(ctx.burst.frames.shape[-2:]),
+                "size_hr_hw": list(res.image.shape[-2:]),
+                "frames": ctx.frames_report(),
+                "timing_s": {**ctx.timing, "solve": t_sr, "write": t_write},
+            }
+        )
         write_json_atomic(args.json, report)
-    if args.report and _write_report(args, res, burst) != EXIT_OK:
-        from srtorch.cli import EXIT_FAILED
-
+    if args.report and _write_report(args, res, ctx.burst) != EXIT_OK:
         return EXIT_FAILED
     if not args.quiet:
         print(
-            f"wrote {', '.join(map(str, written))} ({len(res.frames_used)}/{len(paths)} frames, "
-            f"{res.photometric}, {time.perf_counter() - t0:.1f} s)",
+            f"wrote {', '.join(map(str, written))} ({len(res.frames_used)}/{len(ctx.paths)} frames, "
+            f"{res.photometric}, {res.method}, {t_sr:.1f} s)",
             file=sys.stderr,
         )
     return EXIT_OK

@@ -159,7 +159,8 @@ def test_enhance_registers_without_homographies(tmp_path):
 
 def test_method_names_in_sync():
     from srtorch.cli import enhance
-    from srtorch.solvers import DEFAULT_METHOD, SOLVERS
+    from srtorch.pipelines.burst_sr import DEFAULT_SOLVER
+    from srtorch.solvers import SOLVERS
 
     assert tuple(sorted(SOLVERS)) == enhance.METHODS
-    assert enhance.DEFAULT_METHOD == DEFAULT_METHOD
+    assert enhance.DEFAULT_METHOD == DEFAULT_SOLVER  # the pipeline's (more in test_enhance_default.py)

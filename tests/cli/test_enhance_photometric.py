@@ -36,26 +36,34 @@ def test_auto_detects_exposure_and_maps(tmp_path, rng):
     assert code == 0
     r = json.loads(rep.read_text())
     assert r["detection"]["photometric"] is True and r["photometric"] == "imf"
+    assert r["method"] == "cg" and r["solver_options"]["precondition"] == "fourier"
     img = read_image(out)[None]
     ref_hr = sb.truth[None]
     # the result lives in the reference's tonal range: close to the reference's ground truth
     assert float(psnr(img, ref_hr.clamp(0, 1), border=6)[0]) > 20
 
 
-def test_equal_exposure_takes_plain_path(tmp_path, rng):
+def test_equal_exposure_no_mapping_same_default_solver(tmp_path, rng):
     _, paths, Hs = _write_burst(tmp_path, rng, [1.0, 1.0, 1.0])
     rep = tmp_path / "r.json"
     code = _enhance(paths, tmp_path / "sr.png", "--homographies", Hs, "--json", rep)
     assert code == 0
-    assert "solver" in json.loads(rep.read_text())
+    r = json.loads(rep.read_text())
+    assert r["photometric"] == "none" and r["detection"]["photometric"] is False
+    assert r["method"] == "cg" and r["robust"] is True and "solver" in r  # the pipeline's default
 
 
 def test_hdr_writes_radiance(tmp_path, rng):
     _, paths, Hs = _write_burst(tmp_path, rng, [1.0, 0.25, 4.0])
     out = tmp_path / "hdr.png"
     rad = tmp_path / "rad.exr"
-    code = _enhance(paths, out, "--hdr", "--exposures", "1,1/4,4", "--radiance", rad, "--homographies", Hs)
+    rep = tmp_path / "r.json"
+    code = _enhance(paths, out, "--hdr", "--exposures", "1,1/4,4", "--radiance", rad, "--homographies", Hs,
+                    "--json", rep)  # fmt: skip
     assert code == 0
+    r = json.loads(rep.read_text())  # the pipeline's --hdr default: the dissertation's sd
+    assert r["method"] == "sd" and r["photometric"] == "irradiance"
+    assert r["solver_options"]["interpolation"] == "bilinear"
     q = read_image(rad)
     assert q.shape == (3, 48, 48) and bool(torch.isfinite(q).all()) and float(q.min()) >= 0
     assert read_image(out).shape == (3, 48, 48)
