@@ -52,7 +52,20 @@ Run:  python -m benchmarks.photometric_sr_kodak          (subset: 3 photos, 192 
                                    (the gap decomposition of (e) at x2: true IMF, no noise, equal
                                     exposures, diagnostic generators that blur after the response,
                                     the new certainties, (f) in the reference's range; per region)
-Writes benchmarks/results/<name>.json and docs/img/photometric_sr_*.png.
+      python -m benchmarks.photometric_sr_kodak --heldout --scales 2 --method map_tgv \
+          --sr-options '{"lam": 7e-5, "alpha0": 1.0, "chroma_weight": 3.0}' \
+          --cases e_imf_hat e_imf_hat_ring_nw --no-hdr --no-estimate --no-memorial --no-figures --name X
+                                   (session 4: one point of the held-out grid: the 7 non-Kodak crops of
+                                    HELD_OUT instead of Kodak; the grid and the choice:
+                                    results/photometric_sr_s4_heldout.json)
+      python -m benchmarks.photometric_sr_kodak --all --scales 2 --method map_tgv \
+          --sr-options '{"lam": 7e-5, "alpha0": 1.0, "chroma_weight": 3.0}' --hdr-method map_tgv \
+          --hdr-options '{"lam": 2e-4, "alpha0": 1.0, "chroma_weight": 3.0}' --no-memorial --no-figures \
+          --name photometric_sr_s4_tgv_all
+                                   (session 4: the 24 photos with map_tgv; was run as three --images parts
+                                    of 8 photos joined with --merge; add --brightness 1 for the sensitivity
+                                    run, not the protocol)
+Writes benchmarks/results/<name>.json and docs/img/photometric_sr_*.png (not with --no-figures).
 """
 
 from __future__ import annotations
@@ -71,6 +84,17 @@ EXPOSURES = [1.0, 0.25, 0.5, 2**-0.5, 2**0.5, 2.0, 4.0, 1.0]
 PSF_HR = 1.3
 NOISE = 0.5 / 255
 SUBSET = ["kodim03", "kodim08", "kodim19"]
+#: held-out crops (never Kodak) for choosing solver settings of this benchmark (``--heldout``, session 4):
+#: name -> (path under the data root, top-left corner of the ``--crop`` window)
+HELD_OUT = {
+    "graf1a": ("oxford_graf/img1.png", (100, 150)),
+    "graf1b": ("oxford_graf/img1.png", (300, 350)),
+    "graf1c": ("oxford_graf/img1.png", (400, 550)),
+    "graf4": ("oxford_graf/img4.png", (250, 300)),
+    "graf6": ("oxford_graf/img6.png", (250, 300)),
+    "hdrplus_a": ("burst_hdrplus_static/frame-000.jpg", (300, 200)),
+    "hdrplus_b": ("burst_hdrplus_static/frame-000.jpg", (700, 900)),
+}
 IMG = ROOT / "docs" / "img"
 
 
@@ -426,6 +450,12 @@ def decompose_case(name: str, img: torch.Tensor, crf, args, seed: int) -> dict:
     zq = burst([1.0] * len(EXPOSURES), noise_std=NOISE).frames
     t0 = time.perf_counter()
     rec("eq_exposure", sr(zq, "none", "hat")[0], t0)
+    t0 = time.perf_counter()  # the same with the ring certainty (session 4: the ceiling of (e) + ring)
+    rec(
+        "eq_exposure_ring",
+        sr(zq, "none", saturation_ring_certainty(zq, H, certainty_weights(zq, "hat")))[0],
+        t0,
+    )
     for order in ("after_ref", "after_own"):
         zd = _diagnostic_frames(sb, q, F, crf, order, torch.Generator().manual_seed(seed + 1))
         t0 = time.perf_counter()
@@ -593,7 +623,18 @@ def summarise_gap(rows: list[dict]) -> dict:
     return mean
 
 
+def _seed_index(name: str) -> int:
+    """Kodak photos: their number (the bursts of the earlier sessions); held-out crops: 100 + position."""
+    if name in HELD_OUT:
+        return 100 + list(HELD_OUT).index(name)
+    return int(name[-2:])
+
+
 def _centre_crop(root: Path, name: str, c: int) -> torch.Tensor:
+    if name in HELD_OUT:  # a held-out window, not a centre crop
+        path, (y0, x0) = HELD_OUT[name]
+        full = load_rgb(root / path)
+        return full[:, y0 : y0 + c, x0 : x0 + c].contiguous()
     full = load_rgb(root / "kodak24" / f"{name}.png")
     H, W = full.shape[-2:]
     return full[:, (H - c) // 2 : (H - c) // 2 + c, (W - c) // 2 : (W - c) // 2 + c].contiguous()
@@ -603,6 +644,11 @@ def main(argv=None) -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--all", action="store_true", help="all 24 Kodak photos")
     p.add_argument("--images", nargs="*", default=SUBSET)
+    p.add_argument(
+        "--heldout",
+        action="store_true",
+        help="the held-out non-Kodak crops (HELD_OUT: Oxford graf, HDR+) instead, to choose settings on",
+    )
     p.add_argument("--crop", type=int, default=192)
     p.add_argument("--scales", type=int, nargs="*", default=[2, 4])
     p.add_argument("--iters", type=int, default=15)
@@ -681,10 +727,12 @@ def main(argv=None) -> None:
         return
     crf = emor_crf(root)
     names = [f"kodim{k:02d}" for k in range(1, 25)] if args.all else args.images
+    if args.heldout:
+        names = list(HELD_OUT)
     t_start = time.perf_counter()
     if args.decompose:
         rows = [
-            decompose_case(nm, _centre_crop(root, nm, args.crop), crf, args, 2000 + int(nm[-2:]))
+            decompose_case(nm, _centre_crop(root, nm, args.crop), crf, args, 2000 + _seed_index(nm))
             for nm in names
         ]
         mean = summarise_gap(rows)
@@ -698,7 +746,7 @@ def main(argv=None) -> None:
     for nm in names:
         img = _centre_crop(root, nm, args.crop)
         for F in args.scales:
-            g = torch.Generator().manual_seed(1000 * F + int(nm[-2:]))
+            g = torch.Generator().manual_seed(1000 * F + _seed_index(nm))
             r = run_case(nm, img, F, crf, args, g)
             ims, _sat = r.pop("_images"), r.pop("_sat")
             cases.append(r)
