@@ -15,6 +15,10 @@ Run:  python -m benchmarks.sr_tune [--scales 2 4] [--methods map_tv] [--images g
           --interpolation bilinear bicubic --name sr_tune_interp   (session 3: the warp's kernel)
       (add --gen-warp lanczos4 --name sr_tune_interp_lanczos: bursts warped with Lanczos-4 instead
        of OpenCV's bicubic, so the bicubic model is not the generator's own kernel)
+      python -m benchmarks.sr_tune --methods map_tgv map_nltgv --defaults --images graf hdrplus \
+          --name sr_tune_nl_defaults   (session 4: the non-local prior's defaults vs map_tgv)
+      python -m benchmarks.sr_tune --methods map_nltgv --images graf hdrplus --name sr_tune_nl
+          (session 4: the non-local sweep, ~20 min on one core)
       python -m benchmarks.sr_tune --operator-timing   (CPU time of one burst operator A / A^T,
           bilinear vs bicubic warp, same process, 1 thread; results/sr_warp_timing.json)
 """
@@ -60,6 +64,32 @@ GRID = {
         for a, c, v in ((1.0, False, 3e-4), (2.0, False, 3e-4), (4.0, False, 3e-4), (2.0, False, 4e-4))
     ]
     + [{"chroma_tgv": True, "lam": v} for v in (2.5e-4, 3e-4)],
+    # session 4: TGV² + non-local prior (srtorch/solvers/peyre2008.py); lam is the TGV² weight
+    "map_nltgv": [
+        {"lam": 3e-4, "nl_weight": v, "nl_radius": 3, "nl_neighbours": 0, "nl_refresh": 1}
+        for v in (1e-4, 3e-4, 1e-3)
+    ]
+    + [
+        {"lam": 3e-4, "nl_weight": 3e-4, "nl_radius": 3, "nl_neighbours": 0, "nl_refresh": 1, **o}
+        for o in ({"nl_h": 0.02}, {"nl_h": 0.08}, {"nl_patch": 3}, {"nl_patch": 7}, {"nl_channels": "all"})
+    ]
+    + [
+        {"lam": 3e-4, "nl_weight": v, "nl_radius": 3, "nl_neighbours": 0, "nl_refresh": 1, "nl_phi": "tv"}
+        for v in (1e-5, 3e-5)
+    ]
+    + [
+        {"lam": lam, "nl_weight": v, "nl_radius": r, "nl_neighbours": m, "nl_refresh": f}
+        for lam, v, r, m, f in (
+            (2e-4, 3e-4, 3, 0, 1),
+            (2e-4, 6e-4, 3, 8, 1),
+            (2e-4, 8e-4, 3, 8, 1),
+            (2e-4, 6e-4, 4, 8, 3),
+            (2e-4, 6e-4, 5, 10, 1),
+            (2e-4, 6e-4, 5, 10, 3),
+            (2e-4, 6e-4, 6, 12, 3),
+            (2.5e-4, 6e-4, 5, 10, 3),
+        )
+    ],
     "map_huber_conv": [{"max_iter": k, "tol": 0.0} for k in (6, 12, 20)],
     "map_tikhonov_conv": [{"max_iter": k, "tol": 0.0} for k in (20, 60)],
     "map_tv_conv": [{"max_iter": k, "tol": 0.0} for k in (8, 15, 30)],

@@ -60,6 +60,7 @@ METHODS = (
     "map_gmrf",
     "map_huber",
     "map_lctv",
+    "map_nltgv",
     "map_tgv",
     "map_tikhonov",
     "map_tv",

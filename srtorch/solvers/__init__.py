@@ -18,6 +18,7 @@ name in :data:`SOLVERS`   function                                   paper
 ``map_tv``                :func:`sr_tv_Vogel1996`                    Blomgren & Chan 1998, Vogel & Oman 1996
 ``map_lctv``              :func:`sr_lumchrom_Farsiu2006`             Farsiu et al. 2006 (luma/chroma TV)
 ``map_tgv``               :func:`sr_tgv_Bredies2010`                 Bredies et al. 2010 (TGV², luma/chroma)
+``map_nltgv``             :func:`sr_nltgv_Peyre2008`                 Peyré et al. 2008 (non-local) + TGV²
 ========================  =========================================  ========================================
 
 Convention:
@@ -43,6 +44,7 @@ from srtorch.solvers.farsiu2006 import LumChromTVSR, sr_lumchrom_Farsiu2006
 from srtorch.solvers.frontdoor import DEFAULT_METHOD, SOLVERS, coverage_mask, make_operator, super_resolve
 from srtorch.solvers.irani1991 import IteratedBackProjectionSR, sr_backprojection_Irani1991
 from srtorch.solvers.map_priors import MAPSR, sr_map
+from srtorch.solvers.peyre2008 import NLTGVSR, sr_nltgv_Peyre2008
 from srtorch.solvers.pocs import POCSSR, sr_pocs
 from srtorch.solvers.steepest_descent import SteepestDescentSR, sr_steepest_descent_Gevrekci2009
 from srtorch.solvers.tiling import super_resolve_tiled
@@ -51,6 +53,7 @@ from srtorch.solvers.vogel1996 import TotalVariationSR, sr_tv_Vogel1996
 __all__ = [
     "DEFAULT_METHOD",
     "MAPSR",
+    "NLTGVSR",
     "POCSSR",
     "SOLVERS",
     "BilateralTVSR",
@@ -68,6 +71,7 @@ __all__ = [
     "sr_cg",
     "sr_lumchrom_Farsiu2006",
     "sr_map",
+    "sr_nltgv_Peyre2008",
     "sr_pocs",
     "sr_steepest_descent_Gevrekci2009",
     "sr_tgv_Bredies2010",

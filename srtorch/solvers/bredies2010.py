@@ -27,6 +27,10 @@ quadratic monotonically, so the objective does not increase from one outer
 iteration to the next. Cost per outer iteration: that of ``map_tv`` plus
 ``v_iter`` cheap stencil products.
 
+``nonlocal_weight > 0`` adds a non-local self-similarity term (patch-similarity
+weights, lagged: :mod:`srtorch.solvers.peyre2008`, registered as ``map_nltgv``) as a
+second quadratic term of the ``x`` step; ``0`` (default) leaves this solver unchanged.
+
 Convention:
     RGB ``(B, 3, H, W)`` in ``[0, 1]``; ``λ`` relative (multiplied by
     ``κ = Σᵢ mean(Wᵢ)/F²``, see :mod:`srtorch.solvers._loop`); ``ε`` on the
@@ -44,6 +48,7 @@ References:
 
 from __future__ import annotations
 
+import dataclasses
 from typing import Any
 
 import torch
@@ -112,6 +117,8 @@ def sr_tgv_Bredies2010(
     eps: float = 0.005,
     inner_iter: int = 5,
     v_iter: int = 5,
+    nonlocal_weight: float = 0.0,
+    nonlocal_prior: Any = None,
     differentiable: bool = False,
     callback: Callback | None = None,
     **options: Any,
@@ -141,6 +148,12 @@ def sr_tgv_Bredies2010(
         eps: smoothing of the square roots (``> 0``).
         inner_iter: CG steps of the ``x`` update (``>= 1``).
         v_iter: CG steps of the ``v`` update (``>= 1``).
+        nonlocal_weight: relative weight ``ν >= 0`` of an added non-local self-similarity
+            term ``νκ R_NL(x)`` (:mod:`srtorch.solvers.peyre2008`; default 0: none, the
+            plain TGV² solver bit for bit). ``map_nltgv`` sets it.
+        nonlocal_prior: the :class:`~srtorch.solvers.peyre2008.NonlocalPrior` (its
+            options; ``None``: the class defaults). Its weights are re-estimated from the
+            current ``x`` as it says and frozen in between (lagged, like the diffusivities).
         differentiable: keep the autograd graph (default: ``torch.no_grad``).
         callback: ``callback(k, x, info)``; return ``True`` to stop.
 
@@ -177,6 +190,17 @@ def sr_tgv_Bredies2010(
         raise ValueError(f"inner_iter must be >= 1, got {inner_iter}")
     if int(v_iter) < 1:
         raise ValueError(f"v_iter must be >= 1, got {v_iter}")
+    if not nonlocal_weight >= 0:
+        raise ValueError(f"nonlocal_weight must be >= 0, got {nonlocal_weight}")
+    nl = None
+    if nonlocal_weight > 0:
+        from srtorch.solvers.peyre2008 import NonlocalPrior
+
+        if nonlocal_prior is None:
+            nonlocal_prior = NonlocalPrior()
+        if not isinstance(nonlocal_prior, NonlocalPrior):
+            raise TypeError(f"nonlocal_prior must be a NonlocalPrior, got {type(nonlocal_prior).__name__}")
+        nl = dataclasses.replace(nonlocal_prior)  # a fresh copy: the weights belong to this solve
     y, x0, w, F2 = prepare(op, y, x0, weights, max_iter=max_iter, tol=tol, differentiable=differentiable)
     C = x0.shape[1]
     split = C == 3
@@ -218,9 +242,15 @@ def sr_tgv_Bredies2010(
             return _bsum(first) + a0 * _bsum(second)
 
         v = torch.zeros_like(L(x0))  # the auxiliary field, updated before every x step
+        if nl is not None:
+            mu_nl = float(nonlocal_weight) * kappa(y, w, F2)
+            if nl.due(0):  # known before the first cost, so the recorded objective is consistent
+                nl.update(x0)
+        outer = [0]
 
         def cost(x: torch.Tensor, Ax: torch.Tensor) -> torch.Tensor:
-            return data_cost(y - Ax, w) + mu * prior(x, v)
+            c = data_cost(y - Ax, w) + mu * prior(x, v)
+            return c if nl is None else c + nl.cost(x, mu_nl)
 
         b0 = op.A_adjoint(y if w is None else w * y)
 
@@ -250,7 +280,13 @@ def sr_tgv_Bredies2010(
             # --- x update: (HᵀWH + μ Lᵀ U1 L) x = HᵀWy + μ Lᵀ U1 v, warm-started CG
             u1 = per_channel((group_sq(gx - v) + e2).rsqrt() * gw)
             state["b"] = b0 + _bview(mu, b0) * Lt(u1 * v)
-            return QuadraticTerm(mu, L, Lt, u1)
+            term = QuadraticTerm(mu, L, Lt, u1)
+            if nl is None:
+                return term
+            k, outer[0] = outer[0], outer[0] + 1
+            if k > 0 and nl.due(k):
+                nl.update(x)
+            return [term] if nl.w is None else [term, nl.term(x, mu_nl)]
 
         return lagged_cg(op, y, x0, w, loop, cost, term_at, inner_iter)
 

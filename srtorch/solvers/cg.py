@@ -253,20 +253,21 @@ def lagged_cg(
     w: torch.Tensor | None,
     loop: Loop,
     cost: Callable[[torch.Tensor, torch.Tensor], torch.Tensor],
-    term_at: Callable[[torch.Tensor, dict[str, torch.Tensor]], QuadraticTerm],
+    term_at: Callable[[torch.Tensor, dict[str, torch.Tensor]], QuadraticTerm | list[QuadraticTerm]],
     inner_iter: int,
 ) -> SRResult:
     """The outer loop of lagged-diffusivity / IRLS solvers: freeze, solve, repeat.
 
     Each of ``loop``'s iterations records ``cost(x, H x)``, freezes the prior's
-    weights at the current ``x`` (``term_at(x, state)`` returns the quadratic term;
-    it may also set ``state["b"]`` when the frozen problem has a linear prior term)
+    weights at the current ``x`` (``term_at(x, state)`` returns the quadratic term, or a
+    list of terms whose normal maps add up; it may also set ``state["b"]`` when the
+    frozen problem has a linear prior term)
     and runs ``inner_iter`` warm-started CG steps (:func:`cg_solve`, with ``H x`` and
     ``Hᵀ W H x`` carried in ``state``, bookkeeping off). Returns the
     :class:`~srtorch.solvers._loop.SRResult` with ``final_cost = cost(x, H x)``.
     Used by :func:`~srtorch.solvers.vogel1996.sr_tv_Vogel1996`, the Huber MAP,
     :func:`~srtorch.solvers.farsiu2006.sr_lumchrom_Farsiu2006` and
-    :func:`~srtorch.solvers.bredies2010.sr_tgv_Bredies2010`.
+    :func:`~srtorch.solvers.bredies2010.sr_tgv_Bredies2010` (two terms with a non-local prior).
     """
     x = x0
     Ax = op.A(x)
@@ -274,8 +275,9 @@ def lagged_cg(
     for _ in loop:
         c = cost(x, Ax)
         term = term_at(x, state)
+        terms = term if isinstance(term, list) else [term]
         inner = Loop("cg", max_iter=int(inner_iter), tol=0.0)
-        x_new, Ax = cg_solve(op, y, x, w, [term], inner, state, track=False)
+        x_new, Ax = cg_solve(op, y, x, w, terms, inner, state, track=False)
         stop = loop.step(x, x_new, cost=c, step=float("nan"))
         x = x_new
         if stop:

@@ -26,6 +26,7 @@ from srtorch.solvers.farsiu2004 import sr_btv_Farsiu2004
 from srtorch.solvers.farsiu2006 import sr_lumchrom_Farsiu2006
 from srtorch.solvers.irani1991 import sr_backprojection_Irani1991
 from srtorch.solvers.map_priors import sr_map
+from srtorch.solvers.peyre2008 import sr_nltgv_Peyre2008
 from srtorch.solvers.pocs import sr_pocs
 from srtorch.solvers.steepest_descent import sr_steepest_descent_Gevrekci2009
 from srtorch.solvers.vogel1996 import sr_tv_Vogel1996
@@ -45,6 +46,7 @@ SOLVERS.add("pocs", sr_pocs)
 SOLVERS.add("map_tv", sr_tv_Vogel1996)
 SOLVERS.add("map_lctv", sr_lumchrom_Farsiu2006)
 SOLVERS.add("map_tgv", sr_tgv_Bredies2010)
+SOLVERS.add("map_nltgv", sr_nltgv_Peyre2008)
 
 #: largest output (HR pixels) :func:`super_resolve` accepts by default (~1.07 gigapixels)
 MAX_OUTPUT_PIXELS = 1 << 30
