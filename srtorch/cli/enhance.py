@@ -10,8 +10,9 @@ atomically; an input file is never overwritten.
 
 Solver: without ``--method``, the pipeline's default for every burst, equal exposures or
 not (:data:`~srtorch.pipelines.burst_sr.DEFAULT_SOLVER` ``cg`` with
-:data:`~srtorch.pipelines.burst_sr.DEFAULT_SOLVER_OPTIONS`: a small GMRF prior, the Fourier
-preconditioner, 3 iterations; robust re-weighting with
+:data:`~srtorch.pipelines.burst_sr.DEFAULT_SOLVER_OPTIONS`: a GMRF prior whose weight follows
+the reference's estimated noise (``lam="auto"``; the JSON report gives ``lam`` and
+``noise_sigma``), the Fourier preconditioner, 3 iterations; robust re-weighting with
 :data:`~srtorch.pipelines.burst_sr.DEFAULT_ROBUST_OPTIONS`); with ``--hdr`` the
 dissertation's ``sd``. ``--method NAME`` runs that solver with its own defaults inside
 the same pipeline: the certainty weights (``--weights``, hat by default) and the robust
@@ -69,7 +70,8 @@ METHODS = (
 )
 DEFAULT_METHOD = "cg"  # srtorch.pipelines.burst_sr.DEFAULT_SOLVER
 DEFAULT_SUMMARY = (
-    "cg with a GMRF prior (lam 0.01), the Fourier preconditioner and 3 iterations, "
+    "cg with a GMRF prior (lam auto) weighted by the estimated noise, the Fourier preconditioner and "
+    "3 iterations, "
     "robust weights"
 )  # DEFAULT_SOLVER_OPTIONS, DEFAULT_ROBUST_OPTIONS
 RAW_DEFAULT_METHOD = "map_gmrf"  # srtorch.solvers.DEFAULT_METHOD, used by process_raw_burst
@@ -330,12 +332,14 @@ def _run_single(ctx: _Context) -> int:
     from srtorch.cli import EXIT_FAILED, EXIT_OK
     from srtorch.cli._common import write_json_atomic
     from srtorch.io import write_image
-    from srtorch.pipelines.burst_sr import DEFAULT_SOLVER, DEFAULT_SOLVER_OPTIONS
+    from srtorch.pipelines.burst_sr import DEFAULT_SOLVER, DEFAULT_SOLVER_OPTIONS, resolve_lam
     from srtorch.solvers import super_resolve
 
     args, frames, out = ctx.args, ctx.burst.frames, ctx.out
     method = args.method or DEFAULT_SOLVER
     opts = {**(DEFAULT_SOLVER_OPTIONS if args.method is None else {}), **_solver_options(args)}
+    lam, sigma = resolve_lam(opts["lam"], frames[0]) if "lam" in opts else (None, None)
+    requested, opts = opts, ({**opts, "lam": lam} if "lam" in opts else opts)
     bar, on_iter, on_tile = _progress(args, f"enhance ({method})")
     t2 = time.perf_counter()
     try:
@@ -366,7 +370,9 @@ def _run_single(ctx: _Context) -> int:
             "output": str(out),
             "scale": args.scale,
             "method": method,
-            "solver_options": {k: v for k, v in opts.items() if isinstance(v, (int, float, str, bool))},
+            "solver_options": {k: v for k, v in requested.items() if isinstance(v, (int, float, str, bool))},
+            "lam": lam if isinstance(lam, (int, float)) else None,
+            "noise_sigma": sigma,
             "robust": False,
             "robust_options": None,
             "path": "single frame: super_resolve",

@@ -10,9 +10,10 @@ the weighted cost (eq. 3.8)
 
 is minimised from the interpolated reference, by the dissertation's steepest descent
 with the exact line search (eqs. 3.9-3.11, ``method="sd"``) or, by default, by
-preconditioned conjugate gradients with a small Gaussian-MRF prior
-(:data:`DEFAULT_SOLVER`, :data:`DEFAULT_SOLVER_OPTIONS`: fewer operator applications,
-better results on the benchmarks). ``w`` is the dissertation's
+preconditioned conjugate gradients with a Gaussian-MRF prior whose weight follows the
+reference's estimated noise variance (:data:`DEFAULT_SOLVER`, :data:`DEFAULT_SOLVER_OPTIONS`,
+``lam="auto"``: :func:`resolve_lam`; fewer operator applications, better results on the
+benchmarks). ``w`` is the dissertation's
 certainty (Fig. 22: 0 at the ends of the range, 1 between 15 and 240 of 255), so
 saturated and black pixels, whose mapping is not invertible, do not pull the
 estimate (with unit weights they wash colours out, Fig. 28). Any solver of
@@ -36,6 +37,7 @@ Convention:
 from __future__ import annotations
 
 import math
+import numbers
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass, field
@@ -51,15 +53,19 @@ __all__ = [
     "DEFAULT_SOLVER_OPTIONS",
     "PHOTOMETRIC_MODES",
     "WEIGHT_KINDS",
+    "AUTO_LAM",
     "EnhanceResult",
     "PhotometricModel",
+    "auto_lam",
     "certainty_weights",
     "detect_exposure_differences",
     "enhance_burst",
+    "estimate_noise_sigma",
     "estimate_photometric",
     "intensity_domain_sr",
     "overlap_with_reference",
     "register_frames",
+    "resolve_lam",
 ]
 
 PHOTOMETRIC_MODES = ("auto", "none", "affine", "imf")
@@ -71,11 +77,13 @@ WEIGHT_KINDS = ("hat", "unit", "debevec")
 #: 2-3 iterations, so a robust run needs 7 operator pairs where 10-iteration ``sd`` needs
 #: 15; quality: +0.1 dB on the ``srtorch bench`` burst, lower RMSE on the moving-object
 #: benchmark, +0.3 to +0.6 dB on held-out Oxford graf crops at noise 0.005-0.02
-#: (``benchmarks/results/pipeline.md``, session 3).
+#: (``benchmarks/results/pipeline.md``, session 3). The prior weight is ``lam="auto"``
+#: (:data:`AUTO_LAM`, :func:`resolve_lam`: proportional to the estimated noise variance;
+#: the fixed ``0.01`` before 2026-12-13, session 4, over-smoothed low-noise bursts).
 DEFAULT_SOLVER = "cg"
 DEFAULT_SOLVER_OPTIONS: dict[str, Any] = {
     "prior": "gmrf",
-    "lam": 0.01,
+    "lam": "auto",
     "precondition": "fourier",
     "tau": 0.01,
     "max_iter": 3,
@@ -85,6 +93,15 @@ DEFAULT_SOLVER_OPTIONS: dict[str, Any] = {
 #: the last solve continues from the last estimate (the regularised minimiser does not
 #: depend on the start, unlike early-stopped ``sd``)
 DEFAULT_ROBUST_OPTIONS: dict[str, Any] = {"round_iter": 1, "warm_final": True}
+#: the law of ``lam="auto"``: ``lam = clip(lam0 (σ̂/sigma0)², lo, hi)`` with ``σ̂`` the noise of
+#: the reference frame (:func:`estimate_noise_sigma`). The data term ``½ Σ_i ‖y_i − H_i x‖²`` is
+#: not divided by ``σ²`` and the prior is scaled by ``κ`` (frames / ``F²``, see
+#: :mod:`srtorch.solvers._loop`), so the MAP weight of a fixed Gaussian-MRF prior is ``∝ σ²``.
+#: ``lam0 = 0.01`` (the session-3 default) at ``sigma0 = 0.016``; ``lo``/``hi`` bound it where
+#: ``σ̂`` is mostly quantisation (noiseless 8-bit: 0.002-0.003) or texture (sharp real frames).
+#: Chosen on held-out images only (Oxford graf and HDR+ crops, noise 0.0025-0.02, 8-bit and
+#: float; ``benchmarks/results/pipeline.md``, session 4).
+AUTO_LAM: dict[str, float] = {"lam0": 0.01, "sigma0": 0.016, "lo": 0.001, "hi": 0.015}
 
 
 @dataclass
@@ -156,6 +173,9 @@ class EnhanceResult:
         history: the solver's cost history (last robust round).
         sr_info: the solver's ``SRResult.to_dict()``.
         timings: seconds per stage.
+        lam: the prior weight the solver used (``lam="auto"`` resolved), ``None`` when the
+            solver had no ``lam`` option.
+        noise_sigma: the noise estimate ``σ̂`` behind ``lam="auto"``, else ``None``.
     """
 
     image: torch.Tensor
@@ -177,6 +197,8 @@ class EnhanceResult:
     history: dict[str, list[float]] = field(default_factory=dict)
     sr_info: dict[str, Any] = field(default_factory=dict)
     timings: dict[str, float] = field(default_factory=dict)
+    lam: float | None = None
+    noise_sigma: float | None = None
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-ready report (no images)."""
@@ -200,6 +222,8 @@ class EnhanceResult:
             else [float(v) for v in self.robust_weights.flatten(1).mean(1)],
             "cost_history": [float(c) for c in self.history.get("cost", [])],
             "solver": self.sr_info,
+            "lam": self.lam,
+            "noise_sigma": self.noise_sigma,
             "timings_s": {k: round(v, 4) for k, v in self.timings.items()},
         }
 
@@ -407,6 +431,77 @@ def certainty_weights(frames: torch.Tensor, kind: str = "hat") -> torch.Tensor:
     return certainty(frames, "hat" if kind == "hat" else "debevec")
 
 
+def estimate_noise_sigma(frame: torch.Tensor) -> float:
+    """Noise standard deviation of one frame ``(C, h, w)``: Immerkær's estimate, RMS over channels.
+
+    :func:`srtorch.solvers.pocs.noise_sigma_Immerkaer1996` per channel (one 3x3 convolution,
+    ~0.12 s CPU for 3 x 1 MP on one thread). Texture the 3x3 Laplacian difference does not
+    cancel counts as noise: accurate on blurred frames (the synthetic bursts), an
+    over-estimate on sharp, detailed ones.
+
+    Example:
+        >>> g = torch.Generator().manual_seed(0)
+        >>> y = 0.5 + 0.01 * torch.randn(3, 96, 96, generator=g)
+        >>> round(estimate_noise_sigma(y), 3)
+        0.01
+    """
+    from srtorch.solvers.pocs import noise_sigma_Immerkaer1996
+
+    check_shape(frame, "C h w", name="frame")
+    s = noise_sigma_Immerkaer1996(frame)
+    return float(s.double().pow(2).mean().sqrt())
+
+
+def auto_lam(sigma: float, *, lam0: float | None = None, sigma0: float | None = None,
+             lo: float | None = None, hi: float | None = None) -> float:  # fmt: skip
+    """The ``lam="auto"`` law: ``clip(lam0 (sigma/sigma0)², lo, hi)`` (defaults: :data:`AUTO_LAM`).
+
+    Example:
+        >>> auto_lam(0.016), auto_lam(0.008), auto_lam(0.0), auto_lam(1.0)
+        (0.01, 0.0025, 0.001, 0.015)
+    """
+    a = AUTO_LAM
+    lam0 = a["lam0"] if lam0 is None else lam0
+    sigma0 = a["sigma0"] if sigma0 is None else sigma0
+    lo = a["lo"] if lo is None else lo
+    hi = a["hi"] if hi is None else hi
+    if not (math.isfinite(sigma) and sigma >= 0):
+        raise ValueError(f"noise sigma must be finite and >= 0, got {sigma}")
+    return float(min(max(lam0 * (sigma / sigma0) ** 2, lo), hi))
+
+
+def _check_lam(lam: Any) -> None:
+    """Raise for a ``lam`` that is neither ``"auto"`` nor a finite number >= 0 (tensors pass)."""
+    if isinstance(lam, str):
+        check_choice(lam, ("auto",), "lam")
+    elif isinstance(lam, bool) or (lam is not None and not isinstance(lam, (numbers.Real, torch.Tensor))):
+        raise TypeError(f"lam must be a number >= 0 or 'auto', got {lam!r}")
+    elif isinstance(lam, numbers.Real) and not (math.isfinite(lam) and lam >= 0):
+        raise ValueError(f"lam must be a finite number >= 0 or 'auto', got {lam}")
+
+
+def resolve_lam(lam: Any, reference_frame: torch.Tensor) -> tuple[Any, float | None]:
+    """``(lam used, σ̂)``: ``"auto"`` -> :func:`auto_lam` of :func:`estimate_noise_sigma`.
+
+    A number (or tensor) is returned unchanged with ``σ̂ = None`` (no estimate is made).
+
+    Raises:
+        ValueError: an unknown string, a negative or non-finite number.
+
+    Example:
+        >>> g = torch.Generator().manual_seed(0)
+        >>> ref = 0.5 + 0.028 * torch.randn(1, 64, 64, generator=g)
+        >>> lam, s = resolve_lam("auto", ref)
+        >>> round(lam, 3), round(s, 2), resolve_lam(0.05, ref)
+        (0.015, 0.03, (0.05, None))
+    """
+    _check_lam(lam)
+    if isinstance(lam, str):
+        sigma = estimate_noise_sigma(reference_frame)
+        return auto_lam(sigma), sigma
+    return lam, None
+
+
 def intensity_domain_sr(
     frames: torch.Tensor,
     H_ref_src: torch.Tensor,
@@ -436,11 +531,13 @@ def intensity_domain_sr(
         robust: IRLS robust weights (:func:`srtorch.pipelines.robust.robust_super_resolve`).
         robust_options: options of the robust stage.
         callback: per-iteration solver callback.
-        **sr_options: solver options (``max_iter``, ``lam``...).
+        **sr_options: solver options (``max_iter``, ``lam``...); ``lam="auto"``: from the
+            noise of the reference frame (:func:`resolve_lam`).
 
     Returns:
         ``(SRResult, extras)`` with extras ``model``, ``weights``, ``robust_weights``,
-        ``robust_info``, ``mapped``.
+        ``robust_info``, ``mapped``, ``lam`` (the weight used, ``None`` without a ``lam``
+        option) and ``noise_sigma`` (``σ̂`` of ``lam="auto"``, else ``None``).
 
     Example:
         >>> g = torch.Generator().manual_seed(0)
@@ -452,6 +549,10 @@ def intensity_domain_sr(
     from srtorch.pipelines.robust import sr_stage
 
     check_shape(frames, "N C h w", name="frames")
+    lam, sigma = None, None
+    if "lam" in sr_options:
+        lam, sigma = resolve_lam(sr_options["lam"], frames[reference])
+        sr_options = {**sr_options, "lam": lam}
     pm = (
         photometric
         if isinstance(photometric, PhotometricModel)
@@ -460,7 +561,14 @@ def intensity_domain_sr(
     mapped = pm.apply(frames)
     W = certainty_weights(frames, weights) if isinstance(weights, str) else weights.to(frames.dtype)
     Hs = H_ref_src.to(frames.dtype)
-    extras: dict[str, Any] = {"model": pm, "mapped": mapped, "robust_weights": None, "robust_info": None}
+    extras: dict[str, Any] = {
+        "model": pm,
+        "mapped": mapped,
+        "robust_weights": None,
+        "robust_info": None,
+        "lam": lam,
+        "noise_sigma": sigma,
+    }
     res, rw, rinfo = sr_stage(
         mapped,
         Hs,
@@ -546,7 +654,10 @@ def enhance_burst(
         robust_options, registration_options: options of those stages.
         callback: per-iteration solver callback ``(k, x, info)``.
         generator: randomness of the registration (RANSAC).
-        **sr_options: solver options (``max_iter``, ``lam``, ...).
+        **sr_options: solver options (``max_iter``, ``lam``, ...). ``lam="auto"`` (the
+            default solver's) sets the prior weight from the reference frame's noise
+            (:func:`resolve_lam`, :data:`AUTO_LAM`); the result records the weight used and
+            ``σ̂`` (:attr:`EnhanceResult.lam`, ``noise_sigma``). Intensity domain only.
 
     Returns:
         :class:`EnhanceResult`.
@@ -576,6 +687,9 @@ def enhance_burst(
     elif method is None:
         method = "sd"
     SOLVERS[method]
+    _check_lam(sr_options.get("lam"))
+    if hdr and isinstance(sr_options.get("lam"), str):
+        raise ValueError("lam='auto' is calibrated for the intensity domain; give a number with hdr=True")
     F = check_factor(scale)
     frames, exif_t, paths = _as_frames(burst)
     if not frames.is_floating_point():
@@ -661,6 +775,7 @@ def enhance_burst(
             history=res.history,
             sr_info={**res.to_dict(), "options": _plain(sr_options)},
             timings=timings,
+            lam=float(sr_options["lam"]) if isinstance(sr_options.get("lam"), numbers.Real) else None,
         )
 
     t1 = time.perf_counter()
@@ -711,6 +826,13 @@ def enhance_burst(
         robust_weights=ex["robust_weights"],
         method=method,
         history=res.history,
-        sr_info={**res.to_dict(), "options": _plain(sr_options)},
+        sr_info={
+            **res.to_dict(),
+            "options": _plain(sr_options),
+            "lam": float(ex["lam"]) if isinstance(ex["lam"], numbers.Real) else None,
+            "noise_sigma": ex["noise_sigma"],
+        },
         timings=timings,
+        lam=float(ex["lam"]) if isinstance(ex["lam"], numbers.Real) else None,
+        noise_sigma=ex["noise_sigma"],
     )

@@ -258,6 +258,8 @@ def robust_super_resolve(
     info: dict[str, Any] = {"outlier_fraction": [], "dropped": [[] for _ in range(B)]}
     F = int(scale)
     k = _psf_kernel(psf, F, frames.dtype, frames.device)
+    # the residuals must come from the solver's own observation model (same warp kernel)
+    interp = sr_options.get("interpolation", "bilinear")
     if resolve_tile(sr_options.get("tile"), (F * h, F * w)):
         # the solves run tile by tile; predicting all N frames at once would hold N
         # HR-size warped frames and sampling grids (~3 GiB per LR megapixel for 8 frames):
@@ -265,13 +267,23 @@ def robust_super_resolve(
         def predict(x: torch.Tensor) -> torch.Tensor:
             return torch.cat(
                 [
-                    make_operator(Hs[:, i : i + 1], F, k, (F * h, F * w), dtype=x.dtype, device=x.device).A(x)
+                    make_operator(
+                        Hs[:, i : i + 1],
+                        F,
+                        k,
+                        (F * h, F * w),
+                        dtype=x.dtype,
+                        device=x.device,
+                        interpolation=interp,
+                    ).A(x)
                     for i in range(N)
                 ],
                 dim=1,
             )
     else:
-        op = make_operator(Hs, F, k, (F * h, F * w), dtype=frames.dtype, device=frames.device)
+        op = make_operator(
+            Hs, F, k, (F * h, F * w), dtype=frames.dtype, device=frames.device, interpolation=interp
+        )
         # build the sampling grid once: every solve below builds an operator for the same
         # homographies, and those share the grid this operator holds (see srtorch.operators.warp)
         op.warp.grid(frames.dtype, frames.device)

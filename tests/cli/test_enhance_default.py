@@ -19,6 +19,7 @@ from srtorch.pipelines.burst_sr import (
     DEFAULT_SOLVER,
     DEFAULT_SOLVER_OPTIONS,
     enhance_burst,
+    resolve_lam,
 )
 from srtorch.solvers import make_operator, super_resolve
 
@@ -108,7 +109,9 @@ def test_single_frame_uses_the_pipelines_solver(burst, tmp_path):
     r = json.loads(rep.read_text())
     assert r["method"] == "cg" and r["robust"] is False and r["path"].startswith("single")
     assert r["solver_options"] == {**DEFAULT_SOLVER_OPTIONS, "interpolation": "bilinear"}
-    want = super_resolve(y[1:2][None], torch.eye(3)[None], 2, method="cg", **DEFAULT_SOLVER_OPTIONS).x[0]
+    assert r["lam"] == resolve_lam("auto", y[1])[0] and r["noise_sigma"] == resolve_lam("auto", y[1])[1]
+    opts = {**DEFAULT_SOLVER_OPTIONS, "lam": r["lam"]}
+    want = super_resolve(y[1:2][None], torch.eye(3)[None], 2, method="cg", **opts).x[0]
     assert float((read_image(tmp_path / "o.png") - want.clamp(0, 1)).abs().max()) <= Q
 
 
