@@ -98,10 +98,11 @@ DEFAULT_ROBUST_OPTIONS: dict[str, Any] = {"round_iter": 1, "warm_final": True}
 #: not divided by ``σ²`` and the prior is scaled by ``κ`` (frames / ``F²``, see
 #: :mod:`srtorch.solvers._loop`), so the MAP weight of a fixed Gaussian-MRF prior is ``∝ σ²``.
 #: ``lam0 = 0.01`` (the session-3 default) at ``sigma0 = 0.016``; ``lo``/``hi`` bound it where
-#: ``σ̂`` is mostly quantisation (noiseless 8-bit: 0.002-0.003) or texture (sharp real frames).
+#: ``σ̂`` is mostly quantisation (noiseless 8-bit: 0.002-0.003) or texture (sharp real frames);
+#: ``hi`` = the session-3 fixed weight, so no burst is smoothed more than before.
 #: Chosen on held-out images only (Oxford graf and HDR+ crops, noise 0.0025-0.02, 8-bit and
 #: float; ``benchmarks/results/pipeline.md``, session 4).
-AUTO_LAM: dict[str, float] = {"lam0": 0.01, "sigma0": 0.016, "lo": 0.001, "hi": 0.015}
+AUTO_LAM: dict[str, float] = {"lam0": 0.01, "sigma0": 0.016, "lo": 0.001, "hi": 0.01}
 
 
 @dataclass
@@ -458,7 +459,7 @@ def auto_lam(sigma: float, *, lam0: float | None = None, sigma0: float | None = 
 
     Example:
         >>> auto_lam(0.016), auto_lam(0.008), auto_lam(0.0), auto_lam(1.0)
-        (0.01, 0.0025, 0.001, 0.015)
+        (0.01, 0.0025, 0.001, 0.01)
     """
     a = AUTO_LAM
     lam0 = a["lam0"] if lam0 is None else lam0
@@ -493,7 +494,7 @@ def resolve_lam(lam: Any, reference_frame: torch.Tensor) -> tuple[Any, float | N
         >>> ref = 0.5 + 0.028 * torch.randn(1, 64, 64, generator=g)
         >>> lam, s = resolve_lam("auto", ref)
         >>> round(lam, 3), round(s, 2), resolve_lam(0.05, ref)
-        (0.015, 0.03, (0.05, None))
+        (0.01, 0.03, (0.05, None))
     """
     _check_lam(lam)
     if isinstance(lam, str):
