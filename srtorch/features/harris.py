@@ -22,7 +22,9 @@ __all__ = ["Harris", "harris_response", "harris_stack"]
 #: ``torch.set_num_threads(1)`` sets its own OpenMP / MKL thread count, but also the
 #: process-wide count that a thread reads on its first torch call; the caller puts that back
 #: as soon as its workers have set theirs, under this lock, and every call reads its thread
-#: count under it, so concurrent calls from several Python threads never see another call's 1.
+#: count under it before its first torch op (which initialises a fresh thread's count), so
+#: concurrent calls from several Python threads never see another call's 1. A thread that makes
+#: its first torch call elsewhere during that short start-up window still starts with 1.
 _THREADS_LOCK = threading.Lock()
 
 
@@ -147,6 +149,10 @@ def _harris_stack(
         raise ValueError(f"window must be a positive odd integer, got {window}")
     if sigma <= 0:
         raise ValueError(f"sigma must be > 0, got {sigma}")
+    # before this call's first torch op: in a fresh thread that op would initialise the thread's
+    # count from the process default, which may be inside another call's start-up (see _THREADS_LOCK)
+    with _THREADS_LOCK:
+        nthreads = torch.get_num_threads()
     b, _, h, w = image.shape
     dt, dev = image.dtype, image.device
     r = window // 2
@@ -170,8 +176,6 @@ def _harris_stack(
         m = centres.numel()
         gx = F.pad(image * gamma, (1, 1, 0, 0), mode="replicate")  # (B, 1, H, W + 2)
         gc = (centres * gamma).view(1, m, 1, 1)
-    with _THREADS_LOCK:  # not inside another call's start-up (see _THREADS_LOCK)
-        nthreads = torch.get_num_threads()
     cpu = dev.type == "cpu"
     t = min(tile or (8 if cpu else 64 * nthreads), h)
     workers = min(nthreads, -(-h // t)) if cpu else 1
@@ -260,9 +264,13 @@ def _harris_stack(
     try:
         with ThreadPoolExecutor(len(starts)) as pool:
             with _THREADS_LOCK:
-                jobs = [pool.submit(work, lo) for lo in starts]
                 try:
+                    jobs = [pool.submit(work, lo) for lo in starts]
                     started.wait()
+                except BaseException:  # e.g. no thread could be started: release the waiting workers
+                    spawned.abort()
+                    started.abort()
+                    raise
                 finally:
                     torch.set_num_threads(nthreads)  # the process default and this thread's
             for j in jobs:
