@@ -634,6 +634,8 @@ def _centre_crop(root: Path, name: str, c: int) -> torch.Tensor:
     if name in HELD_OUT:  # a held-out window, not a centre crop
         path, (y0, x0) = HELD_OUT[name]
         full = load_rgb(root / path)
+        if y0 + c > full.shape[-2] or x0 + c > full.shape[-1]:  # slicing would silently shrink it
+            raise ValueError(f"--crop {c} does not fit {name}: {path} {tuple(full.shape[-2:])} at {(y0, x0)}")
         return full[:, y0 : y0 + c, x0 : x0 + c].contiguous()
     full = load_rgb(root / "kodak24" / f"{name}.png")
     H, W = full.shape[-2:]

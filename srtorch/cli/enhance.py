@@ -20,8 +20,8 @@ weights apply to it too; ``--no-robust`` turns the latter off, and
 ``--no-robust --weights unit`` is one plain solve of the method (what ``enhance`` ran on
 equal-exposure bursts before 2026-12-13, session 4, when its default was ``map_gmrf``).
 A single frame (deblurring plus interpolation) is solved directly by
-:func:`srtorch.solvers.super_resolve` with the same solver and options, without robust
-weights. ``--interpolation`` picks the warp kernel of the observation model.
+:func:`srtorch.solvers.super_resolve` with the same solver and options, without certainty
+(``--weights``) or robust weights. ``--interpolation`` picks the warp kernel of the observation model.
 
 Photometry: without any flag (``--photometric auto``) the frames are checked for
 exposure differences (EXIF exposure times, else intensity ratios on the registered
@@ -326,7 +326,7 @@ def _progress(args: argparse.Namespace, desc: str):
 
 
 def _run_single(ctx: _Context) -> int:
-    """One frame: :func:`srtorch.solvers.super_resolve` with the pipeline's solver (no robust weights)."""
+    """One frame: :func:`srtorch.solvers.super_resolve` with the pipeline's solver, unweighted."""
     import torch
 
     from srtorch.cli import EXIT_FAILED, EXIT_OK

@@ -174,8 +174,8 @@ class EnhanceResult:
         history: the solver's cost history (last robust round).
         sr_info: the solver's ``SRResult.to_dict()``.
         timings: seconds per stage.
-        lam: the prior weight the solver used (``lam="auto"`` resolved), ``None`` when the
-            solver had no ``lam`` option.
+        lam: the ``lam`` option given to the solver (``lam="auto"`` resolved); ``None`` when
+            none was given (e.g. a named ``method``: its own default applies) or it was a tensor.
         noise_sigma: the noise estimate ``σ̂`` behind ``lam="auto"``, else ``None``.
     """
 
@@ -537,8 +537,8 @@ def intensity_domain_sr(
 
     Returns:
         ``(SRResult, extras)`` with extras ``model``, ``weights``, ``robust_weights``,
-        ``robust_info``, ``mapped``, ``lam`` (the weight used, ``None`` without a ``lam``
-        option) and ``noise_sigma`` (``σ̂`` of ``lam="auto"``, else ``None``).
+        ``robust_info``, ``mapped``, ``lam`` (the ``lam`` option passed on, ``"auto"``
+        resolved; ``None`` without one) and ``noise_sigma`` (``σ̂`` of ``lam="auto"``, else ``None``).
 
     Example:
         >>> g = torch.Generator().manual_seed(0)

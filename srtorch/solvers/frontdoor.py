@@ -265,6 +265,11 @@ def super_resolve(
 
     t0 = time.perf_counter()
     solver = SOLVERS[method]
+    if isinstance(options.get("lam"), str):  # e.g. the pipeline's DEFAULT_SOLVER_OPTIONS
+        raise ValueError(
+            f"lam={options['lam']!r}: super_resolve needs a number; 'auto' is resolved by the pipeline "
+            "(enhance_burst, intensity_domain_sr) or by srtorch.pipelines.burst_sr.resolve_lam"
+        )
     F = check_factor(scale)
     from srtorch.operators.functional.warp import check_interpolation
 

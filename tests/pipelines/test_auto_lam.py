@@ -185,3 +185,14 @@ def test_auto_lam_on_cuda():
     gpu = enhance_burst(frames.cuda(), 2, homographies=H.cuda())
     assert gpu.image.is_cuda and gpu.lam == pytest.approx(cpu.lam, rel=1e-4)
     assert float((gpu.image.cpu() - cpu.image).abs().max()) < 1e-3
+
+
+def test_super_resolve_refuses_auto_with_a_pointer_to_resolve_lam():
+    """``lam="auto"`` is a pipeline option: the front door says so instead of a comparison error."""
+    frames, H, _ = _burst(0.01, size=32)
+    with pytest.raises(ValueError, match="resolve_lam"):
+        srtorch.solvers.super_resolve(frames[None], H.float()[None], 2, method="cg", **DEFAULT_SOLVER_OPTIONS)
+    lam, _ = resolve_lam("auto", frames[0])
+    opts = {**DEFAULT_SOLVER_OPTIONS, "lam": lam}
+    res = srtorch.solvers.super_resolve(frames[None], H.float()[None], 2, method="cg", **opts)
+    assert res.x.shape == (1, 3, 32, 32) and bool(torch.isfinite(res.x).all())
