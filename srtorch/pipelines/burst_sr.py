@@ -685,6 +685,8 @@ def enhance_burst(
         method = DEFAULT_SOLVER
         sr_options = {**DEFAULT_SOLVER_OPTIONS, **sr_options}
         robust_options = {**DEFAULT_ROBUST_OPTIONS, **(robust_options or {})}
+        if sr_options["lam"] is None:
+            raise ValueError("lam=None: the default solver needs a number >= 0 or 'auto' (the default)")
     elif method is None:
         method = "sd"
     SOLVERS[method]

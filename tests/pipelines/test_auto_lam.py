@@ -196,3 +196,13 @@ def test_super_resolve_refuses_auto_with_a_pointer_to_resolve_lam():
     opts = {**DEFAULT_SOLVER_OPTIONS, "lam": lam}
     res = srtorch.solvers.super_resolve(frames[None], H.float()[None], 2, method="cg", **opts)
     assert res.x.shape == (1, 3, 32, 32) and bool(torch.isfinite(res.x).all())
+
+
+def test_default_solver_refuses_lam_none():
+    """An explicit lam=None would override 'auto' and reach cg, which needs a number: one clear error."""
+    from srtorch.pipelines.burst_sr import enhance_burst
+
+    frames = torch.rand(3, 3, 16, 16, generator=torch.Generator().manual_seed(0))
+    H = torch.eye(3).expand(3, 3, 3)
+    with pytest.raises(ValueError, match="lam=None"):
+        enhance_burst(frames, 2, homographies=H, lam=None)
