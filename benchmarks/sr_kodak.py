@@ -342,7 +342,7 @@ def main(argv=None) -> int:
 
     if a.scaling:
         res = scaling(a.scaling_method or DEFAULT_METHOD, 2)
-        print(save_json("sr_scaling", res))
+        print(save_json("sr_scaling" if a.name == "sr_kodak" else a.name, res))
         return 0
     torch.set_num_threads(THREADS)
     names = [f"kodim{i:02d}" for i in range(1, 25)] if a.all else (a.images or SUBSET)
