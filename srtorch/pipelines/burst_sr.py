@@ -174,8 +174,9 @@ class EnhanceResult:
         history: the solver's cost history (last robust round).
         sr_info: the solver's ``SRResult.to_dict()``.
         timings: seconds per stage.
-        lam: the ``lam`` option given to the solver (``lam="auto"`` resolved); ``None`` when
-            none was given (e.g. a named ``method``: its own default applies) or it was a tensor.
+        lam: the ``lam`` the solver ran with (``lam="auto"`` resolved; without a ``lam`` option,
+            the solver's own numeric default); ``None`` when the solver has no numeric default
+            (``map_gmrf`` chooses its own inside) or ``lam`` was a tensor.
         noise_sigma: the noise estimate ``σ̂`` behind ``lam="auto"``, else ``None``.
     """
 
@@ -481,6 +482,17 @@ def _check_lam(lam: Any) -> None:
         raise ValueError(f"lam must be a finite number >= 0 or 'auto', got {lam}")
 
 
+def _default_lam(method: str) -> float | None:
+    """The numeric default of solver ``method``'s ``lam`` option, or ``None`` (none, or not a number)."""
+    import inspect
+
+    from srtorch.solvers import SOLVERS
+
+    p = inspect.signature(SOLVERS[method]).parameters.get("lam")
+    d = None if p is None else p.default
+    return float(d) if isinstance(d, numbers.Real) and not isinstance(d, bool) else None
+
+
 def resolve_lam(lam: Any, reference_frame: torch.Tensor) -> tuple[Any, float | None]:
     """``(lam used, σ̂)``: ``"auto"`` -> :func:`auto_lam` of :func:`estimate_noise_sigma`.
 
@@ -537,8 +549,9 @@ def intensity_domain_sr(
 
     Returns:
         ``(SRResult, extras)`` with extras ``model``, ``weights``, ``robust_weights``,
-        ``robust_info``, ``mapped``, ``lam`` (the ``lam`` option passed on, ``"auto"``
-        resolved; ``None`` without one) and ``noise_sigma`` (``σ̂`` of ``lam="auto"``, else ``None``).
+        ``robust_info``, ``mapped``, ``lam`` (the ``lam`` the solver ran with, ``"auto"``
+        resolved; without the option, the solver's numeric default or ``None``) and
+        ``noise_sigma`` (``σ̂`` of ``lam="auto"``, else ``None``).
 
     Example:
         >>> g = torch.Generator().manual_seed(0)
@@ -554,6 +567,8 @@ def intensity_domain_sr(
     if "lam" in sr_options:
         lam, sigma = resolve_lam(sr_options["lam"], frames[reference])
         sr_options = {**sr_options, "lam": lam}
+    else:  # the solver's own default, when it is a number (map_gmrf chooses its own inside)
+        lam = _default_lam(method)
     pm = (
         photometric
         if isinstance(photometric, PhotometricModel)

@@ -206,3 +206,17 @@ def test_default_solver_refuses_lam_none():
     H = torch.eye(3).expand(3, 3, 3)
     with pytest.raises(ValueError, match="lam=None"):
         enhance_burst(frames, 2, homographies=H, lam=None)
+
+
+@pytest.mark.parametrize(
+    ("method", "want"), [("map_tgv", 3e-4), ("map_nltgv", 2.5e-4), ("sd", None), ("map_gmrf", None)]
+)
+def test_named_method_records_its_own_default_lam(method, want):
+    """Without a lam option the result records the solver's numeric default (None where it has none)."""
+    from srtorch.pipelines.burst_sr import enhance_burst
+
+    frames = torch.rand(3, 3, 12, 12, generator=torch.Generator().manual_seed(1))
+    H = torch.eye(3).expand(3, 3, 3)
+    res = enhance_burst(frames, 2, homographies=H, method=method, max_iter=1, robust=False)
+    assert res.lam == want
+    assert res.noise_sigma is None
