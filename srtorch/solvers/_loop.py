@@ -90,6 +90,25 @@ def grad_mode(differentiable: bool) -> contextlib.AbstractContextManager:
     return contextlib.nullcontext() if differentiable else torch.no_grad()
 
 
+def check_bound(name: str, value: Any, bound: str, *, integer: bool = False) -> None:
+    """Raise ``ValueError("<name> must be <bound>, got <value>")`` unless ``value <bound>`` holds.
+
+    ``bound`` is ``"> L"`` or ``">= L"`` (``L`` a number); ``integer`` compares ``int(value)``.
+    NaN fails every bound.
+
+    Example:
+        >>> check_bound("lam", 0.0, ">= 0")
+        >>> check_bound("eps", 0.0, "> 0")
+        Traceback (most recent call last):
+        ...
+        ValueError: eps must be > 0, got 0.0
+    """
+    op, lim = bound.split()
+    v = int(value) if integer else value
+    if not (v > float(lim) if op == ">" else v >= float(lim)):
+        raise ValueError(f"{name} must be {bound}, got {value}")
+
+
 def reject_options(method: str, options: dict[str, Any]) -> None:
     """Raise ``TypeError`` for keyword options a solver does not know (never drop them)."""
     if options:

@@ -60,6 +60,7 @@ from srtorch.solvers._loop import (
     SRResult,
     _bsum,
     _bview,
+    check_bound,
     data_cost,
     grad_mode,
     kappa,
@@ -181,17 +182,12 @@ def sr_tgv_Bredies2010(
         True
     """
     reject_options("map_tgv", options)
-    if not lam >= 0:
-        raise ValueError(f"lam must be >= 0, got {lam}")
+    check_bound("lam", lam, ">= 0")
     for name, val in (("alpha0", alpha0), ("chroma_weight", chroma_weight), ("eps", eps)):
-        if not val > 0:
-            raise ValueError(f"{name} must be > 0, got {val}")
-    if int(inner_iter) < 1:
-        raise ValueError(f"inner_iter must be >= 1, got {inner_iter}")
-    if int(v_iter) < 1:
-        raise ValueError(f"v_iter must be >= 1, got {v_iter}")
-    if not nonlocal_weight >= 0:
-        raise ValueError(f"nonlocal_weight must be >= 0, got {nonlocal_weight}")
+        check_bound(name, val, "> 0")
+    check_bound("inner_iter", inner_iter, ">= 1", integer=True)
+    check_bound("v_iter", v_iter, ">= 1", integer=True)
+    check_bound("nonlocal_weight", nonlocal_weight, ">= 0")
     nl = None
     if nonlocal_weight > 0:
         from srtorch.solvers.peyre2008 import NonlocalPrior

@@ -55,6 +55,7 @@ from srtorch.solvers._loop import (
     SolverModule,
     SRResult,
     _bsum,
+    check_bound,
     data_cost,
     grad_mode,
     kappa,
@@ -190,14 +191,10 @@ def sr_lumchrom_Farsiu2006(
         True
     """
     reject_options("map_lctv", options)
-    if not lam >= 0:
-        raise ValueError(f"lam must be >= 0, got {lam}")
-    if not chroma_weight > 0:
-        raise ValueError(f"chroma_weight must be > 0, got {chroma_weight}")
-    if not eps > 0:
-        raise ValueError(f"eps must be > 0, got {eps}")
-    if int(inner_iter) < 1:
-        raise ValueError(f"inner_iter must be >= 1, got {inner_iter}")
+    check_bound("lam", lam, ">= 0")
+    check_bound("chroma_weight", chroma_weight, "> 0")
+    check_bound("eps", eps, "> 0")
+    check_bound("inner_iter", inner_iter, ">= 1", integer=True)
     y, x0, w, F2 = prepare(op, y, x0, weights, max_iter=max_iter, tol=tol, differentiable=differentiable)
     C = x0.shape[1]
     split = C == 3

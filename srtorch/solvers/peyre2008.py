@@ -57,7 +57,7 @@ from typing import Any
 import torch
 import torch.nn.functional as nnf
 
-from srtorch.solvers._loop import Callback, SolverModule, SRResult, _bsum
+from srtorch.solvers._loop import Callback, SolverModule, SRResult, _bsum, check_bound
 from srtorch.solvers.cg import QuadraticTerm
 
 __all__ = [
@@ -236,21 +236,17 @@ class NonlocalPrior:
     neighbours: int = 0
 
     def __post_init__(self) -> None:
-        if int(self.radius) < 1:
-            raise ValueError(f"nonlocal radius must be >= 1, got {self.radius}")
+        check_bound("nonlocal radius", self.radius, ">= 1", integer=True)
         if int(self.patch) < 1 or int(self.patch) % 2 == 0:
             raise ValueError(f"nonlocal patch must be an odd integer >= 1, got {self.patch}")
-        if not self.h > 0:
-            raise ValueError(f"nonlocal h must be > 0, got {self.h}")
+        check_bound("nonlocal h", self.h, "> 0")
         if self.phi not in ("quadratic", "tv"):
             raise ValueError(f"nonlocal phi must be 'quadratic' or 'tv', got {self.phi!r}")
         if self.channels not in ("luma", "all"):
             raise ValueError(f"nonlocal channels must be 'luma' or 'all', got {self.channels!r}")
-        if not self.eps > 0:
-            raise ValueError(f"nonlocal eps must be > 0, got {self.eps}")
+        check_bound("nonlocal eps", self.eps, "> 0")
         for name in ("refresh", "start", "neighbours"):
-            if int(getattr(self, name)) < 0:
-                raise ValueError(f"nonlocal {name} must be >= 0, got {getattr(self, name)}")
+            check_bound(f"nonlocal {name}", getattr(self, name), ">= 0", integer=True)
         self.offsets = nonlocal_offsets(self.radius)
         self.w: torch.Tensor | None = None
         self._fi: torch.Tensor | None = None

@@ -47,6 +47,7 @@ from srtorch.solvers._loop import (
     SolverModule,
     SRResult,
     _bsum,
+    check_bound,
     data_cost,
     grad_mode,
     kappa,
@@ -179,12 +180,9 @@ def sr_tv_Vogel1996(
         True
     """
     reject_options("map_tv", options)
-    if not lam >= 0:
-        raise ValueError(f"lam must be >= 0, got {lam}")
-    if not eps > 0:
-        raise ValueError(f"eps must be > 0, got {eps}")
-    if int(inner_iter) < 1:
-        raise ValueError(f"inner_iter must be >= 1, got {inner_iter}")
+    check_bound("lam", lam, ">= 0")
+    check_bound("eps", eps, "> 0")
+    check_bound("inner_iter", inner_iter, ">= 1", integer=True)
     if (
         noise_sigma is not None
         and noise_sigma != "auto"
