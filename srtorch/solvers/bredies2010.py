@@ -227,7 +227,8 @@ def sr_tgv_Bredies2010(
     a0 = float(alpha0)
     loop = Loop("map_tgv", max_iter=max_iter, tol=tol, callback=callback)
     with grad_mode(differentiable):
-        mu = lam * kappa(y, w, F2)
+        kap = kappa(y, w, F2)
+        mu = lam * kap
 
         def prior(x: torch.Tensor, v: torch.Tensor) -> torch.Tensor:
             first = (group_sq(L(x) - v) + e2).sqrt() * gw
@@ -239,10 +240,9 @@ def sr_tgv_Bredies2010(
 
         v = torch.zeros_like(L(x0))  # the auxiliary field, updated before every x step
         if nl is not None:
-            mu_nl = float(nonlocal_weight) * kappa(y, w, F2)
+            mu_nl = float(nonlocal_weight) * kap
             if nl.due(0):  # known before the first cost, so the recorded objective is consistent
                 nl.update(x0)
-        outer = [0]
 
         def cost(x: torch.Tensor, Ax: torch.Tensor) -> torch.Tensor:
             c = data_cost(y - Ax, w) + mu * prior(x, v)
@@ -279,7 +279,7 @@ def sr_tgv_Bredies2010(
             term = QuadraticTerm(mu, L, Lt, u1)
             if nl is None:
                 return term
-            k, outer[0] = outer[0], outer[0] + 1
+            k = loop.k  # this outer iteration (lagged_cg calls term_at once per iteration)
             if k > 0 and nl.due(k):
                 nl.update(x)
             return [term] if nl.w is None else [term, nl.term(x, mu_nl)]
