@@ -332,14 +332,14 @@ def _run_single(ctx: _Context) -> int:
     from srtorch.cli import EXIT_FAILED, EXIT_OK
     from srtorch.cli._common import write_json_atomic
     from srtorch.io import write_image
-    from srtorch.pipelines.burst_sr import DEFAULT_SOLVER, DEFAULT_SOLVER_OPTIONS, resolve_lam
+    from srtorch.pipelines.burst_sr import DEFAULT_SOLVER, DEFAULT_SOLVER_OPTIONS, solver_lam
     from srtorch.solvers import super_resolve
 
     args, frames, out = ctx.args, ctx.burst.frames, ctx.out
     method = args.method or DEFAULT_SOLVER
     opts = {**(DEFAULT_SOLVER_OPTIONS if args.method is None else {}), **_solver_options(args)}
-    lam, sigma = resolve_lam(opts["lam"], frames[0]) if "lam" in opts else (None, None)
-    requested, opts = opts, ({**opts, "lam": lam} if "lam" in opts else opts)
+    requested = opts
+    opts, lam, sigma = solver_lam(method, requested, frames[0])
     bar, on_iter, on_tile = _progress(args, f"enhance ({method})")
     t2 = time.perf_counter()
     try:

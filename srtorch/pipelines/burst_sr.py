@@ -66,6 +66,7 @@ __all__ = [
     "overlap_with_reference",
     "register_frames",
     "resolve_lam",
+    "solver_lam",
 ]
 
 PHOTOMETRIC_MODES = ("auto", "none", "affine", "imf")
@@ -493,6 +494,28 @@ def _default_lam(method: str) -> float | None:
     return float(d) if isinstance(d, numbers.Real) and not isinstance(d, bool) else None
 
 
+def solver_lam(
+    method: str, sr_options: dict[str, Any], reference_frame: torch.Tensor
+) -> tuple[dict[str, Any], Any, float | None]:
+    """``(options, lam used, σ̂)`` of one solve with ``method``.
+
+    A ``lam`` option is resolved by :func:`resolve_lam` (``"auto"`` -> a number) and put back in
+    the options; without one the options are unchanged and the ``lam`` used is the solver's own
+    numeric default (``None`` where it has none: ``sd``, or ``map_gmrf``, which picks its own).
+
+    Example:
+        >>> ref = torch.full((1, 8, 8), 0.5)
+        >>> solver_lam("map_tgv", {"max_iter": 3}, ref)
+        ({'max_iter': 3}, 0.0003, None)
+        >>> solver_lam("cg", {"lam": 0.02}, ref)
+        ({'lam': 0.02}, 0.02, None)
+    """
+    if "lam" not in sr_options:
+        return sr_options, _default_lam(method), None
+    lam, sigma = resolve_lam(sr_options["lam"], reference_frame)
+    return {**sr_options, "lam": lam}, lam, sigma
+
+
 def resolve_lam(lam: Any, reference_frame: torch.Tensor) -> tuple[Any, float | None]:
     """``(lam used, σ̂)``: ``"auto"`` -> :func:`auto_lam` of :func:`estimate_noise_sigma`.
 
@@ -563,12 +586,7 @@ def intensity_domain_sr(
     from srtorch.pipelines.robust import sr_stage
 
     check_shape(frames, "N C h w", name="frames")
-    lam, sigma = None, None
-    if "lam" in sr_options:
-        lam, sigma = resolve_lam(sr_options["lam"], frames[reference])
-        sr_options = {**sr_options, "lam": lam}
-    else:  # the solver's own default, when it is a number (map_gmrf chooses its own inside)
-        lam = _default_lam(method)
+    sr_options, lam, sigma = solver_lam(method, sr_options, frames[reference])
     pm = (
         photometric
         if isinstance(photometric, PhotometricModel)

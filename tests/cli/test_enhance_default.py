@@ -115,6 +115,17 @@ def test_single_frame_uses_the_pipelines_solver(burst, tmp_path):
     assert float((read_image(tmp_path / "o.png") - want.clamp(0, 1)).abs().max()) <= Q
 
 
+def test_single_frame_named_method_reports_its_own_lam(burst, tmp_path):
+    """As the pipeline path: a named method without a lam option reports the solver's default."""
+    paths, _, _, _ = burst
+    rep = tmp_path / "r.json"
+    args = ["enhance", paths[1], "--scale", "2", "-o", str(tmp_path / "o.png"), "--json", str(rep)]
+    assert main([*args, "--method", "map_tgv", "--iterations", "1", "-q"]) == 0
+    r = json.loads(rep.read_text())
+    assert r["method"] == "map_tgv" and r["path"].startswith("single")
+    assert r["lam"] == 3e-4 and r["noise_sigma"] is None
+
+
 def test_help_names_the_default(capsys):
     with pytest.raises(SystemExit):
         main(["enhance", "--help"])
