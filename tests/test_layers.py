@@ -39,9 +39,7 @@ RANK = {
 
 #: known exceptions, owned by other work items; remove an entry when its import goes
 KNOWN_UPWARD: set[tuple[str, str]] = set()
-KNOWN_CYCLES = {
-    frozenset({"srtorch.pipelines.burst_hdr", "srtorch.pipelines.burst_sr"}),
-}
+KNOWN_CYCLES: set[frozenset[str]] = set()
 
 
 def _modname(p: pathlib.Path) -> str:

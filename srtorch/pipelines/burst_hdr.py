@@ -135,7 +135,7 @@ def mapping_noise_certainty(
     Args:
         frames: ``(N, C, h, w)`` frames on [0, 1] (unmapped).
         imf: ``(N, C, L)`` IMF tables, or a
-            :class:`~srtorch.pipelines.burst_sr.PhotometricModel` with ``luts``.
+            :class:`~srtorch.pipelines.stages.PhotometricModel` with ``luts``.
         weights: ``(N, C|1, h, w)`` certainty to modulate (e.g. the hat).
         floor: smallest slope counted (> 0; 0.5 was best on held-out crops).
         smooth: odd box width in levels (1: none).
@@ -355,8 +355,8 @@ def irradiance_domain_sr(
         (torch.Size([1, 24, 24]), True)
     """
     from srtorch.photometric.tonemap import tonemap_gamma, tonemap_reinhard
-    from srtorch.pipelines.burst_sr import certainty_weights
     from srtorch.pipelines.robust import sr_stage
+    from srtorch.pipelines.stages import certainty_weights
 
     s = check_shape(frames, "N C h w", name="frames")
     N, C = s["N"], s["C"]
@@ -428,7 +428,7 @@ def irradiance_domain_sr(
 #: weak (+0.15 dB against +1.35 with the noise law; ``benchmarks/results/photometric_sr.md``, session 5).
 IRRADIANCE_LAM = 1e-3
 #: ``"fixed"``: :data:`IRRADIANCE_LAM`; ``"auto"``: the intensity path's noise law
-#: (:func:`~srtorch.pipelines.burst_sr.resolve_lam` of the reference), at least :data:`IRRADIANCE_LAM`
+#: (:func:`~srtorch.pipelines.stages.resolve_lam` of the reference), at least :data:`IRRADIANCE_LAM`
 IRRADIANCE_LAM_RULE = "auto"
 #: where the irradiance path's PSF σ comes from under ``psf="auto"``: ``"loo"`` (default,
 #: :func:`irradiance_psf_loo`: held-out frames predicted through the irradiance model, in their own
@@ -554,8 +554,8 @@ def calibrate_irradiance_psf(
     calibration (3.8's model) is biased (on held-out graf crops it chose 0.52 for a true 0.65;
     in radiance 0.68-0.70). Returns the :class:`~srtorch.pipelines.calibrate.Calibration`.
     """
-    from srtorch.pipelines.burst_sr import DEFAULT_SOLVER_OPTIONS, certainty_weights
     from srtorch.pipelines.calibrate import calibrate_burst
+    from srtorch.pipelines.stages import DEFAULT_SOLVER_OPTIONS, certainty_weights
 
     t = torch.as_tensor(exposure_times, dtype=frames.dtype).flatten().to(frames.device)
     crf = crf.to(frames.device)
@@ -609,8 +609,8 @@ def irradiance_psf_loo(
         >>> len(r["errors"]), 0.3 <= r["psf_sigma"] <= 0.9
         (7, True)
     """
-    from srtorch.pipelines.burst_sr import DEFAULT_SOLVER_OPTIONS, certainty_weights
     from srtorch.pipelines.calibrate import _parabola_min, choose_crops, crop_burst
+    from srtorch.pipelines.stages import DEFAULT_SOLVER_OPTIONS, certainty_weights
     from srtorch.solvers.frontdoor import _psf_kernel, _psf_margin, coverage_mask, make_operator
 
     s = check_shape(frames, "N C h w", name="frames")
@@ -713,7 +713,7 @@ def choose_exposure_path(
         frames: ``(N, C, h, w)`` registered frames (all used), ``N >= 3``.
         H_ref_src: ``(N, 3, 3)`` LR homographies.
         scale: factor ``F``.
-        model: the :class:`~srtorch.pipelines.burst_sr.PhotometricModel` (IMFs) of the intensity path.
+        model: the :class:`~srtorch.pipelines.stages.PhotometricModel` (IMFs) of the intensity path.
         exposure_times, crf: relative times and response of the irradiance path.
         reference: the reference frame.
         psf: the PSF of the intensity path; ``irradiance_psf``: the irradiance path's (``"same"``: ``psf``).
@@ -728,8 +728,8 @@ def choose_exposure_path(
         BurstError: fewer than 3 frames, or no held-out pixel explained by the others.
     """
     from srtorch.photometric.lut import invert_lut
-    from srtorch.pipelines.burst_sr import PhotometricModel, certainty_weights, intensity_domain_sr
     from srtorch.pipelines.calibrate import choose_crops, crop_burst
+    from srtorch.pipelines.stages import PhotometricModel, certainty_weights, intensity_domain_sr
     from srtorch.solvers.frontdoor import _psf_kernel, _psf_margin, coverage_mask, make_operator
 
     s = check_shape(frames, "N C h w", name="frames")
