@@ -36,17 +36,19 @@ Convention:
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 import torch
 
 from srtorch.core.checks import BurstError, check_choice, check_shape
 from srtorch.pipelines.settings import DEFAULT_SOLVER, DISSERTATION_SOLVER
+from srtorch.pipelines.stages import _Fields
 
 __all__ = [
     "EXPOSURE_PATHS",
     "BracketResult",
+    "IrradianceSR",
     "merge_exposure_bracket",
     "IRRADIANCE_LAM",
     "IRRADIANCE_LAM_RULE",
@@ -291,6 +293,40 @@ def merge_interpolated(
     return hdr_merge(warped[None], exposure_times, crf, weight=weight, valid=valid[None])[0]
 
 
+@dataclass(frozen=True)
+class IrradianceSR(_Fields):
+    """What :func:`irradiance_domain_sr` (and :func:`reference_range_sr`) return.
+
+    Attributes:
+        radiance: ``(C, F h, F w)`` HR radiance (the response's units).
+        tonemapped: ``(C, F h, F w)`` the radiance tone-mapped onto [0, 1].
+        reference_range: ``(C, F h, F w)`` the radiance in the reference's tonal range on [0, 1]
+            (:func:`reference_tonal_range`).
+        x0_radiance: ``(C, F h, F w)`` the initial estimate (the merge of the interpolated frames).
+        crf: the camera response used (given or estimated).
+        sr: the solver's :class:`~srtorch.solvers._loop.SRResult` (normalised radiance).
+        weights: ``(N, C, h, w)`` the final data weights (certainty x robust).
+        robust_weights: ``(N, 1, h, w)`` robust weights (``robust=True``), else ``None``.
+        robust_dropped: indices of the frames the robust stage rejected.
+        scale: the radiance normalisation the solver ran at (not the SR factor).
+        image: :func:`reference_range_sr`: ``reference_range`` (its output image); else ``None``.
+
+    Reads by key too (``out["radiance"]``: a dict before 2026-12-18, session 7).
+    """
+
+    radiance: torch.Tensor
+    tonemapped: torch.Tensor
+    reference_range: torch.Tensor
+    x0_radiance: torch.Tensor
+    crf: Any
+    sr: Any
+    weights: torch.Tensor
+    robust_weights: torch.Tensor | None = None
+    robust_dropped: list[int] = field(default_factory=list)
+    scale: float = 1.0
+    image: torch.Tensor | None = None
+
+
 def irradiance_domain_sr(
     frames: torch.Tensor,
     H_ref_src: torch.Tensor,
@@ -311,7 +347,7 @@ def irradiance_domain_sr(
     callback: Any = None,
     generator: torch.Generator | None = None,
     **sr_options: Any,
-) -> dict[str, Any]:
+) -> IrradianceSR:
     """Joint SR + HDR (eqs. 3.12-3.14) of registered, differently exposed frames.
 
     Args:
@@ -337,11 +373,10 @@ def irradiance_domain_sr(
         **sr_options: solver options.
 
     Returns:
-        dict with ``radiance`` ``(C, F h, F w)``, ``tonemapped`` ``(C, F h, F w)`` on
-        [0, 1], ``x0_radiance`` (the merge), ``crf``, ``sr`` (SRResult),
-        ``weights``, ``robust_weights``, ``robust_dropped``, ``scale`` (the normalisation),
-        ``reference_range`` (the radiance in the reference's tonal range,
-        :func:`reference_tonal_range`, on [0, 1]).
+        :class:`IrradianceSR`: ``radiance`` ``(C, F h, F w)``, ``tonemapped`` ``(C, F h, F w)`` on
+        [0, 1], ``x0_radiance`` (the merge), ``crf``, ``sr`` (SRResult), ``weights``,
+        ``robust_weights``, ``robust_dropped``, ``scale`` (the normalisation), ``reference_range``
+        (the radiance in the reference's tonal range, :func:`reference_tonal_range`, on [0, 1]).
 
     Example:
         >>> from srtorch.photometric.response import CameraResponse
@@ -351,7 +386,7 @@ def irradiance_domain_sr(
         >>> t = [0.25, 1.0, 4.0]
         >>> sb = synthetic_photometric_burst(torch.rand(1, 24, 24, generator=g) * 2, 2, t, crf, generator=g)
         >>> out = irradiance_domain_sr(sb.frames, sb.H_ref_src, 2, t, crf=crf, reference=0, max_iter=3)
-        >>> out["radiance"].shape, float(out["tonemapped"].max()) <= 1.0
+        >>> out.radiance.shape, float(out.tonemapped.max()) <= 1.0
         (torch.Size([1, 24, 24]), True)
     """
     from srtorch.photometric.tonemap import tonemap_gamma, tonemap_reinhard
@@ -384,13 +419,6 @@ def irradiance_domain_sr(
     q0 = merge_interpolated(frames, H_ref_src, scale, t, crf)
     x0 = (q0 / norm)[None]
     Hs = H_ref_src.to(dt)
-    out: dict[str, Any] = {
-        "crf": crf,
-        "x0_radiance": q0,
-        "scale": norm,
-        "robust_weights": None,
-        "robust_dropped": [],
-    }
     # residuals of dark frames are amplified in radiance: compare in the reference's intensities
     res, rw, rinfo = sr_stage(
         rn,
@@ -406,16 +434,20 @@ def irradiance_domain_sr(
         callback=callback,
         **sr_options,
     )
-    if rw is not None:
-        out["robust_weights"], out["robust_dropped"] = rw, rinfo["dropped"][0]
-    out["weights"] = W if rw is None else W * rw
     q = (res.x[0] * norm).clamp_min(0)
-    out["sr"] = res
-    out["radiance"] = q
     tm = tonemap_gamma(q[None], 0.5) if tonemap == "gamma" else tonemap_reinhard(q[None])
-    out["tonemapped"] = tm[0].clamp(0, 1)
-    out["reference_range"] = reference_tonal_range(q, crf, float(a[reference]), offset=float(b[reference]))
-    return out
+    return IrradianceSR(
+        radiance=q,
+        tonemapped=tm[0].clamp(0, 1),
+        reference_range=reference_tonal_range(q, crf, float(a[reference]), offset=float(b[reference])),
+        x0_radiance=q0,
+        crf=crf,
+        sr=res,
+        weights=W if rw is None else W * rw,
+        robust_weights=rw,
+        robust_dropped=[] if rw is None else list(rinfo["dropped"][0]),
+        scale=norm,
+    )
 
 
 # ----------------------------------------------------------------------------- exposure-diverse default path
@@ -508,13 +540,13 @@ def reference_range_sr(
     robust_options: dict[str, Any] | None = None,
     callback: Any = None,
     **sr_options: Any,
-) -> dict[str, Any]:
+) -> IrradianceSR:
     """Irradiance-domain SR (:func:`irradiance_domain_sr`, hat certainty) rendered in the reference's range.
 
     The output ``image`` is ``f(t_ref q)`` clipped to [0, 1] (:func:`reference_tonal_range`): the same
     tonal range as the reference frame and the intensity-domain SR (3.8), but with the blur acting on
-    radiance before the response (3.12), as in a camera. Returns :func:`irradiance_domain_sr`'s dict
-    plus ``image``.
+    radiance before the response (3.12), as in a camera. Returns :func:`irradiance_domain_sr`'s
+    :class:`IrradianceSR` with ``image`` set.
 
     Example:
         >>> from srtorch.photometric.response import CameraResponse
@@ -524,15 +556,14 @@ def reference_range_sr(
         >>> q = torch.rand(1, 24, 24, generator=g)
         >>> sb = synthetic_photometric_burst(q, 2, [1.0, 0.5, 2.0], crf, generator=g)
         >>> out = reference_range_sr(sb.frames, sb.H_ref_src, 2, [1.0, 0.5, 2.0], crf, max_iter=3)
-        >>> out["image"].shape
+        >>> out.image.shape
         torch.Size([1, 24, 24])
     """
     out = irradiance_domain_sr(
         frames, H_ref_src, scale, exposure_times, crf=crf, reference=reference, method=method, psf=psf,
         robust=robust, robust_options=robust_options, callback=callback, **sr_options,
     )  # fmt: skip
-    out["image"] = out["reference_range"]
-    return out
+    return replace(out, image=out.reference_range)
 
 
 def calibrate_irradiance_psf(
@@ -643,7 +674,7 @@ def irradiance_psf_loo(
                 )  # fmt: skip
                 Hj = Hc[ci, j : j + 1].to(dt)
                 op = make_operator(Hj, scale, sv, hr, dtype=dt, device=dev)
-                p = crf((t[j] * op.A(o["radiance"][None])[0, 0]).clamp_min(0)).clamp(0, 1)
+                p = crf((t[j] * op.A(o.radiance[None])[0, 0]).clamp_min(0)).clamp(0, 1)
                 z = y[ci, j]
                 cov = coverage_mask(Hj[None], (c, c), hr, scale, _psf_margin(kmax))[0, 0]
                 w = certainty_weights(z[None], "hat")[0] * cov.to(dt)
@@ -755,10 +786,10 @@ def choose_exposure_path(
             yk, Hk = y[ci, keep], Hc[ci, keep]
             ref_k = keep.index(reference)
             pm = PhotometricModel("imf", luts=luts[keep], reference=ref_k)
-            res, _ = intensity_domain_sr(
+            res = intensity_domain_sr(
                 yk, Hk, scale, reference=ref_k, photometric=pm, weights="hat", method=method, psf=psf,
                 **intensity_options,
-            )  # fmt: skip
+            ).sr  # fmt: skip
             hdr = irradiance_domain_sr(
                 yk, Hk, scale, [t[i] for i in keep], crf=crf, reference=ref_k, method=method, psf=psf_r,
                 **irradiance_options,
@@ -768,7 +799,7 @@ def choose_exposure_path(
             op_r = make_operator(Hj, scale, psf_r, (scale * c, scale * c), dtype=dt, device=dev)
             z = y[ci, j]
             p_int = invert_lut(op.A(res.x)[0, 0].clamp(0, 1), luts[j].to(dt))
-            q = hdr["radiance"][None]
+            q = hdr.radiance[None]
             p_irr = crf((t[j] * op_r.A(q)[0, 0]).clamp_min(0)).clamp(0, 1)
             kk = k if k is not None else _psf_kernel(psf_r, scale, dt, dev)
             cov = coverage_mask(Hj[None].to(dt), (c, c), (scale * c, scale * c), scale, _psf_margin(kk))[0, 0]

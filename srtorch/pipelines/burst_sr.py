@@ -64,6 +64,7 @@ from srtorch.pipelines.stages import (  # the stages live in .stages; re-exporte
     PHOTOMETRIC_MODES,
     WEIGHT_KINDS,
     FrameRegistration,
+    IntensitySR,
     PhotometricModel,
     ReferenceUnusable,
     _check_lam,
@@ -96,6 +97,7 @@ __all__ = [
     "FALLBACK_PSF_SIGMA",
     "EnhanceResult",
     "FrameRegistration",
+    "IntensitySR",
     "PhotometricModel",
     "ReferenceUnusable",
     "auto_lam",
@@ -635,18 +637,9 @@ def enhance_burst(
             )
     return _intensity_branch(
         reg,
-        pm,
-        mode,
-        detection,
-        weights,
-        method,
-        psf,
-        robust,
-        robust_options,
-        callback,
-        sr_options,
-        cal_sigma,
-        _calibration_report(cal, skipped),
+        _Solve(pm, mode, detection, weights, method, psf, robust, robust_options, callback, sr_options),
+        cal_sigma=cal_sigma,
+        calibration=_calibration_report(cal, skipped),
         path=path if default_path else None,
         path_options=path_options,
         skipped=skipped,
@@ -821,16 +814,16 @@ def _hdr_branch(
     )
     reg.timings["sr_hdr"] = time.perf_counter() - t1
     timings = reg.finish()
-    res = out["sr"]
-    kept = reg.reject(out.get("robust_dropped", []))
+    res = out.sr
+    kept = reg.reject(out.robust_dropped)
     return EnhanceResult(
         **{**reg.base("irradiance", {"source": "hdr"}, None), "exposure_times": [float(t) for t in reg.tv]},
-        image=out["tonemapped"],
-        radiance=out["radiance"],
+        image=out.tonemapped,
+        radiance=out.radiance,
         frames_used=kept,
-        crf=out["crf"],
-        weights=out["weights"],
-        robust_weights=out["robust_weights"],
+        crf=out.crf,
+        weights=out.weights,
+        robust_weights=out.robust_weights,
         method=method,
         history=res.history,
         sr_info={**res.to_dict(), "options": _plain(sr_options)},
@@ -844,18 +837,18 @@ def _hdr_branch(
 def _irradiance_result(reg, irr, choice, detection, pm, method, psf, calibration) -> EnhanceResult:
     """The result of an exposure-diverse burst's irradiance-domain path (in the reference's range)."""
     timings = reg.finish()
-    kept = reg.reject(irr.get("robust_dropped", []))
+    kept = reg.reject(irr.robust_dropped)
     return EnhanceResult(
         **{**reg.base("irradiance", detection, pm), "exposure_times": choice["exposure_times"]},
-        image=irr["image"],
-        radiance=irr["radiance"],
+        image=irr.image,
+        radiance=irr.radiance,
         frames_used=kept,
-        crf=irr["crf"],
-        weights=irr["weights"],
-        robust_weights=irr["robust_weights"],
+        crf=irr.crf,
+        weights=irr.weights,
+        robust_weights=irr.robust_weights,
         method=method,
-        history=irr["sr"].history,
-        sr_info={**irr["sr"].to_dict(), "options": _plain(choice["options"])},
+        history=irr.sr.history,
+        sr_info={**irr.sr.to_dict(), "options": _plain(choice["options"])},
         timings=timings,
         lam=choice["lam"],
         psf_sigma=_psf_sigma_of(psf) if "psf_sigma" not in choice else choice["psf_sigma"],
@@ -863,100 +856,109 @@ def _irradiance_result(reg, irr, choice, detection, pm, method, psf, calibration
     )
 
 
+@dataclass(frozen=True)
+class _Solve:
+    """How the intensity-domain branch of :func:`enhance_burst` solves (after the photometric stage)."""
+
+    pm: PhotometricModel
+    mode: str
+    detection: dict[str, Any]
+    weights: str
+    method: str
+    psf: Any
+    robust: bool
+    robust_options: dict[str, Any] | None
+    callback: Any
+    sr_options: dict[str, Any]
+
+
 def _intensity_branch(
-    reg,
-    pm,
-    mode,
-    detection,
-    weights,
-    method,
-    psf,
-    robust,
-    robust_options,
-    callback,
-    sr_options,
-    cal_sigma,
-    calibration,
+    reg: _Registered,
+    job: _Solve,
     *,
-    path=None,
-    path_options=None,
-    skipped=None,
+    cal_sigma: float | None,
+    calibration: dict[str, Any] | None,
+    path: str | None = None,
+    path_options: dict[str, Any] | None = None,
+    skipped: str | None = None,
 ) -> EnhanceResult:
     """The intensity-domain SR (3.8) of the used frames mapped into the reference's range; with
     ``path`` (the default solver), the reconstruction path chosen by :mod:`srtorch.pipelines.choose`."""
-    stage = None
+    j, sr_options, stage = job, job.sr_options, None
     if path is not None:  # the path of the default solver (srtorch.pipelines.choose)
-        stage = _path_stage(reg.fv, reg.Hv, reg.F, reg.ref, pm, weights, psf, method, sr_options, robust,
-                            robust_options, path, path_options, reg.timings, skipped)  # fmt: skip
+        stage = _path_stage(reg.fv, reg.Hv, reg.F, reg.ref, j.pm, j.weights, j.psf, j.method, sr_options,
+                            j.robust, j.robust_options, path, path_options, reg.timings, skipped)  # fmt: skip
         if stage.x0 is not None:
             sr_options = {**sr_options, "x0": stage.x0}
         elif not stage.path.startswith("map"):
             out = _enhance_handheld(
-                reg.frames, reg.used, reg.fv, reg.Hv, reg.F, reg.ref, pm, weights, robust,
+                reg.frames, reg.used, reg.fv, reg.Hv, reg.F, reg.ref, j.pm, j.weights, j.robust,
                 {} if stage.flow is None else {"flow": _per_input(stage.flow, reg.used, reg.frames.shape[0])},
-                base=reg.base(mode, detection, pm), timings=reg.timings, t0=reg.t0,
+                base=reg.base(j.mode, j.detection, j.pm), timings=reg.timings, t0=reg.t0,
             )  # fmt: skip
-            out.path_choice, out.psf_sigma, out.calibration = stage.to_dict(), _psf_sigma_of(psf), calibration
+            out.path_choice, out.calibration = stage.to_dict(), calibration
+            out.psf_sigma = _psf_sigma_of(j.psf)
             return out
     t2 = time.perf_counter()
     if stage is not None and stage.path == "map_local":  # the default solver through the local flow
-        res, ex = _map_local(stage, reg.fv, reg.Hv, reg.F, reg.ref, pm, weights, psf, method, sr_options)
+        ex = _map_local(stage, reg.fv, reg.Hv, reg.F, reg.ref, j.pm, j.weights, j.psf, j.method, sr_options)
     else:
-        res, ex = intensity_domain_sr(
+        ex = intensity_domain_sr(
             reg.fv,
             reg.Hv,
             reg.F,
             reference=reg.ref,
-            photometric=pm,
-            weights=weights,
-            method=method,
-            psf=psf,
-            robust=robust and len(reg.used) > 1,
-            robust_options=robust_options,
-            callback=callback,
+            photometric=j.pm,
+            weights=j.weights,
+            method=j.method,
+            psf=j.psf,
+            robust=j.robust and len(reg.used) > 1,
+            robust_options=j.robust_options,
+            callback=j.callback,
             **sr_options,
         )
+    res = ex.sr
     if stage is not None and stage.merged is not None:  # map_blend*: the merge where only the reference is
         from srtorch.pipelines.choose import finish_path
 
-        res.x = finish_path(stage, res.x, ex["weights"], reg.Hv.to(reg.fv.dtype), reg.F, psf, reg.ref)
+        res.x = finish_path(stage, res.x, ex.weights, reg.Hv.to(reg.fv.dtype), reg.F, j.psf, reg.ref)
     reg.timings["sr"] = time.perf_counter() - t2
     timings = reg.finish()
-    kept = reg.reject([] if ex["robust_info"] is None else ex["robust_info"]["dropped"][0])
-    lam = float(ex["lam"]) if isinstance(ex["lam"], numbers.Real) else None
-    sigma = ex["noise_sigma"] if cal_sigma is None else cal_sigma
+    kept = reg.reject(ex.dropped)
+    lam = float(ex.lam) if isinstance(ex.lam, numbers.Real) else None
+    sigma = ex.noise_sigma if cal_sigma is None else cal_sigma
     warnings = (
         [] if len(reg.used) > 1 else ["only one usable frame: the result is deblurred interpolation, not SR"]
     )
     return EnhanceResult(
-        **reg.base(mode, detection, pm),
+        **reg.base(j.mode, j.detection, j.pm),
         image=res.x[0].clamp(0, 1),
         radiance=None,
         frames_used=kept,
-        weights=ex["weights"],
-        robust_weights=ex["robust_weights"],
-        method=method,
+        weights=ex.weights,
+        robust_weights=ex.robust_weights,
+        method=j.method,
         history=res.history,
         sr_info={**res.to_dict(), "options": _plain(sr_options), "lam": lam, "noise_sigma": sigma},
         timings=timings,
         lam=lam,
         noise_sigma=sigma,
-        psf_sigma=_psf_sigma_of(psf),
+        psf_sigma=_psf_sigma_of(j.psf),
         calibration=calibration,
         warnings=warnings,
         path_choice=None if stage is None else stage.to_dict(),
     )
 
 
-def _map_local(stage, fv, Hv, F, ref, pm, weights, psf, method, sr_options):
-    """``path="map_local"``: :func:`srtorch.pipelines.choose.solve_path`, ``(SRResult, extras)`` as
-    :func:`intensity_domain_sr` returns them."""
+def _map_local(stage, fv, Hv, F, ref, pm, weights, psf, method, sr_options) -> IntensitySR:
+    """``path="map_local"``: :func:`srtorch.pipelines.choose.solve_path`, as :func:`intensity_domain_sr`
+    returns it."""
     from srtorch.pipelines.choose import solve_path
 
     opts, lam, sigma = solver_lam(method, sr_options, fv[ref])
     W = certainty_weights(fv, weights)
     res = solve_path(stage, pm.apply(fv), W, Hv.to(fv.dtype), F, psf, ref, opts)
-    return res, {"robust_info": None, "weights": W, "robust_weights": None, "lam": lam, "noise_sigma": sigma}
+    return IntensitySR(sr=res, model=pm, weights=W, lam=lam, noise_sigma=sigma)
 
 
 def _per_input(t: torch.Tensor, used: list[int], n: int) -> torch.Tensor:
@@ -988,8 +990,8 @@ EXPOSURE_PATH_CHOICES = ("auto", "intensity", "irradiance", "loo")
 def _exposure_diverse_path(
     fv, Hv, F, ref, times, pm, psf, method, sr_options, exposure_path, robust, robust_options,
     callback, generator, timings, psf_auto=False,
-) -> tuple[dict[str, Any], dict[str, Any] | None]:  # fmt: skip
-    """The exposure-diverse branch of :func:`enhance_burst`: ``(choice report, irradiance output or None)``.
+) -> tuple[dict[str, Any], Any]:  # fmt: skip
+    """The exposure-diverse branch of :func:`enhance_burst`: ``(choice report, IrradianceSR or None)``.
 
     Estimates the response and relative exposures
     (:func:`~srtorch.pipelines.burst_hdr.estimate_response_exposures`),

@@ -28,7 +28,7 @@ from __future__ import annotations
 import math
 import numbers
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 from typing import Any, NamedTuple
 
 import torch
@@ -46,6 +46,7 @@ __all__ = [
     "PHOTOMETRIC_MODES",
     "WEIGHT_KINDS",
     "FrameRegistration",
+    "IntensitySR",
     "PhotometricModel",
     "ReferenceUnusable",
     "auto_lam",
@@ -505,6 +506,62 @@ def resolve_lam(lam: Any, reference_frame: torch.Tensor) -> tuple[Any, float | N
     return lam, None
 
 
+class _Fields:
+    """Read access by key (``out["weights"]``) to a frozen result dataclass's fields.
+
+    The stage functions returned plain dicts (and :func:`intensity_domain_sr` a ``(SRResult, dict)``
+    tuple) before 2026-12-18 (session 7); their dataclasses keep that access working.
+    """
+
+    def __getitem__(self, key: str) -> Any:
+        if key not in self.keys():
+            raise KeyError(key)
+        return getattr(self, key)
+
+    def get(self, key: str, default: Any = None) -> Any:
+        return getattr(self, key) if key in self.keys() else default
+
+    def keys(self) -> list[str]:
+        return [f.name for f in fields(self)]  # type: ignore[arg-type]
+
+
+@dataclass(frozen=True)
+class IntensitySR(_Fields):
+    """What :func:`intensity_domain_sr` returns: the solve and what went into it.
+
+    Attributes:
+        sr: the solver's :class:`~srtorch.solvers._loop.SRResult` (``sr.x`` ``(1, C, F h, F w)``).
+        model: the :class:`PhotometricModel` applied.
+        mapped: ``(N, C, h, w)`` the frames mapped into the reference's tonal range.
+        weights: ``(N, C|1, h, w)`` the final data weights (certainty x robust).
+        robust_weights: ``(N, 1, h, w)`` robust weights (``robust=True``), else ``None``.
+        robust_info: the robust stage's report (``robust=True``), else ``None``.
+        lam: the ``lam`` the solver ran with (``"auto"`` resolved; without the option, the solver's
+            numeric default or ``None``).
+        noise_sigma: ``σ̂`` of ``lam="auto"``, else ``None``.
+
+    ``sr, extras = intensity_domain_sr(...)`` still unpacks (``extras`` is this object, which also
+    reads by key: ``extras["weights"]``).
+    """
+
+    sr: Any
+    model: PhotometricModel | None
+    weights: torch.Tensor
+    mapped: torch.Tensor | None = None
+    robust_weights: torch.Tensor | None = None
+    robust_info: dict[str, Any] | None = None
+    lam: float | None = None
+    noise_sigma: float | None = None
+
+    def __iter__(self):
+        return iter((self.sr, self))
+
+    @property
+    def dropped(self) -> list[int]:
+        """Indices (among the frames given) of those the robust stage rejected."""
+        return [] if self.robust_info is None else list(self.robust_info["dropped"][0])
+
+
 def intensity_domain_sr(
     frames: torch.Tensor,
     H_ref_src: torch.Tensor,
@@ -519,7 +576,7 @@ def intensity_domain_sr(
     robust_options: dict[str, Any] | None = None,
     callback: Any = None,
     **sr_options: Any,
-) -> tuple[Any, dict[str, Any]]:
+) -> IntensitySR:
     """Table 3 of the dissertation on registered frames: map, weight, solve.
 
     Args:
@@ -538,16 +595,15 @@ def intensity_domain_sr(
             noise of the reference frame (:func:`resolve_lam`).
 
     Returns:
-        ``(SRResult, extras)`` with extras ``model``, ``weights``, ``robust_weights``,
-        ``robust_info``, ``mapped``, ``lam`` (the ``lam`` the solver ran with, ``"auto"``
-        resolved; without the option, the solver's numeric default or ``None``) and
-        ``noise_sigma`` (``σ̂`` of ``lam="auto"``, else ``None``).
+        :class:`IntensitySR` (``sr``, ``model``, ``weights``, ``robust_weights``, ``robust_info``,
+        ``mapped``, ``lam``, ``noise_sigma``); ``res, extras = intensity_domain_sr(...)`` unpacks it
+        as ``(SRResult, extras)``.
 
     Example:
         >>> g = torch.Generator().manual_seed(0)
         >>> f = torch.rand(3, 1, 12, 12, generator=g)
-        >>> res, ex = intensity_domain_sr(f, torch.eye(3).repeat(3, 1, 1), 2, photometric="none", max_iter=2)
-        >>> res.x.shape, ex["model"].model
+        >>> out = intensity_domain_sr(f, torch.eye(3).repeat(3, 1, 1), 2, photometric="none", max_iter=2)
+        >>> out.sr.x.shape, out.model.model
         (torch.Size([1, 1, 24, 24]), 'none')
     """
     from srtorch.pipelines.robust import sr_stage
@@ -562,14 +618,6 @@ def intensity_domain_sr(
     mapped = pm.apply(frames)
     W = certainty_weights(frames, weights) if isinstance(weights, str) else weights.to(frames.dtype)
     Hs = H_ref_src.to(frames.dtype)
-    extras: dict[str, Any] = {
-        "model": pm,
-        "mapped": mapped,
-        "robust_weights": None,
-        "robust_info": None,
-        "lam": lam,
-        "noise_sigma": sigma,
-    }
     res, rw, rinfo = sr_stage(
         mapped,
         Hs,
@@ -583,6 +631,13 @@ def intensity_domain_sr(
         callback=callback,
         **sr_options,
     )
-    extras["robust_weights"], extras["robust_info"] = rw, rinfo
-    extras["weights"] = W if rw is None else W * rw
-    return res, extras
+    return IntensitySR(
+        sr=res,
+        model=pm,
+        weights=W if rw is None else W * rw,
+        mapped=mapped,
+        robust_weights=rw,
+        robust_info=rinfo,
+        lam=lam,
+        noise_sigma=sigma,
+    )
