@@ -69,6 +69,18 @@ def run_all() -> dict[str, str]:
         kw = {} if m == "default" else {"method": m}
         out[f"super_resolve_{m}"] = _sha(super_resolve(f[None], H, 2, **kw).x)
     out["super_resolve_tiled"] = _sha(super_resolve(f[None], H, 2, tile=24, halo=8).x)
+    out["super_resolve_tiled_cg"] = _sha(super_resolve(f[None], H, 2, method="cg", tile=16, halo=4).x)
+    fm = torch.tensor([True, False, True, True])
+    w = torch.rand(1, 4, 1, 32, 32, generator=torch.Generator().manual_seed(5))
+    out["super_resolve_mask_weights"] = _sha(
+        super_resolve(f[None], H, 2, method="cg", frame_mask=fm, weights=w, reference=2).x
+    )
+    x0 = f[None, 0].repeat_interleave(2, -1).repeat_interleave(2, -2)
+    out["super_resolve_bicubic_x0"] = _sha(
+        super_resolve(f[None], H, 2, method="sd", interpolation="bicubic", x0=x0, max_iter=4).x
+    )
+    mosaic = f[None, :, :1]
+    out["super_resolve_osr"] = _sha(super_resolve(mosaic, H, 2, method="cg", cfa="RGGB").x)
     res, ex = intensity_domain_sr(fd, Hd, 2, photometric="imf", max_iter=3)
     out["intensity_domain_sr"] = _sha(res.x)
     out["intensity_domain_sr_weights"] = _sha(ex["weights"])

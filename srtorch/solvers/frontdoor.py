@@ -11,6 +11,7 @@ Convention:
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 import math
 import time
@@ -292,18 +293,89 @@ def super_resolve(
         >>> super_resolve(burst, H, 2, method="sd", max_iter=2, cfa="RGGB").x.shape  # OSR
         torch.Size([1, 3, 24, 24])
     """
-    from srtorch.operators import check_factor, upsample_to_hr
-
     t0 = time.perf_counter()
     solver = SOLVERS[method]
+    p = _check_problem(
+        burst, H_ref_src, scale, options=options, cfa=cfa, demosaic_method=demosaic_method, tile=tile,
+        reference=reference, weights=weights, frame_mask=frame_mask, max_output_pixels=max_output_pixels,
+        x0=x0, interpolation=interpolation,
+    )  # fmt: skip
+    if p.tile and (p.h > p.tile + 2 * halo or p.w > p.tile + 2 * halo):
+        if p.cfa is not None:
+            raise ValueError(
+                f"tiling is not supported with cfa={p.cfa!r} (a tile crop shifts the CFA phase); pass tile=0"
+            )
+        if differentiable:
+            raise ValueError("differentiable=True is not supported with tiling; pass tile=0")
+        common = dict(psf=psf, method=method, reference=p.reference, init=init, max_iter=max_iter, tol=tol)
+        if p.interpolation != "bilinear":  # the tiles' own operators (tiling forwards unknown keywords)
+            common["interpolation"] = p.interpolation
+        res = super_resolve_tiled(
+            burst,
+            p.Hs,
+            p.F,
+            weights=p.weights,
+            x0=x0,
+            tile=p.tile,
+            halo=halo,
+            tile_callback=tile_callback,
+            callback=callback,
+            **common,
+            **options,
+        )
+        res.info.update(frames_used=p.frames_used, scale=p.F, reference=p.reference)
+        res.time_s = time.perf_counter() - t0
+        return res
+    op, wts = _operator_and_weights(burst, p, psf)
+    if x0 is None:
+        x0 = _initial_estimate(burst, p, init, demosaic_method)
+    kw: dict[str, Any] = dict(weights=wts, differentiable=differentiable, callback=callback)
+    if max_iter is not None:
+        kw["max_iter"] = max_iter
+    if tol is not None:
+        kw["tol"] = tol
+    res = solver(op, burst, x0, **kw, **options)
+    return _finish(res, p, method, differentiable, t0)
+
+
+@dataclasses.dataclass(frozen=True)
+class _Problem:
+    """A checked :func:`super_resolve` call: the sizes, factor, homographies and frame weights it solves."""
+
+    B: int
+    N: int
+    C: int
+    h: int
+    w: int
+    F: int
+    C_out: int
+    cfa: str | None
+    interpolation: str
+    Hs: torch.Tensor  # (B, N, 3, 3)
+    reference: int
+    weights: torch.Tensor | None  # the caller's weights times the frame mask
+    frames_used: list[int]
+    tile: int  # resolved (0: not tiled)
+
+    @property
+    def hr_size(self) -> tuple[int, int]:
+        return (self.F * self.h, self.F * self.w)
+
+
+def _check_problem(
+    burst, H_ref_src, scale, *, options, cfa, demosaic_method, tile, reference, weights, frame_mask,
+    max_output_pixels, x0, interpolation,
+) -> _Problem:  # fmt: skip
+    """The validation step of :func:`super_resolve` (every check and error message of its docstring)."""
+    from srtorch.operators import check_factor
+    from srtorch.operators.functional.warp import check_interpolation
+
     if isinstance(options.get("lam"), str):  # e.g. the pipeline's DEFAULT_SOLVER_OPTIONS
         raise ValueError(
             f"lam={options['lam']!r}: super_resolve needs a number; 'auto' is resolved by the pipeline "
             "(enhance_burst, intensity_domain_sr) or by srtorch.pipelines.burst_sr.resolve_lam"
         )
     F = check_factor(scale)
-    from srtorch.operators.functional.warp import check_interpolation
-
     interpolation = check_interpolation(interpolation)
     s = check_shape(burst, "B N C h w", name="burst")
     B, N, C, h, w = s["B"], s["N"], s["C"], s["h"], s["w"]
@@ -318,12 +390,35 @@ def super_resolve(
             raise ShapeError(f"with cfa the frames must be at least 5x5 (to demosaic x0), got {h}x{w}")
         C_out = 3
         if tile is None:
-            tile = 0  # never tiled automatically (see the tiled branch below)
+            tile = 0  # never tiled automatically (see the tiled branch of super_resolve)
     elif demosaic_method is not None:
         raise ValueError("demosaic_method is only used with cfa=...")
     if not burst.is_floating_point():
         raise TypeError(f"burst must be a floating tensor in [0, 1], got {burst.dtype}")
     check_finite(burst, "burst")
+    Hs = _check_homographies(H_ref_src, B, N)
+    if not 0 <= int(reference) < N:
+        raise ValueError(f"reference must be a frame index in [0, {N - 1}], got {reference}")
+    reference = int(reference)
+    if weights is not None:
+        check_weights_shape(weights, burst, "the burst")
+    weights, frames_used = _mask_frames(weights, frame_mask, burst, reference)
+    hr_size = (F * h, F * w)
+    if max_output_pixels is not None and hr_size[0] * hr_size[1] > max_output_pixels:
+        raise ValueError(
+            f"output too large: scale {F} makes {hr_size[0]}x{hr_size[1]} HR pixels from {h}x{w} frames, "
+            f"above max_output_pixels={max_output_pixels}; lower the scale or raise the limit"
+        )
+    if x0 is not None:
+        check_shape(x0, "B C H W", name="x0", B=B, C=C_out, H=hr_size[0], W=hr_size[1])
+    return _Problem(
+        B=B, N=N, C=C, h=h, w=w, F=F, C_out=C_out, cfa=cfa, interpolation=interpolation, Hs=Hs,
+        reference=reference, weights=weights, frames_used=frames_used, tile=resolve_tile(tile, hr_size),
+    )  # fmt: skip
+
+
+def _check_homographies(H_ref_src: torch.Tensor, B: int, N: int) -> torch.Tensor:
+    """``(B, N, 3, 3)`` homographies (from ``(N, 3, 3)`` or ``(1|B, N, 3, 3)``), finite and non-singular."""
     check_tensor(H_ref_src, "H_ref_src")
     Hs = H_ref_src if H_ref_src.dim() == 4 else (H_ref_src[None] if H_ref_src.dim() == 3 else H_ref_src)
     check_shape(Hs, "B N 3 3", name="H_ref_src", N=N)
@@ -339,86 +434,66 @@ def super_resolve(
             f"H_ref_src of frame(s) {bad} is singular (determinant ~0): not a usable homography; "
             "leave such frames out of the burst or re-register them"
         )
-    Hs = Hs.expand(B, N, 3, 3)
-    if not 0 <= int(reference) < N:
-        raise ValueError(f"reference must be a frame index in [0, {N - 1}], got {reference}")
-    reference = int(reference)
-    if weights is not None:
-        check_weights_shape(weights, burst, "the burst")
-    if frame_mask is not None:
-        fm = torch.as_tensor(frame_mask, device=burst.device).bool()
-        if fm.dim() == 1:
-            fm = fm[None].expand(B, N)
-        if tuple(fm.shape) != (B, N):
-            raise ShapeError(f"frame_mask must have shape (N,) or (B, N) = ({B}, {N}), got {tuple(fm.shape)}")
-        if not bool(fm[:, reference].all()):
-            raise ValueError(f"frame_mask drops the reference frame {reference}")
-        fw = fm.to(burst.dtype).view(B, N, 1, 1, 1)
-        weights = fw if weights is None else weights * fw
-        frames_used = fm.sum(1).tolist()
-    else:
-        frames_used = [N] * B
-    hr_size = (F * h, F * w)
-    if max_output_pixels is not None and hr_size[0] * hr_size[1] > max_output_pixels:
-        raise ValueError(
-            f"output too large: scale {F} makes {hr_size[0]}x{hr_size[1]} HR pixels from {h}x{w} frames, "
-            f"above max_output_pixels={max_output_pixels}; lower the scale or raise the limit"
-        )
-    if x0 is not None:
-        check_shape(x0, "B C H W", name="x0", B=B, C=C_out, H=hr_size[0], W=hr_size[1])
-    tile = resolve_tile(tile, hr_size)
-    common = dict(psf=psf, method=method, reference=reference, init=init, max_iter=max_iter, tol=tol)
-    if interpolation != "bilinear":  # the tiles' own operators (tiling forwards unknown keywords)
-        common["interpolation"] = interpolation
-    if tile and (h > tile + 2 * halo or w > tile + 2 * halo):
-        if cfa is not None:
-            raise ValueError(
-                f"tiling is not supported with cfa={cfa!r} (a tile crop shifts the CFA phase); pass tile=0"
-            )
-        if differentiable:
-            raise ValueError("differentiable=True is not supported with tiling; pass tile=0")
-        res = super_resolve_tiled(
-            burst,
-            Hs,
-            F,
-            weights=weights,
-            x0=x0,
-            tile=tile,
-            halo=halo,
-            tile_callback=tile_callback,
-            callback=callback,
-            **common,
-            **options,
-        )
-        res.info.update(frames_used=frames_used, scale=F, reference=reference)
-        res.time_s = time.perf_counter() - t0
-        return res
+    return Hs.expand(B, N, 3, 3)
 
-    y = burst
-    k = _psf_kernel(psf, F, burst.dtype, burst.device)
+
+def _mask_frames(weights, frame_mask, burst: torch.Tensor, reference: int) -> tuple[Any, list[int]]:
+    """``frame_mask`` folded into the weights: ``(weights, frames used per batch item)``."""
+    B, N = burst.shape[:2]
+    if frame_mask is None:
+        return weights, [N] * B
+    fm = torch.as_tensor(frame_mask, device=burst.device).bool()
+    if fm.dim() == 1:
+        fm = fm[None].expand(B, N)
+    if tuple(fm.shape) != (B, N):
+        raise ShapeError(f"frame_mask must have shape (N,) or (B, N) = ({B}, {N}), got {tuple(fm.shape)}")
+    if not bool(fm[:, reference].all()):
+        raise ValueError(f"frame_mask drops the reference frame {reference}")
+    fw = fm.to(burst.dtype).view(B, N, 1, 1, 1)
+    return (fw if weights is None else weights * fw), fm.sum(1).tolist()
+
+
+def _operator_and_weights(burst: torch.Tensor, p: _Problem, psf: Any) -> tuple[Any, torch.Tensor]:
+    """The observation model of an untiled solve and its data weights (times the coverage mask)."""
+    k = _psf_kernel(psf, p.F, burst.dtype, burst.device)
     op = make_operator(
-        Hs, F, k, hr_size, dtype=burst.dtype, device=burst.device, cfa=cfa, interpolation=interpolation
+        p.Hs,
+        p.F,
+        k,
+        p.hr_size,
+        dtype=burst.dtype,
+        device=burst.device,
+        cfa=p.cfa,
+        interpolation=p.interpolation,
     )
-    cov = coverage_mask(Hs, (h, w), hr_size, F, _psf_margin(k)).to(dtype=burst.dtype, device=burst.device)
-    wts = cov if weights is None else weights.to(dtype=burst.dtype, device=burst.device) * cov
-    if x0 is None and cfa is not None:
+    cov = coverage_mask(p.Hs, (p.h, p.w), p.hr_size, p.F, _psf_margin(k)).to(
+        dtype=burst.dtype, device=burst.device
+    )
+    wts = cov if p.weights is None else p.weights.to(dtype=burst.dtype, device=burst.device) * cov
+    return op, wts
+
+
+def _initial_estimate(
+    burst: torch.Tensor, p: _Problem, init: str, demosaic_method: str | None
+) -> torch.Tensor:
+    """``x0``: the reference interpolated to the HR grid (with ``cfa``: demosaicked first)."""
+    from srtorch.operators import upsample_to_hr
+
+    if p.cfa is not None:
         from srtorch.demosaic import DEFAULT_METHOD as DEMOSAIC_DEFAULT
         from srtorch.demosaic import demosaic
 
-        rgb = demosaic(burst[:, reference].detach(), cfa, method=demosaic_method or DEMOSAIC_DEFAULT)
-        x0 = upsample_to_hr(rgb, F, init)
-    elif x0 is None:
-        x0 = upsample_to_hr(burst[:, reference], F, init)
-    kw: dict[str, Any] = dict(weights=wts, differentiable=differentiable, callback=callback)
-    if max_iter is not None:
-        kw["max_iter"] = max_iter
-    if tol is not None:
-        kw["tol"] = tol
-    res = solver(op, y, x0, **kw, **options)
+        rgb = demosaic(burst[:, p.reference].detach(), p.cfa, method=demosaic_method or DEMOSAIC_DEFAULT)
+        return upsample_to_hr(rgb, p.F, init)
+    return upsample_to_hr(burst[:, p.reference], p.F, init)
+
+
+def _finish(res: SRResult, p: _Problem, method: str, differentiable: bool, t0: float) -> SRResult:
+    """The result step of an untiled :func:`super_resolve`: its ``info``, its time, the divergence check."""
     res.method = method
-    res.info.update(frames_used=frames_used, tiles=1, scale=F, reference=reference)
-    if cfa is not None:
-        res.info["cfa"] = cfa
+    res.info.update(frames_used=p.frames_used, tiles=1, scale=p.F, reference=p.reference)
+    if p.cfa is not None:
+        res.info["cfa"] = p.cfa
     res.time_s = time.perf_counter() - t0
     if not differentiable and not math.isfinite(float(res.x.detach().abs().max())):
         raise ValueError(
