@@ -140,6 +140,28 @@ def test_solver_paper_modules_import_no_other_paper_module():
     assert not bad
 
 
+#: the longest a function of a front-door module may be (lines, signature and docstring included):
+#: longer ones are split into named steps (issue 18)
+MAX_FRONT_DOOR_LINES = 150
+#: known exceptions, owned by other work items; remove an entry when its function is split
+KNOWN_LONG = {"srtorch.pipelines.choose.choose_path", "srtorch.pipelines.calibrate.calibrate_burst"}
+
+
+def _front_door_modules() -> list[str]:
+    return [m for m in MODULES if m.startswith("srtorch.pipelines.") or m == "srtorch.solvers.frontdoor"]
+
+
+def test_front_door_functions_are_short():
+    long = {}
+    for m in _front_door_modules():
+        for node in ast.walk(ast.parse(MODULES[m].read_text(encoding="utf-8"))):
+            if isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef)):
+                n = node.end_lineno - node.lineno + 1
+                if n > MAX_FRONT_DOOR_LINES and f"{m}.{node.name}" not in KNOWN_LONG:
+                    long[f"{m}.{node.name}"] = n
+    assert not long, f"functions over {MAX_FRONT_DOOR_LINES} lines (split them into named steps): {long}"
+
+
 @pytest.mark.parametrize("mod", [m for m in MODULES if not m.endswith("__main__")])
 def test_every_module_imports(mod):
     assert importlib.import_module(mod) is not None

@@ -518,6 +518,58 @@ def enhance_burst(
         >>> out.image.shape, out.photometric, out.frames_used
         (torch.Size([3, 32, 32]), 'imf', [0, 1, 2])
     """
+    F, method, sr_options, robust_options, default_path = _check_job(
+        scale, method, photometric, weights, hdr, psf, exposure_path, path, sr_options, robust_options
+    )
+    frames, exif_t, paths = _check_frames(burst, hdr, method)
+    n = frames.shape[0]
+    if n < 2:
+        return single_frame_sr(frames, F, method=method, psf=psf, callback=callback, **sr_options)
+    times = list(exposure_s) if exposure_s is not None else exif_t
+    if times is not None and len(times) != n:
+        raise ShapeError(f"exposure_s has {len(times)} entries for {n} frames")
+    ref0 = _default_reference(reference, hdr, times)
+    reg = _registration_stage(frames, F, paths, times, ref0, homographies, generator, registration_options)
+    if hdr:
+        return _hdr_branch(
+            reg, method, weights, psf, crf, robust, robust_options, callback, sr_options, calibration_options
+        )
+    detection, mode, pm = _photometric_stage(reg, photometric)
+    if method == HANDHELD:
+        return _enhance_handheld(
+            reg.frames, reg.used, reg.fv, reg.Hv, F, reg.ref, pm, weights, robust, sr_options,
+            base=reg.base(mode, detection, pm), timings=reg.timings, t0=reg.t0,
+        )  # fmt: skip
+    psf, cal, skipped, sr_options, cal_sigma = _psf_stage(
+        reg, pm, psf, weights, method, sr_options, calibration_options
+    )
+    if photometric == "auto" and mode == "imf" and exposure_path != "intensity":
+        # exposure-diverse burst: the irradiance-domain path where it predicts held-out frames better
+        choice, irr = _exposure_diverse_path(
+            reg.fv, reg.Hv, F, reg.ref, reg.tv, pm, psf, method, sr_options, exposure_path, robust,
+            robust_options, callback, generator, reg.timings, cal is not None,
+        )  # fmt: skip
+        detection = {**detection, "exposure_path": choice}
+        if irr is not None:
+            return _irradiance_result(
+                reg, irr, choice, detection, pm, method, psf, _calibration_report(cal, skipped)
+            )
+    return _intensity_branch(
+        reg,
+        _Solve(pm, mode, detection, weights, method, psf, robust, robust_options, callback, sr_options),
+        cal_sigma=cal_sigma,
+        calibration=_calibration_report(cal, skipped),
+        path=path if default_path else None,
+        path_options=path_options,
+        skipped=skipped,
+    )
+
+
+def _check_job(
+    scale, method, photometric, weights, hdr, psf, exposure_path, path, sr_options, robust_options
+):
+    """The option checks of :func:`enhance_burst` and its defaults filled in:
+    ``(F, method, sr_options, robust_options, default_path)``."""
     from srtorch.operators import check_factor
 
     check_choice(photometric, PHOTOMETRIC_MODES, "photometric mode")
@@ -546,7 +598,13 @@ def enhance_burst(
     _check_lam(sr_options.get("lam"))
     if hdr and isinstance(sr_options.get("lam"), str):
         raise ValueError("lam='auto' is calibrated for the intensity domain; give a number with hdr=True")
-    F = check_factor(scale)
+    return check_factor(scale), method, sr_options, robust_options, default_path
+
+
+def _check_frames(
+    burst: Any, hdr: bool, method: str
+) -> tuple[torch.Tensor, list[float | None] | None, list[str]]:
+    """The burst's frames, EXIF exposure times and paths, checked (floating, finite, enough frames)."""
     frames, exif_t, paths = _as_frames(burst)
     if not frames.is_floating_point():
         raise TypeError(f"frames must be floating on [0, 1], got {frames.dtype}")
@@ -555,95 +613,34 @@ def enhance_burst(
     if n < 2 and (hdr or method == HANDHELD):
         what = "hdr=True" if hdr else "method='handheld'"
         raise BurstError(f"{what} needs a burst of at least 2 frames, got {n}")
-    if n < 2:
-        return single_frame_sr(frames, F, method=method, psf=psf, callback=callback, **sr_options)
-    times = list(exposure_s) if exposure_s is not None else exif_t
-    if times is not None and len(times) != n:
-        raise ShapeError(f"exposure_s has {len(times)} entries for {n} frames")
-    reg = _registration_stage(
-        frames,
-        F,
-        paths,
-        times,
-        _default_reference(reference, hdr, times),
-        homographies,
-        generator,
-        registration_options,
+    return frames, exif_t, paths
+
+
+def _psf_stage(reg, pm, psf, weights, method, sr_options, calibration_options):
+    """``psf="auto"`` of the intensity domain: ``(psf, calibration, skip reason, sr_options, σ̂ or None)``;
+    with ``lam="auto"`` and a calibrated weight, the default solver runs at that weight. An explicit
+    ``psf`` passes through: ``(psf, None, None, sr_options, None)``."""
+    if not isinstance(psf, str):
+        return psf, None, None, sr_options, None
+    lam_req = sr_options.get("lam")
+    psf, cal, skipped, lam_cal = _calibration_stage(
+        reg.fv,
+        reg.Hv,
+        reg.F,
+        reg.ref,
+        lambda: pm,
+        weights,
+        "auto" if lam_req is None else lam_req,
+        sr_options,
+        calibration_options,
+        reg.timings,
     )
-    if hdr:
-        return _hdr_branch(
-            reg, method, weights, psf, crf, robust, robust_options, callback, sr_options, calibration_options
-        )
-    detection, mode, pm = _photometric_stage(reg, photometric)
-    if method == HANDHELD:
-        return _enhance_handheld(
-            reg.frames,
-            reg.used,
-            reg.fv,
-            reg.Hv,
-            F,
-            reg.ref,
-            pm,
-            weights,
-            robust,
-            sr_options,
-            base=reg.base(mode, detection, pm),
-            timings=reg.timings,
-            t0=reg.t0,
-        )
-    cal = cal_sigma = skipped = None
-    if isinstance(psf, str):
-        lam_req = sr_options.get("lam")
-        psf, cal, skipped, lam_cal = _calibration_stage(
-            reg.fv,
-            reg.Hv,
-            F,
-            reg.ref,
-            lambda: pm,
-            weights,
-            "auto" if lam_req is None else lam_req,
-            sr_options,
-            calibration_options,
-            reg.timings,
-        )
-        calibrated_lam = cal is not None and isinstance(lam_req, str) and not isinstance(lam_cal, str)
-        if calibrated_lam and method == DEFAULT_SOLVER:
-            sr_options = {**sr_options, "lam": lam_cal}
-            cal_sigma = estimate_noise_sigma(reg.fv[reg.ref])
-    if photometric == "auto" and mode == "imf" and exposure_path != "intensity":
-        # exposure-diverse burst: the irradiance-domain path where it predicts held-out frames better
-        choice, irr = _exposure_diverse_path(
-            reg.fv,
-            reg.Hv,
-            F,
-            reg.ref,
-            reg.tv,
-            pm,
-            psf,
-            method,
-            sr_options,
-            exposure_path,
-            robust,
-            robust_options,
-            callback,
-            generator,
-            reg.timings,
-            cal is not None,
-        )
-        detection = {**detection, "exposure_path": choice}
-        if irr is not None:
-            return _irradiance_result(
-                reg, irr, choice, detection, pm, method, psf, _calibration_report(cal, skipped)
-            )
-    return _intensity_branch(
-        reg,
-        _Solve(pm, mode, detection, weights, method, psf, robust, robust_options, callback, sr_options),
-        cal_sigma=cal_sigma,
-        calibration=_calibration_report(cal, skipped),
-        path=path if default_path else None,
-        path_options=path_options,
-        skipped=skipped,
-    )
+    cal_sigma = None
+    calibrated_lam = cal is not None and isinstance(lam_req, str) and not isinstance(lam_cal, str)
+    if calibrated_lam and method == DEFAULT_SOLVER:
+        sr_options = {**sr_options, "lam": lam_cal}
+        cal_sigma = estimate_noise_sigma(reg.fv[reg.ref])
+    return psf, cal, skipped, sr_options, cal_sigma
 
 
 @dataclass

@@ -588,6 +588,25 @@ def _reconstruction_stage(mode, z, Hu, F, pattern, ref, meta, wb, demosaic_metho
     return res.x[0], res.to_dict()
 
 
+def _raw_mode(scale: int, mode: str, method: str | None) -> tuple[int, str, str | None]:
+    """``(F, mode, method)`` of :func:`process_raw_burst`: ``"auto"`` and ``method="handheld"`` resolved."""
+    from srtorch.operators import check_factor
+
+    F = check_factor(scale)
+    check_choice(mode, RAW_MODES, "raw mode")
+    if method == "handheld" and mode in ("auto", "handheld"):
+        mode, method = "handheld", None
+    elif method == "handheld":
+        raise ValueError(f"method 'handheld' is its own raw mode; it does not combine with mode {mode!r}")
+    if mode == "auto":
+        mode = "multiframe" if F == 1 else "dsr"
+    if mode == "multiframe" and F != 1:
+        raise ValueError(
+            "mode 'multiframe' is multi-frame demosaicking at scale 1; use 'dsr' or 'osr' for scale > 1"
+        )
+    return F, mode, method
+
+
 def process_raw_burst(
     burst: Any,
     scale: int = 1,
@@ -677,20 +696,7 @@ def process_raw_burst(
         >>> res.mode, res.image.shape, res.color_matrix_source
         ('multiframe', torch.Size([3, 40, 40]), 'identity')
     """
-    from srtorch.operators import check_factor
-
-    F = check_factor(scale)
-    check_choice(mode, RAW_MODES, "raw mode")
-    if method == "handheld" and mode in ("auto", "handheld"):
-        mode, method = "handheld", None
-    elif method == "handheld":
-        raise ValueError(f"method 'handheld' is its own raw mode; it does not combine with mode {mode!r}")
-    if mode == "auto":
-        mode = "multiframe" if F == 1 else "dsr"
-    if mode == "multiframe" and F != 1:
-        raise ValueError(
-            "mode 'multiframe' is multi-frame demosaicking at scale 1; use 'dsr' or 'osr' for scale > 1"
-        )
+    F, mode, method = _raw_mode(scale, mode, method)
     timings: dict[str, float] = {}
     t0 = time.perf_counter()
     frames, pattern, metas, paths = _as_raw_burst(burst, cfa, metadata)
@@ -699,8 +705,7 @@ def process_raw_burst(
     if not 0 <= int(reference) < n:
         raise BurstError(f"reference {reference} is not a frame index (0..{n - 1})")
     timings["load"] = time.perf_counter() - t0
-    meta = dict(metas[reference])
-    meta["white_level_gain"] = gain
+    meta = {**metas[reference], "white_level_gain": gain}
 
     t1 = time.perf_counter()
     Hm, valid, status, reg_img = _green_registration_stage(
@@ -723,21 +728,8 @@ def process_raw_burst(
     if mode == "multiframe" and len(used) == 1:
         mode = "single"
     with torch.no_grad():
-        cam, sr_info = _reconstruction_stage(
-            mode,
-            z,
-            Hu,
-            F,
-            pattern,
-            ref_new,
-            meta,
-            wb,
-            demosaic_method,
-            demosaic_options,
-            method,
-            psf,
-            sr_options,
-        )
+        cam, sr_info = _reconstruction_stage(mode, z, Hu, F, pattern, ref_new, meta, wb, demosaic_method,
+                                             demosaic_options, method, psf, sr_options)  # fmt: skip
     timings[mode] = time.perf_counter() - t2
     lin = apply_color_matrix(cam, M)
     image = srgb_encode(lin)

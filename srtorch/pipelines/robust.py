@@ -177,6 +177,45 @@ def reference_difference_weights(
     )
 
 
+def _predictor(frames: torch.Tensor, Hs: torch.Tensor, F: int, k: Any, sr_options: dict[str, Any]):
+    """``x -> H x`` for the residuals of :func:`robust_super_resolve`: the solver's own observation model."""
+    from srtorch.solvers import make_operator
+    from srtorch.solvers.frontdoor import resolve_tile
+
+    N, h, w = frames.shape[1], frames.shape[-2], frames.shape[-1]
+    # the residuals must come from the solver's own observation model (same warp kernel)
+    interp = sr_options.get("interpolation", "bilinear")
+    if resolve_tile(sr_options.get("tile"), (F * h, F * w)):
+        # the solves run tile by tile; predicting all N frames at once would hold N
+        # HR-size warped frames and sampling grids (~3 GiB per LR megapixel for 8 frames):
+        # predict frame by frame instead (same values, memory of one frame)
+        def predict(x: torch.Tensor) -> torch.Tensor:
+            return torch.cat(
+                [
+                    make_operator(
+                        Hs[:, i : i + 1],
+                        F,
+                        k,
+                        (F * h, F * w),
+                        dtype=x.dtype,
+                        device=x.device,
+                        interpolation=interp,
+                    ).A(x)
+                    for i in range(N)
+                ],
+                dim=1,
+            )
+    else:
+        op = make_operator(
+            Hs, F, k, (F * h, F * w), dtype=frames.dtype, device=frames.device, interpolation=interp
+        )
+        # build the sampling grid once: every solve below builds an operator for the same
+        # homographies, and those share the grid this operator holds (see srtorch.operators.warp)
+        op.warp.grid(frames.dtype, frames.device)
+        predict = op.A
+    return predict
+
+
 def robust_super_resolve(
     frames: torch.Tensor,
     H_ref_src: torch.Tensor,
@@ -243,7 +282,7 @@ def robust_super_resolve(
         >>> res.x.shape, float(w[0, 2, 0, 9, 9]), float(w[0, 1].min()), info["dropped"]
         (torch.Size([1, 1, 40, 40]), 0.0, 1.0, [[]])
     """
-    from srtorch.solvers import coverage_mask, make_operator, super_resolve
+    from srtorch.solvers import coverage_mask, super_resolve
     from srtorch.solvers.frontdoor import _psf_kernel, _psf_margin, resolve_tile, takes_prediction
 
     s = check_shape(frames, "B N C h w", name="frames")
@@ -258,36 +297,7 @@ def robust_super_resolve(
     info: dict[str, Any] = {"outlier_fraction": [], "dropped": [[] for _ in range(B)]}
     F = int(scale)
     k = _psf_kernel(psf, F, frames.dtype, frames.device)
-    # the residuals must come from the solver's own observation model (same warp kernel)
-    interp = sr_options.get("interpolation", "bilinear")
-    if resolve_tile(sr_options.get("tile"), (F * h, F * w)):
-        # the solves run tile by tile; predicting all N frames at once would hold N
-        # HR-size warped frames and sampling grids (~3 GiB per LR megapixel for 8 frames):
-        # predict frame by frame instead (same values, memory of one frame)
-        def predict(x: torch.Tensor) -> torch.Tensor:
-            return torch.cat(
-                [
-                    make_operator(
-                        Hs[:, i : i + 1],
-                        F,
-                        k,
-                        (F * h, F * w),
-                        dtype=x.dtype,
-                        device=x.device,
-                        interpolation=interp,
-                    ).A(x)
-                    for i in range(N)
-                ],
-                dim=1,
-            )
-    else:
-        op = make_operator(
-            Hs, F, k, (F * h, F * w), dtype=frames.dtype, device=frames.device, interpolation=interp
-        )
-        # build the sampling grid once: every solve below builds an operator for the same
-        # homographies, and those share the grid this operator holds (see srtorch.operators.warp)
-        op.warp.grid(frames.dtype, frames.device)
-        predict = op.A
+    predict = _predictor(frames, Hs, F, k, sr_options)
     cov = coverage_mask(Hs, (h, w), (F * h, F * w), F, _psf_margin(k)).to(frames.dtype)
     res = None
     final_iter = sr_options.pop("max_iter", None)
