@@ -86,6 +86,15 @@ def run_all() -> dict[str, str]:
     out["intensity_domain_sr_weights"] = _sha(ex["weights"])
     irr = irradiance_domain_sr(fd, Hd, 2, [0.5, 1.0, 2.0, 1.0], crf=diverse.crf, max_iter=3)
     out["irradiance_domain_sr"] = _sha(irr["radiance"])
+    from srtorch.registration import align_local, register_burst
+    from srtorch.solvers.wronski2019 import merge_Wronski2019
+
+    al = align_local(f, 0, H.float())
+    out["align_local"] = _sha(al.flow_src_ref)
+    out["align_local_inverse"] = _sha(al.flow_ref_src())
+    out["merge_wronski_flow"] = _sha(merge_Wronski2019(f, 2, flow=al.flow_src_ref).image)
+    out["merge_wronski_H"] = _sha(merge_Wronski2019(f, 2, H_ref_src=H.float()).image)
+    out["register_burst"] = _sha(register_burst(f, generator=gen()).H_ref_src)
     b = merge_exposure_bracket(fd, [0.5, 1.0, 2.0, 1.0])
     out["bracket_auto"] = _sha(b.radiance)
     out["bracket_debevec"] = _sha(merge_exposure_bracket(fd, [0.5, 1.0, 2.0, 1.0], method="debevec").radiance)

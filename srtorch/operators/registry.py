@@ -13,6 +13,7 @@ from collections.abc import Callable
 import torch
 
 import srtorch.operators.priors as priors
+from srtorch.core.geometry import homography_flow
 from srtorch.core.registry import Registry
 from srtorch.operators.base import Compose, LinearOperator
 from srtorch.operators.blur import Blur
@@ -89,11 +90,7 @@ def random_test_flows(
     H = random_test_homographies(
         n, size, batch=batch, shift=shift, dtype=dtype, generator=generator, identity_first=False
     )
-    ys = torch.arange(h, dtype=dtype)
-    xs = torch.arange(w, dtype=dtype)
-    pts = torch.stack([xs.expand(h, w), ys[:, None].expand(h, w), torch.ones(h, w, dtype=dtype)])
-    q = torch.einsum("bnij,jhw->bnihw", H, pts)
-    fl = q[:, :, :2] / q[:, :, 2:] - pts[:2]
+    fl = homography_flow(H, size)
     coarse = (torch.rand(batch * n, 2, 3, 3, generator=generator, dtype=dtype) * 2 - 1) * wobble
     smooth = torch.nn.functional.interpolate(coarse, size=(h, w), mode="bilinear", align_corners=True)
     fl = fl + smooth.reshape(batch, n, 2, h, w)

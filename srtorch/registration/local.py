@@ -59,6 +59,7 @@ import torch
 import torch.nn.functional as F
 
 from srtorch.core.checks import ShapeError, check_finite, check_shape, check_tensor
+from srtorch.core.geometry import homography_flow, pixel_grid_to_normalized  # homography_flow: re-exported
 
 __all__ = ["LocalAlignment", "align_local", "invert_flow", "homography_flow"]
 
@@ -137,56 +138,9 @@ def _apply_h(H: torch.Tensor, pts: torch.Tensor) -> torch.Tensor:
     return torch.stack([u, v], dim=-3)
 
 
-def homography_flow(H_ref_src: torch.Tensor, size: tuple[int, int]) -> torch.Tensor:
-    """Displacement field of homographies on the grid they act on: ``H p - p``.
-
-    Args:
-        H_ref_src: ``(..., 3, 3)`` homographies (``p_ref ~ H_ref_src p_src``).
-        size: ``(h, w)`` of the grid of ``p`` (the frame's grid).
-
-    Returns:
-        ``(..., 2, h, w)``: frame pixel ``q`` shows the reference point ``q + flow[:, q]``
-        (a ``flow_ref_src``). ``homography_flow(inverse(H_ref_src), size)`` is the
-        ``flow_src_ref`` of a pure homography motion.
-
-    Example:
-        >>> H = torch.eye(3); H[0, 2] = 1.5
-        >>> homography_flow(H, (2, 3))[:, 1, 2].tolist()
-        [1.5, 0.0]
-    """
-    check_tensor(H_ref_src, "H_ref_src")
-    if H_ref_src.shape[-2:] != (3, 3):
-        raise ShapeError(f"H_ref_src must have shape (..., 3, 3), got {tuple(H_ref_src.shape)}")
-    dt = H_ref_src.dtype if H_ref_src.dtype.is_floating_point else torch.float32
-    if dt in (torch.float16, torch.bfloat16):
-        dt = torch.float32
-    H = H_ref_src.to(dt)
-    h, w = size
-    # separable terms: each entry is (row term (h, 1)) + (column term (1, w)), one full-size op apiece
-    x = torch.arange(w, dtype=dt, device=H.device)
-    y = torch.arange(h, dtype=dt, device=H.device)[:, None]
-    Hx = H[..., None, None]  # (..., 3, 3, 1, 1)
-
-    def row_col(i: int) -> torch.Tensor:
-        return (Hx[..., i, 1, :, :] * y + Hx[..., i, 2, :, :]) + Hx[..., i, 0, :, :] * x
-
-    d = row_col(2)
-    tiny = d.abs() <= 1e-12
-    if bool(tiny.any()):
-        d = torch.where(tiny, torch.full_like(d, 1e-12), d)
-    out = torch.empty(*H.shape[:-2], 2, h, w, dtype=dt, device=H.device)
-    torch.div(row_col(0), d, out=out[..., 0, :, :]).sub_(x)
-    torch.div(row_col(1), d, out=out[..., 1, :, :]).sub_(y)
-    return out
-
-
 def _sample(img: torch.Tensor, pos: torch.Tensor, padding: str = "border") -> torch.Tensor:
     """Bilinear samples of ``img`` ``(M, C, h, w)`` at pixel positions ``pos`` ``(M, 2, ph, pw)``."""
-    h, w = img.shape[-2:]
-    grid = torch.empty(*pos.shape[:1], *pos.shape[2:], 2, dtype=img.dtype, device=img.device)
-    torch.mul(pos[:, 0], 2.0 / max(w - 1, 1), out=grid[..., 0])
-    torch.mul(pos[:, 1], 2.0 / max(h - 1, 1), out=grid[..., 1])
-    grid -= 1.0
+    grid = pixel_grid_to_normalized(pos[:, 0], pos[:, 1], img.shape[-2:], img.dtype)
     return F.grid_sample(img, grid, mode="bilinear", padding_mode=padding, align_corners=True)
 
 

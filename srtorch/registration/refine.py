@@ -23,6 +23,7 @@ import torch.nn.functional as F
 from kornia.filters import gaussian_blur2d, spatial_gradient
 
 from srtorch.core.checks import check_choice, check_shape
+from srtorch.core.geometry import sample_bilinear
 
 __all__ = ["RefineResult", "auto_levels", "holdout_losses", "level_points", "refine_homography"]
 
@@ -121,9 +122,7 @@ def level_scale(k: int, device=None) -> tuple[torch.Tensor, torch.Tensor]:
 
 def _sample(img: torch.Tensor, px: torch.Tensor, py: torch.Tensor) -> torch.Tensor:
     """Bilinear samples ``(Ch, K)`` of ``img (1, Ch, H, W)`` at pixel coordinates (align_corners=True)."""
-    h, w = img.shape[-2:]
-    grid = torch.stack([2 * px / max(w - 1, 1) - 1, 2 * py / max(h - 1, 1) - 1], dim=1).to(img.dtype)
-    return F.grid_sample(img, grid.view(1, 1, -1, 2), mode="bilinear", align_corners=True)[0, :, 0]
+    return sample_bilinear(img, px.view(1, 1, -1), py.view(1, 1, -1))[0, :, 0]
 
 
 def _ref_stack(ref: torch.Tensor, ref_ok: torch.Tensor) -> torch.Tensor:

@@ -74,6 +74,7 @@ import torch
 import torch.nn.functional as F_
 
 from srtorch.core.checks import BurstError, ShapeError, check_finite, check_shape
+from srtorch.core.geometry import pixel_grid_to_normalized, sample_bilinear
 
 __all__ = [
     "DEFAULT_KERNEL",
@@ -148,20 +149,13 @@ def flow_from_homographies(H_ref_src: torch.Tensor, size: tuple[int, int]) -> to
 
 
 def _sample(img: torch.Tensor, x: torch.Tensor, y: torch.Tensor) -> torch.Tensor:
-    """Bilinear samples of ``img`` ``(B, C, h, w)`` at pixel coordinates ``x``, ``y`` ``(B, H, W)``."""
-    h, w = img.shape[-2:]
-    gx = 2 * x / max(w - 1, 1) - 1
-    gy = 2 * y / max(h - 1, 1) - 1
-    grid = torch.stack([gx, gy], dim=-1).to(img.dtype)
-    return F_.grid_sample(img, grid, mode="bilinear", padding_mode="border", align_corners=True)
+    """Bilinear samples of ``img`` ``(B, C, h, w)`` at pixel positions ``x``, ``y`` ``(B, H, W)`` (border)."""
+    return sample_bilinear(img, x, y, padding="border")
 
 
 def _grid(x: torch.Tensor, y: torch.Tensor, h: int, w: int, dtype) -> torch.Tensor:
     """``grid_sample`` grid ``(1, H, W, 2)`` (``align_corners=True``) of pixel coordinates ``(H, W)``."""
-    grid = torch.empty(1, *x.shape, 2, dtype=dtype, device=x.device)
-    torch.mul(x, 2.0 / max(w - 1, 1), out=grid[0, ..., 0])
-    torch.mul(y, 2.0 / max(h - 1, 1), out=grid[0, ..., 1])
-    return grid.sub_(1.0)
+    return pixel_grid_to_normalized(x, y, (h, w), dtype)[None]
 
 
 def _band_upsample(m: torch.Tensor, r0: int, hb: int, fy: int, fx: int) -> torch.Tensor:
