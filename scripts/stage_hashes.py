@@ -25,6 +25,20 @@ def _sha(t: torch.Tensor) -> str:
     return hashlib.sha256(t.detach().double().cpu().contiguous().numpy().tobytes()).hexdigest()[:16]
 
 
+def _report_sha(result) -> str:
+    """The hash of a result's JSON report, timings left out (they differ run to run)."""
+
+    def strip(v):
+        if isinstance(v, dict):
+            return {k: strip(x) for k, x in v.items() if "time" not in k and "timing" not in k}
+        if isinstance(v, (list, tuple)):
+            return [strip(x) for x in v]
+        return v
+
+    text = json.dumps(strip(result.to_dict()), default=str)
+    return hashlib.sha256(text.encode()).hexdigest()[:16]
+
+
 def run_all() -> dict[str, str]:
     from srtorch.pipelines.burst_hdr import irradiance_domain_sr, merge_exposure_bracket
     from srtorch.pipelines.burst_sr import enhance_burst, intensity_domain_sr
@@ -60,8 +74,23 @@ def run_all() -> dict[str, str]:
     r = enhance_burst(fd, 2, homographies=Hd, hdr=True, exposure_s=[0.5, 1.0, 2.0, 1.0])
     out["enhance_hdr"] = _sha(r.image)
     out["enhance_hdr_radiance"] = _sha(r.radiance)
-    out["enhance_exposure_path_auto"] = _sha(
-        enhance_burst(fd, 2, homographies=Hd, exposure_s=[0.5, 1.0, 2.0, 1.0], exposure_path="auto").image
+    for ep in ("auto", "loo", "irradiance"):
+        r = enhance_burst(fd, 2, homographies=Hd, exposure_s=[0.5, 1.0, 2.0, 1.0], exposure_path=ep)
+        out[f"enhance_exposure_path_{ep}"] = _sha(r.image)
+        out[f"enhance_exposure_path_{ep}_report"] = _report_sha(r)
+    out["enhance_given_H_report"] = _report_sha(enhance_burst(f, 2, homographies=H))
+    big = synthetic_photometric_burst(  # LR 64 x 64: psf="auto" calibrates (both paths)
+        textured_scene(torch.Generator().manual_seed(4), 3, 128), 2, [0.5, 1.0, 2.0, 1.0], noise_std=0.005,
+        generator=torch.Generator().manual_seed(6),
+    )  # fmt: skip
+    for ep in ("auto", "loo"):
+        r = enhance_burst(
+            big.frames, 2, homographies=big.H_ref_src, exposure_s=[0.5, 1.0, 2.0, 1.0], exposure_path=ep
+        )
+        out[f"enhance_big_exposure_path_{ep}"] = _sha(r.image)
+        out[f"enhance_big_exposure_path_{ep}_report"] = _report_sha(r)
+    out["enhance_hdr_report"] = _report_sha(
+        enhance_burst(fd, 2, homographies=Hd, hdr=True, exposure_s=[0.5, 1.0, 2.0, 1.0])
     )
     out["enhance_single"] = _sha(enhance_burst(f[:1], 2).image)
     out["enhance_handheld"] = _sha(enhance_burst(f, 2, homographies=H, method="handheld").image)

@@ -48,6 +48,8 @@ from srtorch.pipelines.stages import _Fields
 __all__ = [
     "EXPOSURE_PATHS",
     "BracketResult",
+    "ExposurePathChoice",
+    "IrradiancePSF",
     "IrradianceSR",
     "merge_exposure_bracket",
     "IRRADIANCE_LAM",
@@ -598,6 +600,30 @@ def calibrate_irradiance_psf(
                            method=DEFAULT_SOLVER, **opts)  # fmt: skip
 
 
+@dataclass(frozen=True)
+class IrradiancePSF(_Fields):
+    """What :func:`irradiance_psf_loo` returns: the chosen σ and the held-out prediction errors.
+
+    Attributes:
+        psf_sigma: the chosen PSF σ (LR pixels; the minimum of ``errors``, refined by a parabola).
+        sigmas: the σ tried; ``errors``: the mean held-out error at each.
+        crops: the crop corners; ``crop``: their side; ``heldout``: the frames held out.
+
+    Reads by key too (``r["psf_sigma"]``: a dict before 2026-12-18, session 7).
+    """
+
+    psf_sigma: float
+    sigmas: list[float]
+    errors: list[float]
+    crops: list[Any]
+    crop: int
+    heldout: list[int]
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-ready report (what the dict held)."""
+        return {k: getattr(self, k) for k in self.keys()}
+
+
 def irradiance_psf_loo(
     frames: torch.Tensor,
     H_ref_src: torch.Tensor,
@@ -613,7 +639,7 @@ def irradiance_psf_loo(
     n_heldout: int = 3,
     method: str = DEFAULT_SOLVER,
     **options: Any,
-) -> dict[str, Any]:
+) -> IrradiancePSF:
     """The irradiance path's PSF σ by leave-one-frame-out prediction through its own model.
 
     On ``n_crops`` textured crops, each of ``n_heldout`` frames spread over the burst (never the
@@ -624,7 +650,7 @@ def irradiance_psf_loo(
     The σ with the least error, refined by a parabola through its neighbours, is returned.
 
     Returns:
-        ``{"psf_sigma", "sigmas", "errors", "crops", "crop", "heldout"}``.
+        :class:`IrradiancePSF` (``psf_sigma``, ``sigmas``, ``errors``, ``crops``, ``crop``, ``heldout``).
 
     Raises:
         BurstError: fewer than 3 frames, or no held-out pixel explained by the others.
@@ -637,7 +663,7 @@ def irradiance_psf_loo(
         >>> t = [1.0, 0.5, 2.0, 1.0]
         >>> sb = synthetic_photometric_burst(textured_scene(g, 1, 64), 2, t, crf, psf_sigma=0.6, generator=g)
         >>> r = irradiance_psf_loo(sb.frames, sb.H_ref_src, 2, t, crf, crop=24, n_crops=1, n_heldout=1)
-        >>> len(r["errors"]), 0.3 <= r["psf_sigma"] <= 0.9
+        >>> len(r.errors), 0.3 <= r.psf_sigma <= 0.9
         (7, True)
     """
     from srtorch.pipelines.calibrate import _parabola_min, choose_crops, crop_burst
@@ -685,7 +711,7 @@ def irradiance_psf_loo(
         errors.append(e / d)
     k = min(range(len(sig)), key=lambda i: errors[i])
     best = _parabola_min(sig, errors, k)
-    return {"psf_sigma": best, "sigmas": sig, "errors": errors, "crops": corners, "crop": c, "heldout": held}
+    return IrradiancePSF(psf_sigma=best, sigmas=sig, errors=errors, crops=corners, crop=c, heldout=held)
 
 
 def _tone_fit(p: torch.Tensor, z: torch.Tensor, w: torch.Tensor, degree: int = 3) -> torch.Tensor:
@@ -709,6 +735,29 @@ def _tone_fit(p: torch.Tensor, z: torch.Tensor, w: torch.Tensor, degree: int = 3
     return out
 
 
+@dataclass(frozen=True)
+class ExposurePathChoice(_Fields):
+    """What :func:`choose_exposure_path` returns: the path whose model predicts held-out frames better.
+
+    Attributes:
+        path: ``"intensity"`` or ``"irradiance"``.
+        errors: ``{path: mean held-out error}``.
+        heldout: the frames held out; ``crops``: the crop corners; ``crop``: their side.
+
+    Reads by key too (``r["path"]``: a dict before 2026-12-18, session 7).
+    """
+
+    path: str
+    errors: dict[str, float]
+    heldout: list[int]
+    crops: list[Any]
+    crop: int
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-ready report (what the dict held)."""
+        return {k: getattr(self, k) for k in self.keys()}
+
+
 def choose_exposure_path(
     frames: torch.Tensor,
     H_ref_src: torch.Tensor,
@@ -726,7 +775,7 @@ def choose_exposure_path(
     crop: int = 96,
     n_crops: int = 2,
     n_heldout: int = 2,
-) -> dict[str, Any]:
+) -> ExposurePathChoice:
     """Which model predicts unseen frames better: intensity domain (3.8) or irradiance domain (3.12)?
 
     Leave-one-frame-out, with no ground truth: on ``n_crops`` textured crops
@@ -753,7 +802,7 @@ def choose_exposure_path(
         crop, n_crops, n_heldout: the held-out design.
 
     Returns:
-        ``{"path", "errors": {path: mse}, "heldout", "crops", "crop"}``.
+        :class:`ExposurePathChoice` (``path``, ``errors``: ``{path: mse}``, ``heldout``, ``crops``, ``crop``).
 
     Raises:
         BurstError: fewer than 3 frames, or no held-out pixel explained by the others.
@@ -811,7 +860,7 @@ def choose_exposure_path(
         raise BurstError("choosing the exposure path: no held-out pixel is explained by the other frames")
     errors = {p: e / den for p, e in err.items()}
     path = min(EXPOSURE_PATHS, key=lambda p: errors[p])
-    return {"path": path, "errors": errors, "heldout": held, "crops": corners, "crop": c}
+    return ExposurePathChoice(path=path, errors=errors, heldout=held, crops=corners, crop=c)
 
 
 # ------------------------------------------------------------------------- the bracket merge (srtorch hdr)

@@ -1041,8 +1041,8 @@ def _exposure_diverse_path(
         except BurstError as e:
             choice["calibration"] = {"skipped": str(e)}
         else:
-            psf_r = cal_r["psf_sigma"]
-            choice["calibration"] = cal_r
+            psf_r = cal_r.psf_sigma
+            choice["calibration"] = cal_r.to_dict()
     if psf_auto and isinstance(psf_r, numbers.Real) and IRRADIANCE_PSF_FACTOR != 1.0:
         psf_r = float(psf_r) * IRRADIANCE_PSF_FACTOR
     choice["psf_sigma"] = psf_r if isinstance(psf_r, (int, float)) or psf_r is None else None
@@ -1062,7 +1062,8 @@ def _exposure_diverse_path(
         except BurstError as e:
             choice.update(path="intensity", reason=f"paths not compared: {e}")
         else:
-            choice.update(path=loo.pop("path"), reason="leave-one-frame-out prediction", loo=loo)
+            rest = {k: v for k, v in loo.to_dict().items() if k != "path"}
+            choice.update(path=loo.path, reason="leave-one-frame-out prediction", loo=rest)
     timings["exposure_path"] = time.perf_counter() - tc
     if choice["path"] != "irradiance":
         return choice, None
