@@ -186,7 +186,9 @@ def sym_valid(x: torch.Tensor, half: list[float], dim: int) -> torch.Tensor:
 STRIP_PIXELS = 1 << 16
 
 
-def in_strips(fn, tensors: list[torch.Tensor], halo: int, pixels: int | None = None) -> torch.Tensor:
+def in_strips(
+    fn, tensors: list[torch.Tensor], halo: int, pixels: int | None = None, *, any_threads: bool = False
+) -> torch.Tensor:
     """Apply a local, shift-equivariant ``fn(*tensors) -> (B, C, H, W)`` in horizontal strips.
 
     Each strip carries ``halo`` extra rows on both sides (cut off afterwards), so the result equals
@@ -196,13 +198,15 @@ def in_strips(fn, tensors: list[torch.Tensor], halo: int, pixels: int | None = N
     On the CPU with one intra-op thread this keeps the intermediate planes in cache (and out of
     fresh page-faulted allocations): ~1.8x faster for the POCS methods. With more threads (each
     op a parallel region: many small ones cost more than they gain, 4x slower measured on a
-    contended machine) and on other devices ``fn`` runs once on the whole image.
+    contended machine) and on other devices ``fn`` runs once on the whole image, unless
+    ``any_threads`` (strips at any thread count on the CPU).
     """
     h, w = tensors[0].shape[-2:]
     halo = halo + (halo % 2)
     rows = max(2 * halo, 8, (STRIP_PIXELS if pixels is None else pixels) // max(w, 1))
     rows += rows % 2
-    if tensors[0].device.type != "cpu" or torch.get_num_threads() > 1 or h <= rows + 2 * halo:
+    many_threads = torch.get_num_threads() > 1 and not any_threads
+    if tensors[0].device.type != "cpu" or many_threads or h <= rows + 2 * halo:
         return fn(*tensors)
     outs = []
     for a in range(0, h, rows):

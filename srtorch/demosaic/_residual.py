@@ -17,8 +17,9 @@ mask ``M`` is set (the samples of ``p``'s colour) and returns ``mean(a) I + mean
   ``a = sum(lap(I) lap(p)) / sum(lap(I)^2)``, with the Laplacians over same-colour samples;
   ``b = mean(p) - a mean(I)`` in both.
 
-The window sums are differences of cumulative sums: their cost does not depend on the
-window (ARI grows its windows up to 45x23 pixels).
+The window sums are doubling partial sums (about ``2 log2`` of the window's width additions
+per pixel and axis; ARI grows its windows up to 45x23 pixels), several products summed in one
+batched call on one zero-padded buffer.
 """
 
 from __future__ import annotations
@@ -28,7 +29,7 @@ import torch.nn.functional as F
 
 from srtorch.demosaic._common import sym_valid
 
-__all__ = ["box_sum", "guided_fit", "hfilter", "masked_guided_filter", "transposed"]
+__all__ = ["box_sum", "box_sum_padded", "count", "guided_fit", "hfilter", "masked_guided_filter", "transposed"]
 
 #: floor of the guide's (Laplacian) variance: 1e-5 * 255^2 on the 0..255 scale of the papers' code.
 VAR_FLOOR = 1e-5
@@ -36,17 +37,77 @@ VAR_FLOOR = 1e-5
 RMS_FLOOR = 1e-3
 
 
+def _run_sum(x: torch.Tensor, n: int, dim: int) -> torch.Tensor:
+    """Sums of ``n`` consecutive entries along ``dim`` ('valid': ``n - 1`` shorter).
+
+    Doubling: partial sums over 2, 4, 8, ... entries, then the binary digits of ``n`` - about
+    ``2 log2(n)`` additions per entry whatever ``n`` (a direct sum takes ``n - 1``, cumulative
+    sums are slow on the CPU along rows and lose precision in float32 on long rows).
+    """
+    if n == 1:
+        return x
+    length = x.shape[dim] - n + 1
+    pows = [x]
+    p = 1
+    while 2 * p <= n:
+        c = pows[-1]
+        m = c.shape[dim] - p
+        pows.append(c.narrow(dim, 0, m) + c.narrow(dim, p, m))
+        p *= 2
+    out = None
+    off = 0
+    for j in range(len(pows) - 1, -1, -1):
+        if n & (1 << j):
+            term = pows[j].narrow(dim, off, length)
+            if out is None:
+                out = term
+            elif off == 1 << (len(pows) - 1):  # second term: a fresh buffer (the first is a view)
+                out = out + term
+            else:
+                out.add_(term)
+            off += 1 << j
+    return out
+
+
+def box_sum_padded(xp: torch.Tensor, rx: int, ry: int) -> torch.Tensor:
+    """:func:`box_sum` of the tensor that ``xp`` holds with ``(rx, rx, ry, ry)`` zeros around it."""
+    return _run_sum(_run_sum(xp, 2 * rx + 1, -1), 2 * ry + 1, -2)
+
+
 def box_sum(x: torch.Tensor, rx: int, ry: int) -> torch.Tensor:
     """Sums over ``(2 ry + 1) x (2 rx + 1)`` windows clipped to the image (zero padding)."""
-    if rx > 0:
-        n = 2 * rx + 1
-        c = F.pad(x, (rx + 1, rx)).cumsum(-1)
-        x = c[..., n:] - c[..., : c.shape[-1] - n]
-    if ry > 0:
-        n = 2 * ry + 1
-        c = F.pad(x, (0, 0, ry + 1, ry)).cumsum(-2)
-        x = c[..., n:, :] - c[..., : c.shape[-2] - n, :]
-    return x
+    if rx == 0 and ry == 0:
+        return x.clone()
+    return box_sum_padded(F.pad(x, (rx, rx, ry, ry)), rx, ry)
+
+
+def count(M: torch.Tensor, rx: int, ry: int, separable: bool = False) -> torch.Tensor:
+    """:func:`box_sum` of a 0/1 mask; ``separable``: ``M`` is the outer product of its row and
+    column profiles (a CFA lattice, whole rows), whose window sums are products of 1-D sums."""
+    if separable:
+        rows, cols = M.amax(dim=-1, keepdim=True), M.amax(dim=-2, keepdim=True)
+        return box_sum(rows, 0, ry) * box_sum(cols, rx, 0)
+    return box_sum(M, rx, ry)
+
+
+def _stacked_sums(pairs, rx: int, ry: int) -> list[torch.Tensor]:
+    """Window sums of the products ``a * b`` of ``pairs`` (``b`` may be None), one batched call.
+
+    The products are written into one zero-padded buffer (no separate padding pass) and summed
+    together; returns one tensor per pair, shaped like the broadcast of ``a`` and ``b``.
+    """
+    shape = torch.broadcast_shapes(*[a.shape if b is None else torch.broadcast_shapes(a.shape, b.shape) for a, b in pairs])
+    h, w = shape[-2:]
+    ref = pairs[0][0]
+    buf = ref.new_zeros((len(pairs), *shape[:-2], h + 2 * ry, w + 2 * rx))
+    for k, (a, b) in enumerate(pairs):
+        dst = buf[k, ..., ry : ry + h, rx : rx + w]
+        if b is None:
+            dst.copy_(a)
+        else:
+            torch.mul(a, b, out=dst)
+    s = box_sum_padded(buf, rx, ry)
+    return list(s.unbind(0))
 
 
 def hfilter(x: torch.Tensor, half: list[float]) -> torch.Tensor:
@@ -62,11 +123,15 @@ def vfilter(x: torch.Tensor, half: list[float]) -> torch.Tensor:
 
 
 def transposed(fn, *tensors: torch.Tensor):
-    """``fn`` applied to the transposed planes (rows <-> columns), results transposed back."""
-    out = fn(*[t.transpose(-1, -2) for t in tensors])
+    """``fn`` applied to the transposed planes (rows <-> columns), results transposed back.
+
+    The planes are copied transposed (contiguous): element-wise work on transposed views walks
+    memory across the rows and is several times slower on the CPU.
+    """
+    out = fn(*[t.transpose(-1, -2).contiguous() for t in tensors])
     if isinstance(out, tuple):
-        return tuple(o.transpose(-1, -2) for o in out)
-    return out.transpose(-1, -2)
+        return tuple(o.transpose(-1, -2).contiguous() for o in out)
+    return out.transpose(-1, -2).contiguous()
 
 
 def guided_fit(
@@ -101,20 +166,20 @@ def guided_fit(
     return a, b, n
 
 
-def _fit(I, p, M, rx, ry, kind, eps, lap_I, lap_p, M_lap, floor):
-    n = box_sum(M, rx, ry).clamp_min(1.0)  # masks are (1, C, H, W): computed once, broadcast
+def _fit(I, p, M, rx, ry, kind, eps, lap_I, lap_p, M_lap, floor, separable=False):
+    n = count(M, rx, ry, separable).clamp_min(1.0)  # masks are (1, C, H, W): computed once, broadcast
     pm, im = p * M, I * M
-    s_i, s_p = box_sum(im, rx, ry), box_sum(pm, rx, ry)
-    mean_I, mean_p = s_i / n, s_p / n
     s_ii = s_ip = None
     if kind == "mlri":
         ml = M if M_lap is None else M_lap
-        nl = n if M_lap is None else box_sum(ml, rx, ry).clamp_min(1.0)
+        nl = n if M_lap is None else count(ml, rx, ry, separable).clamp_min(1.0)
         lIm = lap_I * ml
-        cross = box_sum(lIm * lap_p, rx, ry) / nl
-        var = box_sum(lIm * lap_I, rx, ry) / nl
+        s_i, s_p, cross, var = _stacked_sums([(im, None), (pm, None), (lIm, lap_p), (lIm, lap_I)], rx, ry)
+        cross, var = cross / nl, var / nl
     else:
-        s_ip, s_ii = box_sum(im * p, rx, ry), box_sum(im * I, rx, ry)
+        s_i, s_p, s_ip, s_ii = _stacked_sums([(im, None), (pm, None), (im, p), (im, I)], rx, ry)
+    mean_I, mean_p = s_i / n, s_p / n
+    if kind != "mlri":
         cross = s_ip / n - mean_I * mean_p
         var = s_ii / n - mean_I * mean_I
     if floor:
@@ -138,12 +203,15 @@ def masked_guided_filter(
     M_lap: torch.Tensor | None = None,
     floor: bool = True,
     weighted: bool = False,
+    separable: bool = False,
 ) -> torch.Tensor:
     """Masked guided filter: ``mean(a) I + mean(b)`` with the coefficients of :func:`guided_fit`.
 
     ``weighted=False`` averages the coefficients of the windows covering a pixel uniformly
     (Kiku et al.); ``weighted=True`` weights each window by the inverse RMS of its fit residual
-    ``p - (a I + b)`` over its samples (Monno et al. 2015).
+    ``p - (a I + b)`` over its samples (Monno et al. 2015). ``separable``: every mask channel is
+    the outer product of its row and column profiles (CFA lattices, whole rows): their window
+    counts come from 1-D sums.
 
     Example:
         >>> I = torch.linspace(0, 1, 40).view(1, 1, 4, 10)
@@ -152,7 +220,7 @@ def masked_guided_filter(
         >>> bool(torch.allclose(q, 2 * I + 0.1, atol=1e-5))
         True
     """
-    a, b, n, s = _fit(I, p, M, rx, ry, kind, eps, lap_I, lap_p, M_lap, floor)
+    a, b, n, s = _fit(I, p, M, rx, ry, kind, eps, lap_I, lap_p, M_lap, floor, separable)
     if weighted:
         # RMS over each window's samples of its own fit residual p - (a I + b), from window sums
         s_ii = box_sum(s["im"] * I, rx, ry) if s["s_ii"] is None else s["s_ii"]
@@ -161,7 +229,7 @@ def masked_guided_filter(
         e2 = (s_pp - 2 * a * s_ip - 2 * b * s["s_p"] + a * a * s_ii + 2 * a * b * s["s_i"]) / n
         e2 = e2 + b * b  # (b^2 N) / N; b = 0 in windows without samples
         w = e2.clamp_min(RMS_FLOOR * RMS_FLOOR).rsqrt()
-        sw = box_sum(w, rx, ry)
-        return (box_sum(a * w, rx, ry) * I + box_sum(b * w, rx, ry)) / sw
-    count = box_sum(torch.ones_like(a[:1, :1]), rx, ry)
-    return (box_sum(a, rx, ry) * I + box_sum(b, rx, ry)) / count
+        sw, saw, sbw = _stacked_sums([(w, None), (a, w), (b, w)], rx, ry)
+        return (saw * I + sbw) / sw
+    sa, sb = _stacked_sums([(a, None), (b, None)], rx, ry)
+    return (sa * I + sb) / count(torch.ones_like(a[:1, :1]), rx, ry, True)

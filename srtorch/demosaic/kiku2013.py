@@ -45,7 +45,7 @@ import math
 import torch
 import torch.nn.functional as F
 
-from srtorch.demosaic._common import check_mosaic, masks_for
+from srtorch.demosaic._common import check_mosaic, in_strips, masks_for
 from srtorch.demosaic._residual import hfilter, masked_guided_filter, transposed, vfilter
 
 __all__ = ["SIGMA", "demosaic_Kiku2013", "green_residual", "red_blue_residual"]
@@ -70,17 +70,27 @@ def _row_colour_difference(z: torch.Tensor, m: torch.Tensor, kind: str, rx: int,
     mr, mgr, mb, mgb = _row_masks(m)
     raw = hfilter(z, _LINEAR)
     g_guide = z * (mgr + mgb) + raw * (mr + mb)
-    I = torch.cat([g_guide, z * mr + raw * mgr, g_guide, z * mb + raw * mgb], dim=1)
-    M = torch.cat([mr, mgr, mb, mgb], dim=1)  # samples of R, Gr, B, Gb
+    if ry == 0:
+        # windows within one row: a red row holds only R and Gr samples, a blue row B and Gb, so
+        # "C from G" (R, B) and "G from C" (Gr, Gb) are each one plane - the same fits, half the work
+        mc, mg = mr + mb, mgr + mgb
+        I = torch.cat([g_guide, z * mc + raw * mg], dim=1)
+        M = torch.cat([mc, mg], dim=1)
+        masks = ((0, mg), (1, mc))  # C at G sites, G at C sites
+    else:
+        I = torch.cat([g_guide, z * mr + raw * mgr, g_guide, z * mb + raw * mgb], dim=1)
+        M = torch.cat([mr, mgr, mb, mgb], dim=1)  # samples of R, Gr, B, Gb
+        masks = ((0, mgr), (1, mr), (2, mgb), (3, mb))
     p = z * M
     lap = {}
     if kind == "mlri":
         lap = {"lap_I": hfilter(I * M, _LAP1), "lap_p": hfilter(p, _LAP1)}
-    t = masked_guided_filter(I, p, M, rx, ry, kind=kind, **lap)
+    t = masked_guided_filter(I, p, M, rx, ry, kind=kind, separable=ry > 0, **lap)
     est = t + hfilter((p - t) * M, _LINEAR)  # R at Gr, G at R, B at Gb, G at B (where needed)
-    g_at_c = est[:, 1:2] * mr + est[:, 3:4] * mb
-    c_at_g = est[:, 0:1] * mgr + est[:, 2:3] * mgb
-    return z * (mgr + mgb) - c_at_g + g_at_c - z * (mr + mb)
+    d = z * (mgr + mgb) - z * (mr + mb)
+    for c, where in masks:  # + G at C sites, - C at G sites
+        d = d + est[:, c : c + 1] * where if c % 2 else d - est[:, c : c + 1] * where
+    return d
 
 
 def _shift(x: torch.Tensor, k: int, dim: int) -> torch.Tensor:
@@ -192,7 +202,7 @@ def red_blue_residual(
         lap = {"lap_I": lap_of(I * M), "lap_p": lap_of(p)}
     floor = not weighted
     t = masked_guided_filter(
-        I, p, M, radius, radius, kind=kind, eps=eps, weighted=weighted, floor=floor, **lap
+        I, p, M, radius, radius, kind=kind, eps=eps, weighted=weighted, floor=floor, separable=True, **lap
     )
     taps = _BILINEAR if residual_taps is None else residual_taps
     rb = t + hfilter(vfilter((p - t) * M, taps), taps)
@@ -221,5 +231,25 @@ def demosaic_Kiku2013(mosaic: torch.Tensor, pattern: str = "RGGB", *, sigma: flo
         True
     """
     check_mosaic(mosaic)
-    g = green_residual(mosaic, pattern, "ri", sigma)
-    return red_blue_residual(mosaic, g, pattern, "ri")
+    return residual_demosaic(mosaic, pattern, "ri", sigma)
+
+
+#: rows each output row of :func:`green_residual` and :func:`red_blue_residual` depends on (RI, MLRI;
+#: checked by a test: strips with these halos give the whole-image result).
+_HALO = {"ri": (18, 12), "mlri": (14, 14)}
+
+
+def residual_demosaic(mosaic: torch.Tensor, pattern: str, kind: str, sigma: float = SIGMA) -> torch.Tensor:
+    """RI (``kind="ri"``) or MLRI (``"mlri"``): green, then red and blue, in cache-sized strips.
+
+    Both steps are local (each output row depends on at most ``_HALO`` rows on either side), so
+    :func:`~srtorch.demosaic._common.in_strips` gives exactly the whole-image result.
+    """
+    opts = {"pixels": STRIP, "any_threads": ANY_THREADS}
+    h_g, h_rb = _HALO[kind]
+    g = in_strips(lambda z: green_residual(z, pattern, kind, sigma), [mosaic], h_g, **opts)
+    return in_strips(lambda z, gg: red_blue_residual(z, gg, pattern, kind), [mosaic, g], h_rb, **opts)
+
+
+STRIP = 1 << 16
+ANY_THREADS = True

@@ -22,7 +22,7 @@ from __future__ import annotations
 import torch
 
 from srtorch.demosaic._common import check_mosaic
-from srtorch.demosaic.kiku2013 import SIGMA, green_residual, red_blue_residual
+from srtorch.demosaic.kiku2013 import SIGMA, residual_demosaic
 
 __all__ = ["demosaic_Kiku2014"]
 
@@ -49,5 +49,4 @@ def demosaic_Kiku2014(mosaic: torch.Tensor, pattern: str = "RGGB", *, sigma: flo
         True
     """
     check_mosaic(mosaic)
-    g = green_residual(mosaic, pattern, "mlri", sigma)
-    return red_blue_residual(mosaic, g, pattern, "mlri")
+    return residual_demosaic(mosaic, pattern, "mlri", sigma)

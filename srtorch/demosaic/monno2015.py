@@ -86,7 +86,9 @@ def _row_chain(z: torch.Tensor, m: torch.Tensor, kind: str, n_iter: int, eps: fl
         lap = {}
         if kind == "mlri":
             lap = {"lap_I": hfilter(I, _LAP1), "lap_p": hfilter(p, _LAP1), "M_lap": S}
-        t = masked_guided_filter(I, p, M, rx, ry, kind=kind, eps=eps, weighted=True, floor=False, **lap)
+        t = masked_guided_filter(
+            I, p, M, rx, ry, kind=kind, eps=eps, weighted=True, floor=False, separable=True, **lap
+        )
         est = (t + hfilter((z - t) * S, _RES)) * T
         crit = (p - t) * M
         c = _smooth(crit.abs().sum(1, keepdim=True))
