@@ -24,6 +24,18 @@ from benchmarks.common import data_root, run_metadata, save_json
 from benchmarks.demosaic_kodak import cpsnr8
 
 
+def _strips_everywhere(fn):
+    """``fn()`` with RI / MLRI in strips at any thread count (off by default; for a quiet verdict)."""
+    from srtorch.demosaic import kiku2013
+
+    old = kiku2013.STRIPS_AT_ANY_THREADS
+    kiku2013.STRIPS_AT_ANY_THREADS = True
+    try:
+        return fn()
+    finally:
+        kiku2013.STRIPS_AT_ANY_THREADS = old
+
+
 def main(argv=None) -> dict:
     import colour_demosaicing as cd
     import cv2
@@ -48,6 +60,9 @@ def main(argv=None) -> dict:
         "srtorch zhang2005": lambda z: demosaic(z, "RGGB", method="zhang2005"),
         "srtorch kiku2013 (RI)": lambda z: demosaic(z, "RGGB", method="kiku2013"),
         "srtorch kiku2014 (MLRI)": lambda z: demosaic(z, "RGGB", method="kiku2014"),
+        "srtorch kiku2014 (MLRI, strips at any thread count)": lambda z: _strips_everywhere(
+            lambda: demosaic(z, "RGGB", method="kiku2014")
+        ),
         "srtorch monno2015 (ARI)": lambda z: demosaic(z, "RGGB", method="monno2015"),
         "colour-demosaicing Menon2007": None,
     }

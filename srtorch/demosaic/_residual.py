@@ -29,7 +29,18 @@ import torch.nn.functional as F
 
 from srtorch.demosaic._common import sym_valid
 
-__all__ = ["box_sum", "box_sum_padded", "count", "guided_fit", "hfilter", "masked_guided_filter", "transposed"]
+__all__ = [
+    "box_sum",
+    "box_sum_padded",
+    "count",
+    "guided_fit",
+    "lattice_guided_filter",
+    "lattice_sums",
+    "phases_of",
+    "hfilter",
+    "masked_guided_filter",
+    "transposed",
+]
 
 #: floor of the guide's (Laplacian) variance: 1e-5 * 255^2 on the 0..255 scale of the papers' code.
 VAR_FLOOR = 1e-5
@@ -37,35 +48,42 @@ VAR_FLOOR = 1e-5
 RMS_FLOOR = 1e-3
 
 
-def _run_sum(x: torch.Tensor, n: int, dim: int) -> torch.Tensor:
+def _run_sum(
+    x: torch.Tensor, n: int, dim: int, step: int = 1, start: int = 0, length: int | None = None, pows=None
+) -> torch.Tensor:
     """Sums of ``n`` consecutive entries along ``dim`` ('valid': ``n - 1`` shorter).
 
     Doubling: partial sums over 2, 4, 8, ... entries, then the binary digits of ``n`` - about
     ``2 log2(n)`` additions per entry whatever ``n`` (a direct sum takes ``n - 1``, cumulative
     sums are slow on the CPU along rows and lose precision in float32 on long rows).
+    ``step`` > 1: every ``step``-th entry (dilated sums); ``start``, ``length``: the sums of the
+    entries ``start + i, start + i + step, ...`` for ``i < length``; ``pows`` (a list, filled on the
+    first call) shares the partial sums between calls on the same ``x``.
     """
+    if length is None:
+        length = x.shape[dim] - start - (n - 1) * step
     if n == 1:
-        return x
-    length = x.shape[dim] - n + 1
-    pows = [x]
-    p = 1
-    while 2 * p <= n:
-        c = pows[-1]
-        m = c.shape[dim] - p
-        pows.append(c.narrow(dim, 0, m) + c.narrow(dim, p, m))
-        p *= 2
+        return x.narrow(dim, start, length)
+    pows = [x] if pows is None else pows
+    if not pows:
+        pows.append(x)
+    while 1 << len(pows) <= n:
+        c, p = pows[-1], 1 << (len(pows) - 1)
+        m = c.shape[dim] - p * step
+        pows.append(c.narrow(dim, 0, m) + c.narrow(dim, p * step, m))
+    top = n.bit_length() - 1
     out = None
-    off = 0
-    for j in range(len(pows) - 1, -1, -1):
+    off = start
+    for j in range(top, -1, -1):
         if n & (1 << j):
             term = pows[j].narrow(dim, off, length)
             if out is None:
                 out = term
-            elif off == 1 << (len(pows) - 1):  # second term: a fresh buffer (the first is a view)
+            elif off == start + (1 << top) * step:  # second term: a fresh buffer (the first is a view)
                 out = out + term
             else:
                 out.add_(term)
-            off += 1 << j
+            off += (1 << j) * step
     return out
 
 
@@ -90,13 +108,165 @@ def count(M: torch.Tensor, rx: int, ry: int, separable: bool = False) -> torch.T
     return box_sum(M, rx, ry)
 
 
+def _parity_sums(x: torch.Tensor, r: int, dim: int, length: int) -> tuple[torch.Tensor, torch.Tensor | None]:
+    """Sums over the even and over the odd offsets ``k`` in ``[-r, r]`` along ``dim`` of ``x``
+    (zero-padded by ``r`` before), ``length`` outputs each; odd is None for ``r = 0``."""
+    if r == 0:
+        return x.narrow(dim, 0, length), None
+    pows: list = []
+    even = _run_sum(x, 2 * (r // 2) + 1, dim, 2, r - 2 * (r // 2), length, pows)
+    odd = _run_sum(x, 2 * ((r + 1) // 2), dim, 2, 1 - r % 2, length, pows)
+    return even, odd
+
+
+def _parity_planes(q: torch.Tensor, rx: int, ry: int) -> dict:
+    """Window sums of ``q`` (``(..., H, W)``) over the offsets of each parity: ``{(dy, dx): sums}``,
+    each ``(..., H2, W2)`` with ``H, W`` rounded up to even (the extra row / column: zero input)."""
+    h, w = q.shape[-2:]
+    h2, w2 = h + h % 2, w + w % 2
+    qp = F.pad(q, (rx, rx + w2 - w, ry, ry + h2 - h))
+    ex, ox = _parity_sums(qp, rx, -1, w2)
+    planes = {}
+    for dx, sx in ((0, ex), (1, ox)):
+        if sx is None:
+            continue
+        ey, oy = _parity_sums(sx, ry, -2, h2)
+        planes[(0, dx)] = ey
+        if oy is not None:
+            planes[(1, dx)] = oy
+    return planes
+
+
+def _selection(phases: list, ry: int) -> dict:
+    """``{(c, a, b): (dy, dx)}``: the parity plane that holds channel ``c``'s sums at the pixels of
+    phase ``(a, b)`` (channels with no sample on the row of an ``ry = 0`` window are left out)."""
+    sel = {}
+    for c, ph in enumerate(phases):
+        for a in (0, 1):
+            row = [p for p in ph if ry > 0 or p[0] == a]
+            if not row and ry == 0:
+                continue  # no sample of this channel on the row: zero sums
+            if len(row) != 1:
+                raise ValueError("lattice sums: one sample phase per channel (two, one per row, with ry = 0)")
+            py, px = row[0]
+            for b in (0, 1):
+                sel[(c, a, b)] = ((a - py) % 2, (b - px) % 2)
+    return sel
+
+
+def _gather(planes: dict, sel: dict, out: torch.Tensor) -> None:
+    """Write the parity planes (``(..., 1, H2, W2)``) into ``out`` (``(..., C, H2, W2)``, zeros) by
+    channel, as :func:`_selection` says."""
+    h2, w2 = out.shape[-2:]
+    o = out.unflatten(-2, (h2 // 2, 2)).unflatten(-1, (w2 // 2, 2))
+    for (c, a, b), key in sel.items():
+        if key in planes:
+            src = planes[key].unflatten(-2, (h2 // 2, 2)).unflatten(-1, (w2 // 2, 2))
+            o[..., c, :, a, :, b] = src[..., 0, :, a, :, b]
+
+
+def lattice_sums(q: torch.Tensor, phases: list, rx: int, ry: int) -> torch.Tensor:
+    """Window sums of ``q`` over the samples of each of several CFA lattices, from one plane.
+
+    ``q`` holds, at each pixel, the value of whichever channel samples that pixel (the planes of
+    several disjoint lattices merged into one). For channel ``c`` with the 2x2 phases
+    ``phases[c]`` (a list of ``(row, col)`` parities of its samples in a 2x2 block), the result's
+    channel ``c`` is the sum of ``q`` over the window's pixels of that lattice, i.e.
+    ``box_sum(q * M_c, rx, ry)``. The sums over even and odd offsets along each axis are computed
+    once for all channels (a window sum over a quarter of the pixels, for all four lattices at
+    once: about a quarter of the work of four masked window sums). A channel with two phases
+    (one per row parity) needs ``ry = 0``.
+
+    Args:
+        q: ``(..., 1, H, W)`` merged plane.
+        phases: per output channel, its sample phases.
+        rx, ry: window radii.
+
+    Returns:
+        ``(..., C, H, W)``.
+    """
+    h, w = q.shape[-2:]
+    planes = _parity_planes(q, rx, ry)
+    out = q.new_zeros((*q.shape[:-3], len(phases), h + h % 2, w + w % 2))
+    _gather(planes, _selection(phases, ry), out)
+    return out[..., :h, :w]
+
+
+def phases_of(M: torch.Tensor) -> list:
+    """The 2x2 sample phases ``[(row, col), ...]`` of every channel of a periodic CFA mask."""
+    block = M.reshape(-1, *M.shape[-3:])[0, :, :2, :2].tolist()
+    return [[(a, b) for a in (0, 1) for b in (0, 1) if blk[a][b] > 0] for blk in block]
+
+
+def lattice_guided_filter(
+    I: torch.Tensor,
+    M: torch.Tensor,
+    i_s: torch.Tensor,
+    p_s: torch.Tensor,
+    rx: int,
+    ry: int,
+    *,
+    kind: str = "ri",
+    lap_i_s: torch.Tensor | None = None,
+    lap_p_s: torch.Tensor | None = None,
+) -> torch.Tensor:
+    """:func:`masked_guided_filter` (uniform coefficient average, variance floor, ``eps = 0``)
+    when every mask channel is one CFA lattice (or, with ``ry = 0``, one lattice per row) and
+    the channels' samples are disjoint: the window statistics from merged planes.
+
+    Args:
+        I: ``(B, C, H, W)`` guides (dense: the coefficients are applied to them).
+        M: ``(1, C, H, W)`` masks.
+        i_s, p_s: ``(B, 1, H, W)``: at every sample, the guide and the input of the channel
+            that samples the pixel (``sum_c I_c M_c`` and ``sum_c p_c M_c``).
+        kind: ``"ri"`` or ``"mlri"`` (then ``lap_i_s``, ``lap_p_s``: the merged Laplacians).
+
+    Returns:
+        ``(B, C, H, W)``, equal to ``masked_guided_filter(I, p, M, rx, ry, kind=kind, ...)``.
+    """
+    if kind == "mlri":
+        q = [i_s, p_s, lap_i_s * lap_p_s, lap_i_s * lap_i_s]
+    else:
+        q = [i_s, p_s, i_s * p_s, i_s * i_s]
+    h, w = I.shape[-2:]
+    # statistics and coefficients computed per parity plane (each pixel's plane (dy, dx) holds the
+    # sums of the channel whose samples lie at offsets of that parity), then sorted into channels
+    stats = _parity_planes(torch.stack(q), rx, ry)
+    counts = _parity_planes(torch.ones_like(i_s[:1, :1]), rx, ry)
+    coef = {}
+    for key, st in stats.items():
+        s_i, s_p, s_ip, s_ii = st.unbind(0)
+        n = counts[key].clamp_min(1.0)
+        mean_I, mean_p = s_i / n, s_p / n
+        if kind == "mlri":
+            cross, var = s_ip / n, s_ii / n
+        else:
+            cross = s_ip / n - mean_I * mean_p
+            var = s_ii / n - mean_I * mean_I
+        a = cross / var.clamp_min(VAR_FLOOR)
+        coef[key] = torch.stack([a, mean_p - a * mean_I])
+    # the coefficients, by channel, straight into the zero-padded buffer of their window sums
+    h2, w2 = h + h % 2, w + w % 2
+    buf = I.new_zeros((2, *I.shape[:-2], h2 + 2 * ry, w2 + 2 * rx))
+    inner = buf[..., ry : ry + h2, rx : rx + w2]
+    _gather(coef, _selection(phases_of(M), ry), inner)
+    if h2 > h:
+        inner[..., h:, :] = 0
+    if w2 > w:
+        inner[..., w:] = 0
+    sa, sb = box_sum_padded(buf, rx, ry)[..., :h, :w].unbind(0)
+    return (sa * I + sb) / count(torch.ones_like(I[:1, :1]), rx, ry, True)
+
+
 def _stacked_sums(pairs, rx: int, ry: int) -> list[torch.Tensor]:
     """Window sums of the products ``a * b`` of ``pairs`` (``b`` may be None), one batched call.
 
     The products are written into one zero-padded buffer (no separate padding pass) and summed
     together; returns one tensor per pair, shaped like the broadcast of ``a`` and ``b``.
     """
-    shape = torch.broadcast_shapes(*[a.shape if b is None else torch.broadcast_shapes(a.shape, b.shape) for a, b in pairs])
+    shape = torch.broadcast_shapes(
+        *[a.shape if b is None else torch.broadcast_shapes(a.shape, b.shape) for a, b in pairs]
+    )
     h, w = shape[-2:]
     ref = pairs[0][0]
     buf = ref.new_zeros((len(pairs), *shape[:-2], h + 2 * ry, w + 2 * rx))
@@ -104,6 +274,8 @@ def _stacked_sums(pairs, rx: int, ry: int) -> list[torch.Tensor]:
         dst = buf[k, ..., ry : ry + h, rx : rx + w]
         if b is None:
             dst.copy_(a)
+        elif torch.is_grad_enabled() and (a.requires_grad or b.requires_grad):
+            dst.copy_(a * b)  # out= is not differentiable
         else:
             torch.mul(a, b, out=dst)
     s = box_sum_padded(buf, rx, ry)

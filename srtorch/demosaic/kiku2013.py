@@ -33,7 +33,10 @@ on both natural-photo sets (benchmarks/results/demosaic.md).
 
 Implementation: each directional step is written for rows and run on the transposed image
 for columns; the four row problems (R from G, G from R, B from G, G from B) are one stacked
-guided filter; window sums by cumulative sums (:mod:`srtorch.demosaic._residual`). The
+guided filter whose window statistics come from two merged planes (the samples of the four
+colour lattices do not overlap: :func:`~srtorch.demosaic._residual.lattice_guided_filter`), RI's
+row-only windows on two planes instead of four; the whole method runs in cache-sized strips of
+rows at one thread (exact: local, with the halos of ``_HALO``). The
 intermediate clipping to [0, 255] of the authors' code is left out (srtorch methods are not
 clipped).
 """
@@ -46,7 +49,13 @@ import torch
 import torch.nn.functional as F
 
 from srtorch.demosaic._common import check_mosaic, in_strips, masks_for
-from srtorch.demosaic._residual import hfilter, masked_guided_filter, transposed, vfilter
+from srtorch.demosaic._residual import (
+    hfilter,
+    lattice_guided_filter,
+    masked_guided_filter,
+    transposed,
+    vfilter,
+)
 
 __all__ = ["SIGMA", "demosaic_Kiku2013", "green_residual", "red_blue_residual"]
 
@@ -82,10 +91,12 @@ def _row_colour_difference(z: torch.Tensor, m: torch.Tensor, kind: str, rx: int,
         M = torch.cat([mr, mgr, mb, mgb], dim=1)  # samples of R, Gr, B, Gb
         masks = ((0, mgr), (1, mr), (2, mgb), (3, mb))
     p = z * M
+    # the guide at the samples of each channel is `raw` (interpolated G at R / B, interpolated R / B
+    # at G) and the input the mosaic: the window statistics come from these two merged planes
     lap = {}
     if kind == "mlri":
-        lap = {"lap_I": hfilter(I * M, _LAP1), "lap_p": hfilter(p, _LAP1)}
-    t = masked_guided_filter(I, p, M, rx, ry, kind=kind, separable=ry > 0, **lap)
+        lap = {"lap_i_s": hfilter(raw, _LAP1), "lap_p_s": hfilter(z, _LAP1)}
+    t = lattice_guided_filter(I, M, raw, z, rx, ry, kind=kind, **lap)
     est = t + hfilter((p - t) * M, _LINEAR)  # R at Gr, G at R, B at Gb, G at B (where needed)
     d = z * (mgr + mgb) - z * (mr + mb)
     for c, where in masks:  # + G at C sites, - C at G sites
@@ -196,14 +207,27 @@ def red_blue_residual(
     M = m[:, 0::2]
     p = mosaic * M
     I = green.expand_as(p)
-    lap = {}
-    if kind == "mlri":
-        lap_of = lambda x: hfilter(x, _LAP2_HALF) + vfilter(x, _LAP2_HALF)  # noqa: E731
-        lap = {"lap_I": lap_of(I * M), "lap_p": lap_of(p)}
-    floor = not weighted
-    t = masked_guided_filter(
-        I, p, M, radius, radius, kind=kind, eps=eps, weighted=weighted, floor=floor, separable=True, **lap
-    )
+    lap_of = lambda x: hfilter(x, _LAP2_HALF) + vfilter(x, _LAP2_HALF)  # noqa: E731
+    if not weighted and eps == 0.0:
+        # R and B samples are disjoint lattices: window statistics from the merged planes (the
+        # Laplacian's taps stay on the lattice, so the merged Laplacians are the channels')
+        lap = {"lap_i_s": lap_of(green), "lap_p_s": lap_of(mosaic)} if kind == "mlri" else {}
+        t = lattice_guided_filter(I, M, green, mosaic, radius, radius, kind=kind, **lap)
+    else:
+        lap = {"lap_I": lap_of(I * M), "lap_p": lap_of(p)} if kind == "mlri" else {}
+        t = masked_guided_filter(
+            I,
+            p,
+            M,
+            radius,
+            radius,
+            kind=kind,
+            eps=eps,
+            weighted=weighted,
+            floor=not weighted,
+            separable=True,
+            **lap,
+        )
     taps = _BILINEAR if residual_taps is None else residual_taps
     rb = t + hfilter(vfilter((p - t) * M, taps), taps)
     return torch.cat([rb[:, 0:1], green, rb[:, 1:2]], dim=1)
@@ -237,6 +261,13 @@ def demosaic_Kiku2013(mosaic: torch.Tensor, pattern: str = "RGGB", *, sigma: flo
 #: rows each output row of :func:`green_residual` and :func:`red_blue_residual` depends on (RI, MLRI;
 #: checked by a test: strips with these halos give the whole-image result).
 _HALO = {"ri": (18, 12), "mlri": (14, 14)}
+#: pixels per strip (~128 rows of a 1024-wide image: on a contended 2-core machine 1.2-1.3x
+#: faster than 64 rows, 256 rows slower again for MLRI).
+STRIP = 1 << 17
+#: strips at more than one thread too (off: :func:`~srtorch.demosaic._common.in_strips`' rule, one
+#: pass on the whole image; measured on a contended machine strips at 2 threads were 6x slower;
+#: ``benchmarks.demosaic_speed`` has a row with it on, for a quiet machine's verdict).
+STRIPS_AT_ANY_THREADS = False
 
 
 def residual_demosaic(mosaic: torch.Tensor, pattern: str, kind: str, sigma: float = SIGMA) -> torch.Tensor:
@@ -245,11 +276,7 @@ def residual_demosaic(mosaic: torch.Tensor, pattern: str, kind: str, sigma: floa
     Both steps are local (each output row depends on at most ``_HALO`` rows on either side), so
     :func:`~srtorch.demosaic._common.in_strips` gives exactly the whole-image result.
     """
-    opts = {"pixels": STRIP, "any_threads": ANY_THREADS}
+    opts = {"pixels": STRIP, "any_threads": STRIPS_AT_ANY_THREADS}
     h_g, h_rb = _HALO[kind]
     g = in_strips(lambda z: green_residual(z, pattern, kind, sigma), [mosaic], h_g, **opts)
     return in_strips(lambda z, gg: red_blue_residual(z, gg, pattern, kind), [mosaic, g], h_rb, **opts)
-
-
-STRIP = 1 << 16
-ANY_THREADS = True

@@ -125,3 +125,52 @@ def test_sigma_option(method):
     flat = demosaic(z, "RGGB", method=method)
     torch.testing.assert_close(demosaic(z, "RGGB", method=method, sigma=1e8), flat, atol=0, rtol=0)
     assert not torch.allclose(demosaic(z, "RGGB", method=method, sigma=1.0), flat)
+
+
+@pytest.mark.parametrize("shape", [(11, 14), (12, 13), (9, 9)])
+def test_lattice_sums_equal_masked_window_sums(shape, rng):
+    # one merged plane, the window sums over each CFA lattice's samples = box sums of q * M_c
+    from srtorch.demosaic._residual import lattice_sums, phases_of
+    from srtorch.demosaic.kiku2013 import _row_masks
+
+    q = torch.rand(2, 1, *shape, generator=rng, dtype=torch.float64)
+    mr, mgr, mb, mgb = _row_masks(masks_for(q, "GRBG"))
+    M = torch.cat([mr, mgr, mb, mgb], 1)
+    for rx, ry in [(3, 3), (5, 5), (5, 0), (2, 1), (0, 2)]:
+        torch.testing.assert_close(
+            lattice_sums(q, phases_of(M), rx, ry), box_sum(q * M, rx, ry), atol=1e-12, rtol=0
+        )
+    Mc = torch.cat([mr + mb, mgr + mgb], 1)  # one lattice per row: row-only windows
+    torch.testing.assert_close(
+        lattice_sums(q, phases_of(Mc), 5, 0), box_sum(q * Mc, 5, 0), atol=1e-12, rtol=0
+    )
+
+
+@pytest.mark.parametrize("kind", ["ri", "mlri"])
+def test_strips_give_the_whole_image_result(kind, monkeypatch):
+    # RI / MLRI run in strips of rows at one thread: with the halos of _HALO the result is exact
+    import srtorch.demosaic.kiku2013 as k13
+
+    z = torch.rand(1, 1, 150, 40, generator=torch.Generator().manual_seed(3), dtype=torch.float64)
+    whole = k13.red_blue_residual(z, k13.green_residual(z, "GBRG", kind), "GBRG", kind)
+    monkeypatch.setattr(k13, "STRIP", 16 * 40)
+    monkeypatch.setattr(k13, "STRIPS_AT_ANY_THREADS", True)
+    torch.testing.assert_close(k13.residual_demosaic(z, "GBRG", kind), whole, atol=1e-12, rtol=0)
+
+
+@pytest.mark.parametrize("kind", ["ri", "mlri"])
+def test_merged_statistics_equal_the_masked_guided_filter(kind, rng):
+    # red / blue step: the lattice path (merged planes) equals the generic masked guided filter
+    from srtorch.demosaic._residual import hfilter, lattice_guided_filter, vfilter
+    from srtorch.demosaic.kiku2013 import _LAP2_HALF
+
+    z = torch.rand(2, 1, 13, 16, generator=rng, dtype=torch.float64)
+    g = torch.rand(2, 1, 13, 16, generator=rng, dtype=torch.float64)
+    M = masks_for(z, "BGGR")[:, 0::2]
+    I, p = g.expand(2, 2, 13, 16), z * M
+    lap_of = lambda x: hfilter(x, _LAP2_HALF) + vfilter(x, _LAP2_HALF)  # noqa: E731
+    lap = {"lap_I": lap_of(I * M), "lap_p": lap_of(p)} if kind == "mlri" else {}
+    want = masked_guided_filter(I, p, M, 5, 5, kind=kind, **lap)
+    lap_s = {"lap_i_s": lap_of(g), "lap_p_s": lap_of(z)} if kind == "mlri" else {}
+    got = lattice_guided_filter(I, M, g, z, 5, 5, kind=kind, **lap_s)
+    torch.testing.assert_close(got, want, atol=1e-10, rtol=0)
