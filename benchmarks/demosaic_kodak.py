@@ -36,7 +36,7 @@ BORDER = 10
 #: Kodak images the multi-frame options were tuned on (held out from the reported figure).
 TUNING_IMAGES = ("kodim01.png", "kodim02.png", "kodim03.png", "kodim04.png")
 #: multi-frame options chosen on TUNING_IMAGES (noise-level green shrinkage, 2 iterations, T_d = 0).
-TUNED_MF = {"n_iter": 2, "t_d": 0.0, "t_g": 0.001}
+TUNED_MF = {"settings": "dissertation", "n_iter": 2, "t_d": 0.0, "t_g": 0.001}
 #: the two splits of session 6: srtorch.demosaic.noise_adapted_settings was chosen on the first
 #: (kodim01-12) and confirmed on the second (kodim13-24).
 SPLITS = {"kodim01-12": tuple(f"kodim{i:02d}.png" for i in range(1, 13)),
@@ -235,9 +235,10 @@ def _multiframe(files, crop: int, dev, select=None) -> dict:
     cfgs = {
         "single-frame menon2007 (reference frame)": None,
         "single-frame gevrekci2009 (reference frame)": None,
-        "multi-frame POCS, no consistency set": {"consistency": False},
-        "multi-frame POCS + multi-frame consistency (default)": {},
+        "multi-frame POCS, no consistency set": {"settings": "dissertation", "consistency": False},
+        "multi-frame POCS + multi-frame consistency (dissertation parameters)": {"settings": "dissertation"},
         "multi-frame POCS + consistency, n_iter=5, T_d=0 (session-1 setting)": {
+            "settings": "dissertation",
             "n_iter": 5,
             "t_d": 0.0,
         },
@@ -245,6 +246,7 @@ def _multiframe(files, crop: int, dev, select=None) -> dict:
         "same, tuned, init=kiku2014 (MLRI start)": {**TUNED_MF, "init": "kiku2014"},
         "same, tuned, init=monno2015 (ARI start)": {**TUNED_MF, "init": "monno2015"},
         "multi-frame POCS, noise_adapted_settings(0.01) (chosen on kodim01-12)": NOISY,
+        "multi-frame POCS (default): settings='auto', sigma estimated from the burst": {},
         "same, noise-adapted, init=kiku2014 (MLRI start)": {**NOISY, "init": "kiku2014"},
         "same, noise-adapted, init=monno2015 (ARI start)": {**NOISY, "init": "monno2015"},
     }

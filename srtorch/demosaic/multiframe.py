@@ -54,7 +54,27 @@ from srtorch.demosaic.gunturk2002 import (
     observation_projection,
 )
 
-__all__ = ["demosaic_multiframe", "noise_adapted_settings", "splat_residuals"]
+__all__ = [
+    "AUTO_MIN_SIGMA",
+    "DISSERTATION_SETTINGS",
+    "MULTIFRAME_SETTINGS",
+    "demosaic_multiframe",
+    "estimate_burst_noise_sigma",
+    "multiframe_settings",
+    "noise_adapted_settings",
+    "splat_residuals",
+]
+
+#: the dissertation's parameters of the multi-frame POCS (chapter IV-C): ``settings="dissertation"``.
+DISSERTATION_SETTINGS = {"n_iter": 3, "t_d": 5 / 255, "consistency": True, "t_g": 0.0, "t_o_rb": None}
+#: names of :func:`demosaic_multiframe`'s ``settings``.
+MULTIFRAME_SETTINGS = ("auto", "noise_adapted", "dissertation")
+#: ``settings="auto"``: below this (estimated or given) noise sigma the dissertation's parameters,
+#: at or above it :func:`noise_adapted_settings`. Chosen on 8-frame bursts of kodim01-12 (true sigma
+#: 0 / 0.001 / 0.002, estimated 0.0024 / 0.0027 / 0.0035: noise-adapted -0.05 / +0.06 / +0.34 dB
+#: against the dissertation's parameters), confirmed on kodim13-24 and CBSD68
+#: (benchmarks/results/demosaic.md, session 7).
+AUTO_MIN_SIGMA = 0.0025
 
 
 def _ref_coords(H_ref_src: torch.Tensor, h: int, w: int) -> torch.Tensor:
@@ -173,8 +193,9 @@ def noise_adapted_settings(noise_sigma: float) -> dict:
     set (across noisy frames it averages noise into the colour differences), green shrunk by
     ``0.1 sigma`` before each re-averaging (``t_g``) and red/blue kept within ``0.2 sigma`` of
     their multi-frame observation (``t_o_rb``), both thresholds scaled with the noise. With
-    little noise (``sigma`` about 0.003 or less) the dissertation's parameters (the function's
-    defaults) are as good or better: at ``sigma = 0`` they are about 3 dB better.
+    little noise the dissertation's parameters are better (at ``sigma = 0`` about 3 dB):
+    :func:`demosaic_multiframe`'s default ``settings="auto"`` uses these settings from an
+    (estimated) sigma of :data:`AUTO_MIN_SIGMA` up, the dissertation's below.
 
     Args:
         noise_sigma: noise standard deviation on the 0..1 scale (> 0).
@@ -192,23 +213,132 @@ def noise_adapted_settings(noise_sigma: float) -> dict:
     return {"n_iter": 3, "t_d": 0.0, "consistency": False, "t_g": 0.1 * s, "t_o_rb": 0.2 * s}
 
 
+def estimate_burst_noise_sigma(
+    burst: torch.Tensor,
+    H_ref_src: torch.Tensor,
+    pattern: str = "RGGB",
+    *,
+    ref: int = 0,
+    init: str = DEFAULT_METHOD,
+    block: int = 8,
+    quantile: float = 0.1,
+) -> float:
+    """Noise standard deviation of a registered Bayer burst, from the other frames' samples.
+
+    The reference frame is demosaicked (``init``); every other frame's sample ``z_n(p)`` is
+    compared with that estimate at its position on the reference (``r = z_n(p) - x_c(H p)``,
+    bilinear), and ``sigma = sqrt(pi / 2) E|r|`` is taken in the flattest ``block x block``
+    blocks (the ``quantile`` of the blocks' mean ``|r|``), where the texture, the demosaicking and
+    the interpolation error are smallest. A spatial estimate on the mosaic alone does not work
+    here: at the quarter resolution of a CFA channel the texture of a sharp photo reads as
+    noise (Immerkær's estimate on the four CFA planes of noise-free Kodak crops: 0.006-0.02).
+
+    Measured on 8-frame synthetic bursts of kodim01-12 (256 px crops, shifts up to 2 px,
+    8-bit): true sigma 0 / 0.002 / 0.005 / 0.01 / 0.02 (the 8-bit rounding adds 0.0011) gives
+    0.0023 / 0.0034 / 0.0063 / 0.0115 / 0.0218 (median; spread +-0.0006 at 0.01).
+
+    Args:
+        burst: ``(B, N, 1, H, W)`` mosaics, ``N >= 2`` (all batch elements pooled: one value).
+        H_ref_src: ``(B, N, 3, 3)`` homographies, frame -> reference.
+        pattern: CFA pattern.
+        ref: reference frame.
+        init: single-frame method for the reference.
+        block: block size (pixels).
+        quantile: quantile of the blocks' mean ``|r|``.
+
+    Returns:
+        sigma on the burst's scale (0..1).
+
+    Example:
+        >>> g = torch.Generator().manual_seed(0)
+        >>> burst = 0.5 + 0.01 * torch.randn(1, 4, 1, 64, 64, generator=g)
+        >>> H = torch.eye(3).expand(1, 4, 3, 3)
+        >>> abs(estimate_burst_noise_sigma(burst, H) - 0.01) < 0.002
+        True
+    """
+    from srtorch.demosaic.gunturk2002 import initial_estimate
+
+    s = check_shape(burst, "B N 1 H W", name="burst")
+    b, n, h, w = s["B"], s["N"], s["H"], s["W"]
+    if n < 2:
+        raise BurstError(f"estimating the noise from a burst needs at least 2 frames, got {n}")
+    ref = ref % n
+    x = initial_estimate(burst[:, ref], check_cfa(pattern), init)
+    q = _ref_coords(H_ref_src.to(burst.dtype), h, w)
+    keep = (q[..., 0] >= 0) & (q[..., 0] <= w - 1) & (q[..., 1] >= 0) & (q[..., 1] <= h - 1)
+    keep[:, ref] = False
+    pred = (_sample(x, q) * masks_for(burst[:, 0], pattern)[:, None]).sum(2)
+    r = (burst[:, :, 0] - pred).abs() * keep
+    k = min(block, h, w)
+    a = F.avg_pool2d(r.reshape(b * n, 1, h, w), k).flatten()
+    c = F.avg_pool2d(keep.reshape(b * n, 1, h, w).to(r.dtype), k).flatten()
+    ok = c > 0.9
+    if not bool(ok.any()):
+        return 0.0
+    m = a[ok] / c[ok]
+    return float(torch.quantile(m.double(), quantile)) * math.sqrt(math.pi / 2)
+
+
+def multiframe_settings(
+    burst: torch.Tensor | None = None,
+    H_ref_src: torch.Tensor | None = None,
+    pattern: str = "RGGB",
+    *,
+    settings: str = "auto",
+    noise_sigma: float | None = None,
+    ref: int = 0,
+    init: str = DEFAULT_METHOD,
+) -> dict:
+    """The parameters that ``demosaic_multiframe(..., settings=settings)`` uses for this burst.
+
+    ``"dissertation"``: :data:`DISSERTATION_SETTINGS`. ``"noise_adapted"``:
+    :func:`noise_adapted_settings` of ``noise_sigma`` (given, e.g. from a raw noise profile, or
+    estimated from the burst by :func:`estimate_burst_noise_sigma`). ``"auto"`` (the default):
+    the noise-adapted settings where that sigma is at least :data:`AUTO_MIN_SIGMA`, else the
+    dissertation's (which win on nearly noise-free bursts).
+
+    Returns:
+        ``{"n_iter", "t_d", "consistency", "t_g", "t_o_rb"}`` plus ``"settings"`` (the name
+        used) and ``"noise_sigma"`` (``None`` for ``"dissertation"``).
+    """
+    from srtorch.core.checks import check_choice
+
+    check_choice(settings, MULTIFRAME_SETTINGS, "multi-frame settings")
+    if settings == "dissertation":
+        return {**DISSERTATION_SETTINGS, "settings": "dissertation", "noise_sigma": None}
+    if noise_sigma is None:
+        if burst is None or H_ref_src is None:
+            raise ValueError(
+                "multiframe_settings: give noise_sigma, or the burst and H_ref_src to estimate it"
+            )
+        noise_sigma = estimate_burst_noise_sigma(burst, H_ref_src, pattern, ref=ref, init=init)
+    sigma = float(noise_sigma)
+    if not math.isfinite(sigma) or sigma < 0:
+        raise ValueError(f"noise_sigma must be a finite number >= 0 (0..1 scale), got {noise_sigma}")
+    if settings == "auto" and sigma < AUTO_MIN_SIGMA:
+        return {**DISSERTATION_SETTINGS, "settings": "dissertation", "noise_sigma": sigma}
+    return {**noise_adapted_settings(max(sigma, 1e-6)), "settings": "noise_adapted", "noise_sigma": sigma}
+
+
 def demosaic_multiframe(
     burst: torch.Tensor,
     H_ref_src: torch.Tensor,
     pattern: str = "RGGB",
     *,
     ref: int = 0,
-    n_iter: int = 3,
-    t_d: float = 5 / 255,
+    settings: str = "auto",
+    noise_sigma: float | None = None,
+    n_iter: int | None = None,
+    t_d: float | None = None,
     t_o: float = 0.0,
     t_c: float = 2 / 255,
     sigma_s: float = 1.41,
     sigma_i: float = 1.41 / 255,
     window: int = 5,
     w_min: float = 0.25,
-    consistency: bool = True,
+    consistency: bool | None = None,
     init: str = DEFAULT_METHOD,
-    t_g: float = 0.0,
+    t_g: float | None = None,
     t_r: float = 0.0,
     t_o_rb: float | None = None,
 ) -> torch.Tensor:
@@ -225,11 +355,19 @@ def demosaic_multiframe(
         H_ref_src: ``(B, N, 3, 3)`` homographies (float).
         pattern: CFA pattern of every frame.
         ref: index of the reference frame.
-        n_iter: POCS iterations (3).
-        t_d: detail threshold (5 / 255).
+        settings: ``"auto"`` (default), ``"noise_adapted"`` or ``"dissertation"``: where
+            ``n_iter``, ``t_d``, ``consistency``, ``t_g`` and ``t_o_rb`` come from when not given
+            (:func:`multiframe_settings`): ``"auto"`` estimates the noise sigma of the burst
+            (:func:`estimate_burst_noise_sigma`, or takes ``noise_sigma``) and uses
+            :func:`noise_adapted_settings` of it from :data:`AUTO_MIN_SIGMA` up, the
+            dissertation's parameters (:data:`DISSERTATION_SETTINGS`) below.
+        noise_sigma: known noise sigma of the burst (0..1 scale; e.g. from a raw noise
+            profile); default: estimated from the burst (not with ``"dissertation"``).
+        n_iter: POCS iterations (dissertation: 3).
+        t_d: detail threshold (dissertation: 5 / 255).
         t_o: observation threshold (0: the estimate equals the multi-frame observation where
             there is one; raise it to about the noise level to keep more detail).
-        t_o_rb: observation threshold of red and blue only (default ``None``: ``t_o``); about
+        t_o_rb: observation threshold of red and blue only (dissertation ``None``: ``t_o``); about
             ``0.2 sigma`` of the noise keeps the regularised red/blue estimate near, not on,
             the noisy average (see :func:`noise_adapted_settings`).
         t_c: colour-consistency threshold (2 / 255).
@@ -237,10 +375,10 @@ def demosaic_multiframe(
         sigma_i: bilateral intensity sigma (0..1 scale).
         window: bilateral window.
         w_min: minimum total splat weight for a reference pixel to count as observed.
-        consistency: use the (multi-frame) colour-consistency set.
+        consistency: use the (multi-frame) colour-consistency set (dissertation: yes).
         init: single-frame initial estimate of each frame (see ``srtorch.demosaic.gunturk2002``;
             default: the single-frame default ``DEFAULT_METHOD``).
-        t_g: noise-level shrinkage of green (not in the dissertation; 0 = off): before each
+        t_g: noise-level shrinkage of green (not in the dissertation: 0 = off there): before each
             iteration the high-frequency subbands of green are soft-thresholded by ``t_g``
             (0..1 scale). The re-averaged observation ``y_bar`` then starts from a green without
             the noise that the previous back-projections amplified. Use about ``0.1 sigma`` of
@@ -271,14 +409,27 @@ def demosaic_multiframe(
     if not -n <= ref < n:
         raise BurstError(f"reference frame index {ref} is out of range for {n} frames")
     ref = ref % n
-    if t_g < 0 or t_r < 0:
-        raise ValueError(f"t_g and t_r must be >= 0 (0 = off), got t_g={t_g}, t_r={t_r}")
-    if t_o < 0 or (t_o_rb is not None and t_o_rb < 0):
-        raise ValueError(f"t_o and t_o_rb must be >= 0, got t_o={t_o}, t_o_rb={t_o_rb}")
+    from srtorch.core.checks import check_choice
+
+    check_choice(settings, MULTIFRAME_SETTINGS, "multi-frame settings")
     pattern = check_cfa(pattern)
     check_mosaic(burst[:, 0], "burst frame")
     check_finite(burst, "burst")
     check_finite(H_ref_src, "H_ref_src")
+    explicit = {"n_iter": n_iter, "t_d": t_d, "consistency": consistency, "t_g": t_g, "t_o_rb": t_o_rb}
+    if settings == "dissertation" or all(v is not None for k, v in explicit.items() if k != "t_o_rb"):
+        chosen = multiframe_settings(settings="dissertation")  # nothing to estimate
+    else:
+        chosen = multiframe_settings(burst, H_ref_src, pattern, settings=settings, noise_sigma=noise_sigma,
+                                     ref=ref, init=init)  # fmt: skip
+    chosen.update({k: v for k, v in explicit.items() if v is not None})
+    n_iter, t_d, consistency, t_g, t_o_rb = (
+        chosen[k] for k in ("n_iter", "t_d", "consistency", "t_g", "t_o_rb")
+    )
+    if t_g < 0 or t_r < 0:
+        raise ValueError(f"t_g and t_r must be >= 0 (0 = off), got t_g={t_g}, t_r={t_r}")
+    if t_o < 0 or (t_o_rb is not None and t_o_rb < 0):
+        raise ValueError(f"t_o and t_o_rb must be >= 0, got t_o={t_o}, t_o_rb={t_o_rb}")
     dt = burst.dtype
     Hs = H_ref_src.to(dt)
 

@@ -551,6 +551,21 @@ def _colour_stage(meta, white_balance, color_matrix):
     return wb, wb_src, M, m_src
 
 
+def _profile_sigma(z_ref: torch.Tensor, pattern: str, wb, prof) -> float:
+    """RMS noise sigma of the white-balanced reference mosaic ``z_ref`` (h, w) from the raw noise
+    profile ``(alpha, beta)`` (variance ``alpha x + beta`` of the raw value ``x``, per channel or one)."""
+    from srtorch.core.cfa import cfa_channel_index
+
+    idx = torch.tensor(cfa_channel_index(pattern))
+    h, w = z_ref.shape
+    chan = idx[torch.arange(h)[:, None] % 2, torch.arange(w)[None] % 2].to(z_ref.device)
+    g = torch.tensor([float(v) for v in wb[:3]], dtype=torch.float64, device=z_ref.device)
+    a_, b_ = (torch.as_tensor(v, dtype=torch.float64, device=z_ref.device).expand(3) for v in prof)
+    # white balance by g: var(g x) = g alpha (g x) + g^2 beta
+    var = (g * a_)[chan] * z_ref.double().clamp_min(0) + (g * g * b_)[chan]
+    return float(var.mean().sqrt())
+
+
 def _reconstruction_stage(mode, z, Hu, F, pattern, ref, meta, wb, demosaic_method, demosaic_options, method,
                           psf, sr_options):  # fmt: skip
     """Camera RGB from the white-balanced used mosaics ``z``: ``(camera RGB (3, F h, F w), solver info)``."""
@@ -579,7 +594,11 @@ def _reconstruction_stage(mode, z, Hu, F, pattern, ref, meta, wb, demosaic_metho
     if mode == "multiframe":
         from srtorch.demosaic import demosaic_multiframe
 
-        cam = demosaic_multiframe(z[None], Hu[None], pattern, ref=ref, **(demosaic_options or {}))[0]
+        opts = dict(demosaic_options or {})
+        prof = meta.get("noise_profile")  # known noise: its sigma replaces the burst's estimate
+        if prof is not None and "noise_sigma" not in opts:
+            opts["noise_sigma"] = _profile_sigma(z[ref, 0], pattern, wb, prof)
+        cam = demosaic_multiframe(z[None], Hu[None], pattern, ref=ref, **opts)[0]
         return cam, sr_info
     fn = dsr if mode == "dsr" else osr
     extra = {"demosaic_options": demosaic_options} if mode == "dsr" else {}

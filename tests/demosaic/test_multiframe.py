@@ -68,8 +68,8 @@ class TestDemosaicMultiframe:
         rgb = _crop(data_dir)
         burst, H = make_bayer_burst(rgb, SHIFTS, sigma=0.01, generator=gen)
         single = demosaic(burst[:, 0], "RGGB", method="gevrekci2009")
-        multi = demosaic_multiframe(burst, H, "RGGB")
-        no_cc = demosaic_multiframe(burst, H, "RGGB", consistency=False)
+        multi = demosaic_multiframe(burst, H, "RGGB", settings="dissertation")
+        no_cc = demosaic_multiframe(burst, H, "RGGB", settings="dissertation", consistency=False)
         p_single, p_multi, p_nocc = _psnr(single, rgb), _psnr(multi, rgb), _psnr(no_cc, rgb)
         assert p_multi > p_single + 2.0, (p_single, p_multi)
         assert p_multi >= p_nocc - 0.05, (p_nocc, p_multi)
@@ -82,8 +82,8 @@ class TestDemosaicMultiframe:
         _, H = make_bayer_burst(rgb, SHIFTS, sigma=0.0)
         burst = mosaic(rgb, "RGGB")[:, None].expand(1, len(SHIFTS), 1, 40, 40)
         burst = burst + 0.01 * torch.randn(burst.shape, generator=gen)
-        plain = demosaic_multiframe(burst, H, "RGGB", n_iter=2, t_d=0.0)
-        shrunk = demosaic_multiframe(burst, H, "RGGB", n_iter=2, t_d=0.0, t_g=0.002)
+        plain = demosaic_multiframe(burst, H, "RGGB", settings="dissertation", n_iter=2, t_d=0.0)
+        shrunk = demosaic_multiframe(burst, H, "RGGB", settings="dissertation", n_iter=2, t_d=0.0, t_g=0.002)
         assert _psnr(shrunk[:, 1:2], rgb[:, 1:2]) > _psnr(plain[:, 1:2], rgb[:, 1:2]) + 0.3
 
     @pytest.mark.parametrize("size", [(5, 6), (17, 24)])
@@ -114,7 +114,7 @@ class TestDemosaicMultiframe:
         gen = torch.Generator().manual_seed(3)
         rgb = _crop(data_dir, 64)
         burst, H = make_bayer_burst(rgb, SHIFTS, sigma=0.01, generator=gen)
-        default = demosaic_multiframe(burst, H, "RGGB")
+        default = demosaic_multiframe(burst, H, "RGGB", settings="dissertation")
         adapted = demosaic_multiframe(burst, H, "RGGB", **noise_adapted_settings(0.01))
         assert _psnr(adapted, rgb) > _psnr(default, rgb) + 0.5, (_psnr(default, rgb), _psnr(adapted, rgb))
 
@@ -129,12 +129,13 @@ class TestDemosaicMultiframe:
     def test_t_o_rb(self, rng):
         rgb = torch.rand(1, 3, 12, 12, generator=rng, dtype=torch.float64)
         burst, H = make_bayer_burst(rgb, SHIFTS[:4], sigma=0.01, generator=rng)
-        base = demosaic_multiframe(burst, H, "RGGB", t_o=0.003)
+        d = {"settings": "dissertation"}
+        base = demosaic_multiframe(burst, H, "RGGB", t_o=0.003, **d)
         # None and t_o_rb == t_o: the same projection on all channels
-        torch.testing.assert_close(demosaic_multiframe(burst, H, "RGGB", t_o=0.003, t_o_rb=0.003), base)
+        torch.testing.assert_close(demosaic_multiframe(burst, H, "RGGB", t_o=0.003, t_o_rb=0.003, **d), base)
         # t_o_rb only changes red and blue
-        out = demosaic_multiframe(burst, H, "RGGB", t_o=0.003, t_o_rb=0.01, n_iter=0)
-        ref = demosaic_multiframe(burst, H, "RGGB", t_o=0.003, n_iter=0)
+        out = demosaic_multiframe(burst, H, "RGGB", t_o=0.003, t_o_rb=0.01, n_iter=0, **d)
+        ref = demosaic_multiframe(burst, H, "RGGB", t_o=0.003, n_iter=0, **d)
         torch.testing.assert_close(out[:, 1], ref[:, 1], atol=0, rtol=0)
         assert not torch.equal(out[:, 0::2], ref[:, 0::2])
 
@@ -144,12 +145,13 @@ class TestDemosaicMultiframe:
         rgb = torch.rand(1, 3, 12, 14, generator=rng, dtype=torch.float64)
         burst, H = make_bayer_burst(rgb, SHIFTS[:3], sigma=0.01, generator=rng)
         H1 = torch.linalg.inv(H[:, 1:2]) @ H  # frame 1 as the reference
-        out = demosaic_multiframe(burst, H1, "RGGB", ref=1, consistency=False, n_iter=0)
+        d = {"settings": "dissertation"}
+        out = demosaic_multiframe(burst, H1, "RGGB", ref=1, consistency=False, n_iter=0, **d)
         single = demosaic(burst[:, 1], "RGGB", method="gevrekci2009", n_iter=0)
         assert out.shape == (1, 3, 12, 14) and torch.isfinite(out).all()
         # with no iteration the output is the observation projection of the reference's start
         torch.testing.assert_close(
-            demosaic_multiframe(burst, H1, "RGGB", ref=1, consistency=False, n_iter=0, w_min=1e9),
+            demosaic_multiframe(burst, H1, "RGGB", ref=1, consistency=False, n_iter=0, w_min=1e9, **d),
             single,
         )
 
@@ -170,17 +172,85 @@ class TestDemosaicMultiframe:
             demosaic_multiframe(burst, H, t_g=-0.1)
         with pytest.raises(ValueError, match="t_o and t_o_rb must be >= 0"):
             demosaic_multiframe(burst, H, t_o_rb=-0.1)
+        with pytest.raises(ValueError, match="multi-frame settings"):
+            demosaic_multiframe(burst, H, settings="thesis")
+        with pytest.raises(ValueError, match="noise_sigma must be a finite number"):
+            demosaic_multiframe(burst, H, noise_sigma=-0.01)
 
     def test_gradcheck(self, rng):
         rgb = torch.rand(1, 3, 6, 6, generator=rng, dtype=torch.float64)
         burst, H = make_bayer_burst(rgb, SHIFTS[:2], sigma=0.0)
         burst = burst.clone().requires_grad_(True)
         assert torch.autograd.gradcheck(
-            lambda b: demosaic_multiframe(b, H, "RGGB", n_iter=1),
+            lambda b: demosaic_multiframe(b, H, "RGGB", settings="dissertation", n_iter=1),
             (burst,),
             eps=1e-7,
             atol=1e-5,
             fast_mode=True,
+        )
+
+
+def _smooth_rgb(size=48):
+    x = 0.3 + 0.4 * torch.rand(1, 3, 3, 3, generator=torch.Generator().manual_seed(9))
+    return torch.nn.functional.interpolate(x, size=(size, size), mode="bilinear", align_corners=True)
+
+
+class TestNoiseAdaptedDefault:
+    def test_estimated_sigma_on_a_synthetic_burst(self, data_dir):
+        from srtorch.demosaic.multiframe import estimate_burst_noise_sigma
+
+        rgb = _crop(data_dir, 64)  # bricks: a textured crop (a floor of ~0.005 without noise)
+        for sigma in (0.01, 0.02):
+            burst, H = make_bayer_burst(rgb, SHIFTS, sigma=sigma, generator=torch.Generator().manual_seed(2))
+            est = estimate_burst_noise_sigma(burst, H, "RGGB")
+            assert 0.9 * sigma < est < 1.4 * sigma, (sigma, est)
+        burst, H = make_bayer_burst(rgb, SHIFTS, sigma=0.0)
+        assert estimate_burst_noise_sigma(burst, H, "RGGB") < 0.007
+        smooth = _smooth_rgb()
+        burst, H = make_bayer_burst(smooth, SHIFTS, sigma=0.0)
+        assert estimate_burst_noise_sigma(burst, H, "RGGB") < 0.001
+
+    def test_settings_by_name_and_monotone(self):
+        from srtorch.demosaic.multiframe import AUTO_MIN_SIGMA, DISSERTATION_SETTINGS, multiframe_settings
+
+        d = multiframe_settings(settings="dissertation")
+        assert {k: d[k] for k in DISSERTATION_SETTINGS} == DISSERTATION_SETTINGS
+        assert d["t_d"] == pytest.approx(5 / 255) and d["consistency"] is True and d["n_iter"] == 3
+        low = multiframe_settings(settings="auto", noise_sigma=0.5 * AUTO_MIN_SIGMA)
+        assert low["settings"] == "dissertation" and low["noise_sigma"] == 0.5 * AUTO_MIN_SIGMA
+        forced = multiframe_settings(settings="noise_adapted", noise_sigma=0.5 * AUTO_MIN_SIGMA)
+        assert forced["settings"] == "noise_adapted" and forced["consistency"] is False
+        grid = [AUTO_MIN_SIGMA * f for f in (1.0, 1.5, 2.0, 4.0, 8.0)]
+        sets = [multiframe_settings(settings="auto", noise_sigma=s) for s in grid]
+        assert all(s["settings"] == "noise_adapted" for s in sets)
+        for key in ("t_g", "t_o_rb"):  # thresholds grow with the noise
+            vals = [s[key] for s in sets]
+            assert all(a < b for a, b in zip(vals, vals[1:])), (key, vals)
+        with pytest.raises(ValueError, match="give noise_sigma"):
+            multiframe_settings(settings="auto")
+
+    def test_default_is_the_noise_adapted_setting_of_the_estimate(self, data_dir):
+        from srtorch.demosaic.multiframe import estimate_burst_noise_sigma
+
+        rgb = _crop(data_dir, 40)
+        burst, H = make_bayer_burst(rgb, SHIFTS[:4], sigma=0.01, generator=torch.Generator().manual_seed(5))
+        est = estimate_burst_noise_sigma(burst, H, "RGGB")
+        want = demosaic_multiframe(burst, H, "RGGB", settings="dissertation", **noise_adapted_settings(est))
+        torch.testing.assert_close(demosaic_multiframe(burst, H, "RGGB"), want, atol=0, rtol=0)
+        # a given sigma (a raw noise profile) replaces the estimate; explicit options win
+        given = demosaic_multiframe(burst, H, "RGGB", noise_sigma=0.02)
+        torch.testing.assert_close(
+            given, demosaic_multiframe(burst, H, "RGGB", **noise_adapted_settings(0.02))
+        )
+        two = demosaic_multiframe(burst, H, "RGGB", n_iter=2)
+        want2 = demosaic_multiframe(burst, H, "RGGB", **{**noise_adapted_settings(est), "n_iter": 2})
+        torch.testing.assert_close(two, want2, atol=0, rtol=0)
+
+    def test_noise_free_burst_keeps_the_dissertation_parameters(self):
+        burst, H = make_bayer_burst(_smooth_rgb(), SHIFTS[:4], sigma=0.0)
+        torch.testing.assert_close(
+            demosaic_multiframe(burst, H, "RGGB"),
+            demosaic_multiframe(burst, H, "RGGB", settings="dissertation"),
         )
 
 
@@ -189,7 +259,7 @@ class TestDemosaicMultiframe:
 def test_multiframe_cuda(rng, noisy):
     rgb = torch.rand(1, 3, 16, 18, generator=rng, dtype=torch.float64)
     burst, H = make_bayer_burst(rgb, SHIFTS[:4], generator=rng)
-    opts = noise_adapted_settings(0.01) if noisy else {}
+    opts = noise_adapted_settings(0.01) if noisy else {"settings": "dissertation"}
     ref = demosaic_multiframe(burst, H, "RGGB", **opts)
     out = demosaic_multiframe(burst.cuda(), H.cuda(), "RGGB", **opts)
     assert out.is_cuda

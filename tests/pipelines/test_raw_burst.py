@@ -290,3 +290,39 @@ def test_raw_pipeline_cuda():
         sr = {"method": "ibp", "max_iter": 2} if scale > 1 else {"demosaic_options": {"n_iter": 1}}
         res = process_raw_burst(z, scale, cfa="RGGB", metadata=meta, homographies=H, mode=mode, **sr)
         assert res.image.device.type == "cuda" and res.image.shape == (3, 32 * scale, 32 * scale)
+
+
+def test_multiframe_takes_its_noise_sigma_from_the_noise_profile(monkeypatch):
+    # with metadata["noise_profile"] the multi-frame path's noise-adapted default gets the profile's
+    # sigma (white-balanced, RMS over the reference mosaic) instead of estimating it from the burst
+    import srtorch.demosaic as dm
+    from srtorch.pipelines.raw_burst import _profile_sigma
+
+    seen = []
+    real = dm.demosaic_multiframe
+
+    def spy(*args, **kw):
+        seen.append(kw)
+        return real(*args, **kw)
+
+    monkeypatch.setattr(dm, "demosaic_multiframe", spy)
+    g = torch.Generator().manual_seed(0)
+    z = 0.25 + 0.01 * torch.randn(3, 1, 32, 32, generator=g)
+    H = torch.eye(3, dtype=torch.float64).repeat(3, 1, 1)
+    H[1, 0, 2], H[2, 1, 2] = 0.5, -0.5
+    meta = {"wb_multipliers": (2.0, 1.0, 2.0)}
+    process_raw_burst(z, 1, cfa="RGGB", metadata=meta, homographies=H, mode="multiframe")
+    assert "noise_sigma" not in seen[-1]  # estimated from the burst
+    prof = (1e-4, 4e-6)
+    noisy = {**meta, "noise_profile": prof}
+    process_raw_burst(z, 1, cfa="RGGB", metadata=noisy, homographies=H, mode="multiframe")
+    s = seen[-1]["noise_sigma"]
+    assert 0 < s < 0.1
+    # the formula: var = g alpha (g x) + g^2 beta per CFA channel, RMS over the mosaic
+    flat = torch.full((4, 4), 0.5)
+    want = ((2 * 1e-4 * 0.5 + 4 * 4e-6) * 0.5 + (1e-4 * 0.5 + 4e-6) * 0.5) ** 0.5
+    assert _profile_sigma(flat, "RGGB", (2.0, 1.0, 2.0), prof) == pytest.approx(want)
+    opts = {"noise_sigma": 0.02}
+    process_raw_burst(z, 1, cfa="RGGB", metadata={**meta, "noise_profile": prof}, homographies=H,
+                      mode="multiframe", demosaic_options=opts)  # fmt: skip
+    assert seen[-1]["noise_sigma"] == 0.02  # a given sigma wins
