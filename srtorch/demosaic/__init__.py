@@ -15,8 +15,10 @@ Methods (``method=``):
 * ``"monno2015"`` - adaptive residual interpolation (ARI, Monno et al. 2015): iterative RI and
   MLRI chains, adaptively selected and combined per pixel (slow: ~50x zhang2005).
 
-Multi-frame POCS demosaicking of a Bayer burst: :func:`demosaic_multiframe` (options for a noisy
-burst: :func:`noise_adapted_settings`).
+Multi-frame POCS demosaicking of a Bayer burst: :func:`demosaic_multiframe` (by default
+``settings="auto"``: the burst's noise sigma is estimated, :func:`estimate_burst_noise_sigma`, and
+:func:`noise_adapted_settings` of it used from ``AUTO_MIN_SIGMA`` up, the dissertation's
+parameters below; ``settings="dissertation"`` gives those back).
 
 Convention:
     Mosaic ``(B, 1, H, W)`` -> image ``(B, 3, H, W)`` (R, G, B), values in [0, 1] (outputs
@@ -44,7 +46,12 @@ from srtorch.demosaic.kiku2014 import demosaic_Kiku2014
 from srtorch.demosaic.malvar2004 import demosaic_Malvar2004
 from srtorch.demosaic.menon2007 import demosaic_Menon2007
 from srtorch.demosaic.monno2015 import demosaic_Monno2015
-from srtorch.demosaic.multiframe import demosaic_multiframe, noise_adapted_settings
+from srtorch.demosaic.multiframe import (
+    demosaic_multiframe,
+    estimate_burst_noise_sigma,
+    multiframe_settings,
+    noise_adapted_settings,
+)
 from srtorch.demosaic.zhang2005 import demosaic_Zhang2005
 
 __all__ = [
@@ -64,6 +71,8 @@ __all__ = [
     "demosaic_Monno2015",
     "demosaic_bilinear",
     "demosaic_multiframe",
+    "estimate_burst_noise_sigma",
+    "multiframe_settings",
     "demosaic_Zhang2005",
     "detail_projection",
     "mosaic",

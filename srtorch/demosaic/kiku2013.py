@@ -276,7 +276,10 @@ def residual_demosaic(mosaic: torch.Tensor, pattern: str, kind: str, sigma: floa
     Both steps are local (each output row depends on at most ``_HALO`` rows on either side), so
     :func:`~srtorch.demosaic._common.in_strips` gives exactly the whole-image result.
     """
-    opts = {"pixels": STRIP, "any_threads": STRIPS_AT_ANY_THREADS}
+    h, w = mosaic.shape[-2:]
+    n_strips = max(1, math.ceil(h / max(STRIP // w, 8)))
+    rows = math.ceil(h / n_strips)  # equal strips: no thin last one (each strip costs ~1000 op calls)
+    opts = {"pixels": (rows + rows % 2) * w, "any_threads": STRIPS_AT_ANY_THREADS}
     h_g, h_rb = _HALO[kind]
     g = in_strips(lambda z: green_residual(z, pattern, kind, sigma), [mosaic], h_g, **opts)
     return in_strips(lambda z, gg: red_blue_residual(z, gg, pattern, kind), [mosaic, g], h_rb, **opts)
