@@ -8,7 +8,15 @@ with a Gaussian PSF (σ 0.5 LR px), integrates each LR pixel's ``F × F`` footpr
 (``cv2.resize(INTER_AREA)``), adds Gaussian noise (σ 0.01) and quantises to 8 bits. With
 ``--moving`` an object (a disc of radius 1/6 of the short side, cut from the same photo)
 moves by its own random offset of up to ±3 LR px per frame over the warped background.
-With ``--raw`` the frames are mosaicked (RGGB) after the motion, then noised.
+With ``--raw`` the frames are mosaicked (RGGB) after the motion, then noised. With
+``--parallax`` the bursts are ``benchmarks/handheld_align.py``'s two depth layers (OpenCV/numpy
+only): the far layer (the photo) moves by a random hand-shake affine map (±3 LR px, ±0.5°,
+±0.5 % scale), the near one (below a tilted line, textured from the photo 17 places further in
+the set) by the same map plus its own 2-5 LR px translation; PSF σ 0.5 LR px, area sensor, noise
+0.01, 8 bits; ground truth the reference's scene on the HR grid; PSNR whole / far layer / near
+layer (the layers as the reference sees them); ``shift_add`` warps by the far layer's maps.
+``--paths`` adds ``enhance_burst(path=...)`` peers (forced paths, e.g. ``map_local``), ``--candidates``
+the path choice among other candidates (``auto_candidates``).
 
 Compared in one process, PSNR against the ground truth (border of 4F HR px cropped; inside
 the object's disc on every frame's position for ``--moving``):
@@ -25,6 +33,7 @@ Run:  python -m benchmarks.handheld --set kodak24 --limit 8          (tuning set
       python -m benchmarks.handheld --set cbsd68 --limit 20          (test set)
       python -m benchmarks.handheld --set cbsd68 --limit 20 --moving
       python -m benchmarks.handheld --set cbsd68 --limit 10 --raw
+      python -m benchmarks.handheld --set cbsd68 --limit 8 --parallax --map-peer --paths map_local
       python -m benchmarks.handheld --speed                          (time/memory vs frames, pixels)
 """
 
@@ -105,6 +114,18 @@ def make_burst(img: np.ndarray, F: int, n: int, rng: np.random.Generator, *, psf
     return x, frames, Hs, obj_mask
 
 
+def make_parallax_burst(img: np.ndarray, img2: np.ndarray, F: int, n: int, rng: np.random.Generator, *,
+                        psf: float = 0.5, noise: float = 0.01):  # fmt: skip
+    """Two depth layers (``benchmarks.handheld_align.make_burst(kind="parallax")``): ``(gt (H, W, 3)
+    float, frames list of (h, w, 3) float, H_ref_src list (the far layer's maps, frame -> reference),
+    near-layer mask (H, W) float on the HR grid of the reference)``."""
+    from benchmarks.handheld_align import make_burst as make_layers
+
+    fr, _, _, _, bg, gt, near = make_layers(img, img2, "parallax", n, F, rng, psf=psf, noise=noise, hr=True)
+    Hs = [np.linalg.inv(np.vstack([A, [0.0, 0.0, 1.0]])) for A in bg]
+    return gt, [f.astype(np.float64) / 255.0 for f in fr], Hs, near.astype(np.float64)
+
+
 def psnr(a: np.ndarray, b: np.ndarray, border: int, mask: np.ndarray | None = None) -> float:
     d = (np.clip(a, 0, 1) - b)[border:-border, border:-border]
     if mask is not None:
@@ -161,7 +182,8 @@ def run_quality(a) -> dict:
     from srtorch.solvers.wronski2019 import merge_Wronski2019
 
     folder = data_root() / a.set
-    paths = sorted(p for p in folder.iterdir() if p.suffix.lower() in (".png", ".jpg", ".tif"))[: a.limit]
+    files = sorted(p for p in folder.iterdir() if p.suffix.lower() in (".png", ".jpg", ".tif"))
+    paths = files[: a.limit]
     rng = np.random.default_rng(a.seed)
     F = a.scale
     kernel = json.loads(a.kernel) if a.kernel else None
@@ -173,8 +195,15 @@ def run_quality(a) -> dict:
             cy, cx = img.shape[0] // 2, img.shape[1] // 2
             r = a.crop // 2
             img = img[max(cy - r, 0) : cy + r, max(cx - r, 0) : cx + r]
-        gt, frames, Hs, obj = make_burst(img, F, a.frames, rng, moving=a.moving, raw=a.raw, noise=a.noise,
-                                         psf=a.psf)  # fmt: skip
+        if a.parallax:
+            p2 = files[(files.index(p) + 17) % len(files)]
+            img2 = cv2.cvtColor(cv2.imread(str(p2), cv2.IMREAD_COLOR), cv2.COLOR_BGR2RGB)
+            if a.crop:
+                img2 = img2[max(cy - r, 0) : cy + r, max(cx - r, 0) : cx + r]
+            gt, frames, Hs, obj = make_parallax_burst(img, img2, F, a.frames, rng, noise=a.noise, psf=a.psf)
+        else:
+            gt, frames, Hs, obj = make_burst(img, F, a.frames, rng, moving=a.moving, raw=a.raw, noise=a.noise,
+                                             psf=a.psf)  # fmt: skip
         B = 4 * F
         row: dict = {"image": p.stem}
         t_true = torch.tensor(np.stack(Hs), dtype=torch.float32)
@@ -183,11 +212,15 @@ def run_quality(a) -> dict:
             row.update(_raw_methods(ft, t_true, F, gt, B, kernel, rob, a))
         else:
             ft = torch.tensor(np.stack(frames), dtype=torch.float32).permute(0, 3, 1, 2).contiguous()
-            masks = {"all": None, "object": obj} if a.moving else {"all": None}
+            if a.parallax:
+                masks = {"all": None, "far": 1 - obj, "near": obj}
+            else:
+                masks = {"all": None, "object": obj} if a.moving else {"all": None}
+            split = a.moving or a.parallax
 
-            def score(name, out, row=row, masks=masks, gt=gt, B=B):
+            def score(name, out, row=row, masks=masks, gt=gt, B=B, split=split):
                 for mk, m in masks.items():
-                    row[f"{name}_{mk}" if a.moving else name] = psnr(out, gt, B, m)
+                    row[f"{name}_{mk}" if split else name] = psnr(out, gt, B, m)
 
             hl, wl = frames[0].shape[:2]
             score("bicubic", cv2.resize(frames[0], (wl * F, hl * F), interpolation=cv2.INTER_CUBIC))
@@ -221,6 +254,17 @@ def run_quality(a) -> dict:
                     res = enhance_burst(ft, F, homographies=H_est, path="map")
                     row["cpu_default_map"] = time.process_time() - t0
                     score("default_map", res.image.permute(1, 2, 0).numpy())
+                if a.candidates:  # the path choice among other candidates (a default under study)
+                    t0 = time.process_time()
+                    res = enhance_burst(ft, F, homographies=H_est, path_options={"candidates": a.candidates})
+                    row["cpu_auto_candidates"] = time.process_time() - t0
+                    score("auto_candidates", res.image.permute(1, 2, 0).numpy())
+                    row["auto_candidates_path"] = res.path_choice["path"]
+                for pth in a.paths:  # forced paths of the pipeline, e.g. map_local
+                    t0 = time.process_time()
+                    res = enhance_burst(ft, F, homographies=H_est, path=pth)
+                    row[f"cpu_path_{pth}"] = time.process_time() - t0
+                    score(f"path_{pth}", res.image.permute(1, 2, 0).numpy())
         rows.append(row)
         print(json.dumps({k: (round(v, 3) if isinstance(v, float) else v) for k, v in row.items()}),
               flush=True)  # fmt: skip
@@ -307,6 +351,10 @@ def main() -> None:
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--moving", action="store_true")
     ap.add_argument("--raw", action="store_true")
+    ap.add_argument("--parallax", action="store_true", help="two depth layers (handheld_align's generator)")
+    ap.add_argument("--paths", nargs="*", default=[], help="forced enhance_burst paths to add as peers")
+    ap.add_argument("--candidates", nargs="*", default=[],
+                    help="also path='auto' among these candidates (peer 'auto_candidates')")  # fmt: skip
     ap.add_argument("--no-default", action="store_true", help="skip the (slow) pipeline peers")
     ap.add_argument("--map-peer", action="store_true",
                     help="also enhance_burst(path='map'), the default before the path choice")  # fmt: skip
@@ -317,6 +365,8 @@ def main() -> None:
     ap.add_argument("--speed-one", nargs=2, type=float, default=None, help=argparse.SUPPRESS)
     ap.add_argument("--name", default="")
     a = ap.parse_args()
+    if a.parallax and (a.moving or a.raw):
+        ap.error("--parallax is a burst kind of its own: not with --moving or --raw")
     torch.set_num_threads(THREADS)
     if a.speed_one:
         print(json.dumps(_speed_one(int(a.speed_one[0]), a.speed_one[1], 2, 0)))
@@ -327,7 +377,8 @@ def main() -> None:
         name = a.name or "handheld_speed"
     else:
         out = run_quality(a)
-        name = a.name or f"handheld_{a.set}{'_moving' if a.moving else ''}{'_raw' if a.raw else ''}"
+        kind = "".join(f"_{k}" for k in ("moving", "parallax", "raw") if getattr(a, k))
+        name = a.name or f"handheld_{a.set}{kind}"
     out["args"] = {k: v for k, v in vars(a).items() if k != "speed_cases"}
     out["meta"] = run_metadata()
     out["load_avg"] = os.getloadavg()

@@ -80,9 +80,14 @@ def make_burst(
     rng: np.random.Generator,
     psf: float = 0.5,
     noise: float = 0.01,
+    hr: bool = False,
 ):
     """Frames ``(n, h, w, 3)`` uint8, GT ``flow_src_ref`` ``(n, 2, h, w)``, visibility ``(n, h, w)``,
-    moving-region mask ``(h, w)`` of the reference (frame 0), the background affine maps."""
+    moving-region mask ``(h, w)`` of the reference (frame 0), the background affine maps.
+
+    With ``hr`` also the HR ground truth (the reference's scene before the optics, ``(F h, F w, 3)``
+    float on [0, 1]) and the moving layer's mask on the HR grid ``(F h, F w)`` (bool): the
+    super-resolution benchmark's (``benchmarks/handheld.py --parallax``)."""
     Hh, Wh = (photo.shape[0] // F) * F, (photo.shape[1] // F) * F
     photo, photo2 = photo[:Hh, :Wh].astype(np.float32), cv2.resize(photo2, (Wh, Hh)).astype(np.float32)
     h, w = Hh // F, Wh // F
@@ -128,6 +133,8 @@ def make_burst(
         img_b = cv2.remap(photo, mx, my, cv2.INTER_CUBIC, borderMode=cv2.BORDER_REFLECT)
         img_f = cv2.remap(photo2, mx, my, cv2.INTER_CUBIC, borderMode=cv2.BORDER_REFLECT)
         img = np.where(on_fg[..., None], img_f, img_b)
+        if k == 0:  # the reference: identity maps, the scene itself on the HR grid
+            gt_hr, moving_hr = img / 255.0, on_fg
         if psf > 0:
             img = cv2.GaussianBlur(img, (0, 0), psf * F)
         lr = cv2.resize(img, (w, h), interpolation=cv2.INTER_AREA) / 255.0
@@ -149,6 +156,8 @@ def make_burst(
         hidden = (~moving) & inside(qx, qy)
         m = 4
         vis[k] = (~hidden) & (sx >= m) & (sx <= w - 1 - m) & (sy >= m) & (sy <= h - 1 - m)
+    if hr:
+        return np.stack(frames), flow, vis, moving, bg, gt_hr.astype(np.float64), moving_hr
     return np.stack(frames), flow, vis, moving, bg
 
 
