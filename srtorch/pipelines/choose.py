@@ -65,6 +65,7 @@ from srtorch.core.checks import BurstError, ShapeError, check_choice, check_shap
 __all__ = [
     "DEFAULT_CANDIDATES",
     "DEFAULT_CHOICE_OPTIONS",
+    "MAP_LOCAL_OPTIONS",
     "PATHS",
     "PATH_CHOICES",
     "PathChoice",
@@ -87,6 +88,11 @@ PATHS: tuple[str, ...] = (
 #: (30.884 vs 30.886 dB, held-out errors within 0.01 dB), so it costs a solve and changes nothing;
 #: ``map_local`` was not on the tuning run.
 DEFAULT_CANDIDATES: tuple[str, ...] = ("map", "handheld", "map_blend", "handheld_local", "map_blend_local")
+#: options of the ``map_local`` path (:func:`solve_map_flow` through the local flow): ``robust_rounds``
+#: re-weighting rounds on the flow's residuals, ``robust_options`` their ramp
+#: (:func:`~srtorch.pipelines.robust.residual_weights`), ``snap`` the motion-boundary refinement of
+#: :func:`~srtorch.registration.align_local` used for this path (``None``: the smooth field)
+MAP_LOCAL_OPTIONS: dict[str, Any] = {"robust_rounds": 2, "robust_options": {}, "snap": None}
 #: options of the choice (crops as the calibration's, but larger: the merge and the local
 #: alignment need context; ``margin``: relative MSE advantage a path needs to replace ``"map"``.
 #: 0: on the tuning set 0 and 0.02 made the same picks on the Kodak bursts, and on MDSP alpaca
@@ -338,7 +344,7 @@ def choose_path(
             X[p] = X[p] if p in X else solve_map(None, p)
         elif p == "map_local":
             X[p] = solve_map_flow(yb, flow_ref_src[kk].to(dt), Wb * conf_al[kk].to(dt), F, sigma, ref, opts,
-                                  H_ref_src=Hb).x  # fmt: skip
+                                  H_ref_src=Hb, **_map_local_solve_options()).x  # fmt: skip
         elif p in ("handheld", "handheld_local"):
             X[p] = X[p] if p in X else merge(flow_src_ref if p == "handheld_local" else None)
         else:
@@ -418,8 +424,16 @@ def solve_map_flow(
     sr_options: dict[str, Any],
     *,
     H_ref_src: torch.Tensor | None = None,
+    robust_rounds: int = 0,
+    robust_options: dict[str, Any] | None = None,
 ) -> torch.Tensor:
     """The default solver (``cg``) through a per-pixel motion: ``y_i = D C W(flow_i) x``.
+
+    With ``robust_rounds`` the solve is re-weighted that many times (IRLS): the residuals of every frame
+    through the flow, ``y_i − D C W(flow_i) x``, give :func:`srtorch.pipelines.robust.residual_weights`
+    (``robust_options``: its ``k_low``, ``k_high``, ``sigma_min``, ``dilate``), which multiply
+    ``weights``, and CG restarts from the previous estimate. Where the flow is wrong (occlusions, a
+    motion boundary the smooth field blurs) the residuals are large and those samples drop out.
 
     Args:
         frames: ``(B, N, C, h, w)``.
@@ -430,6 +444,8 @@ def solve_map_flow(
         sr_options: options of :func:`srtorch.solvers.cg.sr_cg` (``lam`` a number, ``prior``...).
         H_ref_src: the homographies the flow refines, for the coverage mask (pixels that see outside the
             reference get weight 0), or ``None``.
+        robust_rounds: re-weighting rounds after the first solve (0: none).
+        robust_options: options of :func:`~srtorch.pipelines.robust.residual_weights`.
 
     Returns:
         The solver's :class:`~srtorch.solvers._loop.SRResult` (``x`` ``(B, C, F h, F w)``).
@@ -448,7 +464,24 @@ def solve_map_flow(
     x0 = upsample_to_hr(frames[:, reference], scale)
     opts = {k_: v for k_, v in sr_options.items()
             if k_ not in ("track", "tile", "tile_callback", "interpolation", "x0")}  # fmt: skip
-    return SOLVERS["cg"](op, frames, x0, weights=W, **opts)
+    res = SOLVERS["cg"](op, frames, x0, weights=W, **opts)
+    if isinstance(robust_rounds, bool) or not isinstance(robust_rounds, int) or robust_rounds < 0:
+        raise ValueError(f"robust_rounds must be an integer >= 0, got {robust_rounds!r}")
+    if robust_rounds:
+        from srtorch.pipelines.robust import residual_weights
+
+        ro = dict(robust_options or {})
+        bad = sorted(set(ro) - {"k_low", "k_high", "sigma_min", "dilate"})
+        if bad:
+            raise TypeError(f"unknown robust option(s) {bad}; valid: k_low, k_high, sigma_min, dilate")
+        valid = (W > 0).to(frames.dtype)
+        for _ in range(robust_rounds):
+            with torch.no_grad():
+                Ax = res.info.get("Ax")
+                pred = Ax if isinstance(Ax, torch.Tensor) and Ax.shape == frames.shape else op.A(res.x)
+                rw = residual_weights((frames - pred) * valid, valid=valid, reference=reference, **ro)
+            res = SOLVERS["cg"](op, frames, res.x.detach(), weights=W * rw, **opts)
+    return res
 
 
 def support_fraction(
@@ -585,7 +618,8 @@ def path_stage(
     if chosen.endswith("_local"):
         from srtorch.registration.local import align_local
 
-        st.alignment = align_local(frames, reference, H_ref_src=H_ref_src.to(frames.dtype))
+        snap = MAP_LOCAL_OPTIONS.get("snap") if chosen == "map_local" else None
+        st.alignment = align_local(frames, reference, H_ref_src=H_ref_src.to(frames.dtype), snap=snap)
         st.flow = st.alignment.flow_src_ref
     if chosen.startswith("map_") and chosen != "map_local":
         from srtorch.solvers.wronski2019 import merge_Wronski2019
@@ -611,7 +645,14 @@ def solve_path(
     return solve_map_flow(
         frames[None], al.flow_ref_src()[None], (weights.to(frames.dtype) * conf)[None], scale,
         None if psf is None else float(psf), reference, sr_options, H_ref_src=H_ref_src[None],
+        **_map_local_solve_options(),
     )  # fmt: skip
+
+
+def _map_local_solve_options() -> dict[str, Any]:
+    """The :func:`solve_map_flow` keywords of :data:`MAP_LOCAL_OPTIONS`."""
+    return {"robust_rounds": int(MAP_LOCAL_OPTIONS.get("robust_rounds", 0)),
+            "robust_options": dict(MAP_LOCAL_OPTIONS.get("robust_options") or {})}  # fmt: skip
 
 
 def finish_path(
