@@ -99,8 +99,9 @@ def summarise(rows: list[dict], moving: bool) -> dict:
             picks = []
             for r in rows:
                 loo = r[f"loo_{rule}"]
-                best = max(cands, key=lambda c: (loo[c], -cands.index(c)))
-                mse = {c: 10 ** (-loo[c] / 10) for c in cands}
+                cs = [c for c in cands if c in loo]  # *_local dropped where the flow predicts worse
+                best = max(cs, key=lambda c: (loo[c], -cs.index(c)))
+                mse = {c: 10 ** (-loo[c] / 10) for c in cs}
                 picks.append(best if best == "map" or mse[best] < (1 - m) * mse["map"] else "map")
             key = f"{rule}_margin{m}"
             out[key] = {

@@ -175,6 +175,9 @@ def run_srtorch(
     if method is not None and method.startswith("path:"):  # the default solver on a forced path
         options = {**options, "path": method[len("path:") :]}
         method = None
+    elif method is not None and method.startswith("candidates:"):  # the path choice among these
+        options = {**options, "path_options": {"candidates": method[len("candidates:") :].split(",")}}
+        method = None
     t0, c0 = time.perf_counter(), time.process_time()
     res = enhance_burst(
         to_tensor(frames), F, method=method, generator=torch.Generator().manual_seed(0), **options
@@ -198,6 +201,8 @@ def run_srtorch(
 def method_label(method: str | None) -> str:
     if method is not None and method.startswith("path:"):
         return f"srtorch_{method[len('path:'):]}"
+    if method is not None and method.startswith("candidates:"):
+        return "srtorch_candidates"
     return "srtorch" if method is None else f"srtorch_{method}"
 
 
@@ -913,7 +918,8 @@ def main(argv=None) -> int:
     ap.add_argument(
         "--method", nargs="+", default=[],
         help="named solvers run beside the default (enhance_burst method=); path:NAME runs the default "
-        "solver on a forced path (enhance_burst path=NAME, e.g. path:map)"
+        "solver on a forced path (enhance_burst path=NAME, e.g. path:map); candidates:A,B,... the path "
+        "choice among those candidates"
     )
     ap.add_argument(
         "--extra-options",
