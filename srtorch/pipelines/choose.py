@@ -85,8 +85,13 @@ PATHS: tuple[str, ...] = (
 #: ``benchmarks/results/choose.md``): with the flow candidates the choice gave 30.95 dB whole image /
 #: 28.71 dB inside the object (always ``map``: 30.89 / 27.88) against 30.94 / 28.24 with the homography
 #: ones. ``map_from_handheld`` is left out: CG converges to the same minimiser from the merge
-#: (30.884 vs 30.886 dB, held-out errors within 0.01 dB), so it costs a solve and changes nothing;
-#: ``map_local`` was not on the tuning run.
+#: (30.884 vs 30.886 dB, held-out errors within 0.01 dB), so it costs a solve and changes nothing.
+#: ``map_local`` (session 7, with its robust re-weighting, :data:`MAP_LOCAL_OPTIONS`) is left out too,
+#: although it wins the synthetic bursts: on the Kodak tuning bursts the choice with it picks it on 3 of
+#: 4 (31.48 / 29.78 dB whole / object, against 31.26 / 28.42 without it), on CBSD68 moving-object
+#: bursts 27.90 / 25.52 vs 27.34 / 24.47, on the parallax bursts it is picked on every burst; but on the
+#: real tuning burst MDSP alpaca the crops rank it first on 2 of 3 held-out runs where the benchmark puts
+#: it 2.9 and 0.9 dB below the choice without it (the crops' mis-ranking of alpaca, ``choose.md``).
 DEFAULT_CANDIDATES: tuple[str, ...] = ("map", "handheld", "map_blend", "handheld_local", "map_blend_local")
 #: options of the ``map_local`` path (:func:`solve_map_flow` through the local flow): ``robust_rounds``
 #: re-weighting rounds on the flow's residuals, ``robust_options`` their ramp
