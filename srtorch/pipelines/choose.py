@@ -89,7 +89,7 @@ PATHS: tuple[str, ...] = (
 #: ``map_local`` (session 7, with its robust re-weighting, :data:`MAP_LOCAL_OPTIONS`) is left out too,
 #: although it wins the synthetic bursts: on the Kodak tuning bursts the choice with it picks it on 3 of
 #: 4 (31.48 / 29.78 dB whole / object, against 31.26 / 28.42 without it), on CBSD68 moving-object
-#: bursts 27.90 / 25.52 vs 27.34 / 24.47, on the parallax bursts it is picked on every burst; but on the
+#: bursts 27.90 / 25.52 vs 27.34 / 24.47, on the parallax bursts it is picked on 7 of 8; but on the
 #: real tuning burst MDSP alpaca the crops rank it first on 2 of 3 held-out runs where the benchmark puts
 #: it 2.9 and 0.9 dB below the choice without it (the crops' mis-ranking of alpaca, ``choose.md``).
 DEFAULT_CANDIDATES: tuple[str, ...] = ("map", "handheld", "map_blend", "handheld_local", "map_blend_local")
