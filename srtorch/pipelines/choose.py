@@ -30,7 +30,8 @@ homographies), ``"map_from_handheld"`` (the default solver started from that mer
 only the reference does: :func:`support_fraction`), ``"handheld_local"`` (the merge with local
 alignment on top of the homographies), ``"map_from_handheld_local"``, ``"map_blend_local"`` and
 ``"map_local"`` (the default solver through the local flow, ``burst_operator(flow_ref_src=)``, its
-data weighted by the alignment's tile confidence instead of robust re-weighting: :func:`solve_map_flow`).
+data weighted by the alignment's tile confidence and re-weighted on its residuals through the flow:
+:func:`solve_map_flow`, :data:`MAP_LOCAL_OPTIONS`).
 
 Why a blend: where the robust weights reject every frame but the reference (a moving object), the
 MAP estimate is a single-frame deconvolution under a prior weighted for ``N`` frames, below bicubic
