@@ -87,7 +87,7 @@ PATHS: tuple[str, ...] = (
 #: 28.71 dB inside the object (always ``map``: 30.89 / 27.88) against 30.94 / 28.24 with the homography
 #: ones. ``map_from_handheld`` is left out: CG converges to the same minimiser from the merge
 #: (30.884 vs 30.886 dB, held-out errors within 0.01 dB), so it costs a solve and changes nothing.
-#: ``map_local`` (session 7, with its robust re-weighting, :data:`MAP_LOCAL_OPTIONS`) is left out too,
+#: ``map_local`` (session 7, measured with 2 robust rounds, :data:`MAP_LOCAL_OPTIONS`) is left out too,
 #: although it wins the synthetic bursts: on the Kodak tuning bursts the choice with it picks it on 3 of
 #: 4 (31.48 / 29.78 dB whole / object, against 31.26 / 28.42 without it), on CBSD68 moving-object
 #: bursts 27.90 / 25.52 vs 27.34 / 24.47, on the parallax bursts it is picked on 7 of 8; but on the
@@ -97,8 +97,11 @@ DEFAULT_CANDIDATES: tuple[str, ...] = ("map", "handheld", "map_blend", "handheld
 #: options of the ``map_local`` path (:func:`solve_map_flow` through the local flow): ``robust_rounds``
 #: re-weighting rounds on the flow's residuals, ``robust_options`` their ramp
 #: (:func:`~srtorch.pipelines.robust.residual_weights`), ``snap`` the motion-boundary refinement of
-#: :func:`~srtorch.registration.align_local` used for this path (``None``: the smooth field)
-MAP_LOCAL_OPTIONS: dict[str, Any] = {"robust_rounds": 2, "robust_options": {}, "snap": None}
+#: :func:`~srtorch.registration.align_local` used for this path (``None``: the smooth field).
+#: On the tuning set (session 7, ``benchmarks/results/choose.md``) 2 rounds gave +0.02 / +0.17 dB
+#: (whole / object) on the Kodak moving bursts but −1.72 dB on MDSP alpaca (text equal), so none by
+#: default; ``snap=0.25`` lost 0.09 / 0.69 dB on Kodak.
+MAP_LOCAL_OPTIONS: dict[str, Any] = {"robust_rounds": 0, "robust_options": {}, "snap": None}
 #: options of the choice (crops as the calibration's, but larger: the merge and the local
 #: alignment need context; ``margin``: relative MSE advantage a path needs to replace ``"map"``.
 #: 0: on the tuning set 0 and 0.02 made the same picks on the Kodak bursts, and on MDSP alpaca
