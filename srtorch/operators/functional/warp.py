@@ -177,21 +177,49 @@ def homography_grid(
         [[2.0 / (Wh - 1), 0.0, -1.0], [0.0, 2.0 / (Hh - 1), -1.0], [0.0, 0.0, 1.0]], dtype=cdt, device=dev
     )
     Hn = Nrm @ H_ref_src.to(cdt)  # (B, N, 3, 3)
-    ys = torch.arange(h, device=dev, dtype=cdt)
-    xs = torch.arange(w, device=dev, dtype=cdt)
-    pts = torch.stack(
-        [xs.expand(h, w), ys[:, None].expand(h, w), torch.ones(h, w, dtype=cdt, device=dev)], dim=-1
-    ).reshape(-1, 3)  # (P, 3) as (x, y, 1)
-    q = torch.matmul(pts, Hn.transpose(-1, -2))  # (B, N, P, 3)
-    z = q[..., 2:]
-    bad = z.abs() <= torch.finfo(cdt).eps
-    if bool(bad.any()):  # points at infinity go outside (zero)
-        z = torch.where(bad, torch.ones_like(z), z)
-        grid = torch.where(bad, torch.full_like(q[..., :2], -4.0), q[..., :2] / z)
-    else:
-        grid = q[..., :2] / z
-    grid = grid.reshape(B, N * h, w, 2)
-    return grid.to(dtype or H_ref_src.dtype)
+    ys = torch.arange(h, device=dev, dtype=cdt)[:, None]
+    xs = torch.arange(w, device=dev, dtype=cdt)[None, :]
+    out_dt = dtype or H_ref_src.dtype
+    tiny = torch.finfo(cdt).eps
+    # each coordinate as (x h_i0 + y h_i1) + h_i2 by broadcasting: the same values (same
+    # operations, same order) as the (P, 3) @ (3, 3) product of the points, without
+    # materialising the points or the (B, N, P, 3) product; without autograd one band of rows
+    # at a time into the output (small temporaries the allocator reuses: fresh full-size ones
+    # cost more in page faults than the arithmetic)
+    grad = torch.is_grad_enabled() and Hn.requires_grad
+    rows = h if grad else max(1, min(h, (1 << 15) // max(w, 1)))
+    out = None if grad else torch.empty(B, N, h, w, 2, dtype=out_dt, device=dev)
+    affine = ((Hn[..., 2, 0] == 0) & (Hn[..., 2, 1] == 0) & (Hn[..., 2, 2] == 1)).tolist()
+    frames = []
+    for b in range(B):
+        for k in range(N):
+            # Python numbers without autograd (exact: they hold the tensor's values, and an op
+            # with a Python scalar computes in the tensor's dtype; cheaper than 0-d tensors)
+            m = Hn[b, k] if grad else Hn[b, k].tolist()
+            for r0 in range(0, h, rows):
+                y = ys[r0 : r0 + rows]
+                qx = (xs * m[0][0] + y * m[0][1]) + m[0][2]
+                qy = (xs * m[1][0] + y * m[1][1]) + m[1][2]
+                if affine[b][k] and not grad:  # z = 1 exactly: q / z = q
+                    gx, gy = qx, qy
+                else:
+                    z = (xs * m[2][0] + y * m[2][1]) + m[2][2]
+                    bad = z.abs() <= tiny
+                    if bool(bad.any()):  # points at infinity go outside (zero)
+                        z = torch.where(bad, torch.ones_like(z), z)
+                        gx = torch.where(bad, torch.full_like(z, -4.0), qx / z)
+                        gy = torch.where(bad, torch.full_like(z, -4.0), qy / z)
+                    else:
+                        gx, gy = qx / z, qy / z
+                if out is None:
+                    frames.append(torch.stack([gx.expand(h, w), gy.expand(h, w)], -1).to(out_dt))
+                else:
+                    o = out[b, k, r0 : r0 + rows]
+                    o[..., 0] = gx
+                    o[..., 1] = gy
+    if out is None:
+        out = torch.stack(frames).reshape(B, N, h, w, 2)
+    return out.reshape(B, N * h, w, 2)
 
 
 def warp_homography(
