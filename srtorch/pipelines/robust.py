@@ -154,7 +154,7 @@ def reference_difference_weights(
     """
     from kornia.filters import gaussian_blur2d
 
-    from srtorch.operators.functional import warp_homography
+    from srtorch.operators.functional.warp import homography_grid, identity_frames, warp_with_grid
 
     s = check_shape(mapped, "B N C h w", name="mapped")
     B, N, C, h, w = s["B"], s["N"], s["C"], s["h"], s["w"]
@@ -162,15 +162,19 @@ def reference_difference_weights(
     Hs = Hs.to(dtype=mapped.dtype, device=mapped.device)
     sm = gaussian_blur2d(mapped.reshape(B * N, C, h, w), (5, 5), (1.0, 1.0)).reshape(B, N, C, h, w)
     ref = sm[:, reference]
-    ref_w = warp_homography(ref, Hs)  # (B, N, C, h, w)
-    ones = warp_homography(torch.ones_like(ref[:, :1]), Hs)
+    # the reference, a ones image (the overlap) and the reference's certainty warped into every
+    # frame with one grid (the one warp_homography would build for each)
+    grid = homography_grid(Hs, (h, w), (h, w), dtype=mapped.dtype)
+    ident = identity_frames(Hs, (h, w), (h, w))
+    ref_w = warp_with_grid(ref, grid, N, ident)  # (B, N, C, h, w)
+    ones = warp_with_grid(torch.ones_like(ref[:, :1]), grid, N, ident)
     valid = (ones > 0.999).to(mapped.dtype)
     r = (sm - ref_w) * valid
     if relative:
         r = r / (ref_w.abs() + 0.1)
     if certainty is not None:
         c = certainty.to(mapped.dtype).expand(B, N, -1, h, w)
-        c_ref = warp_homography(c[:, reference], Hs)
+        c_ref = warp_with_grid(c[:, reference], grid, N, ident)
         r = r * ((c > 0.5) & (c_ref > 0.5)).to(r.dtype)
     return residual_weights(
         r, valid=valid, reference=reference, k_low=k_low, k_high=k_high, sigma_min=sigma_min, dilate=dilate
