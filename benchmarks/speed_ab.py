@@ -124,12 +124,14 @@ def main() -> None:
             print(json.dumps(row), flush=True)
     A, B = outs["A"].double(), outs["B"].double()
     mse = float((A - B).square().mean())
+    psnr = float("inf") if mse == 0 else 10 * torch.log10(torch.tensor(1.0 / mse)).item()
     cmp = {"equal": bool(torch.equal(outs["A"], outs["B"])), "max_abs": float((A - B).abs().max()),
-           "psnr_A_vs_B_db": float("inf") if mse == 0 else 10 * torch.log10(torch.tensor(1.0 / mse)).item()}  # fmt: skip
+           "psnr_A_vs_B_db": psnr}  # fmt: skip
     best = {w: {k: min(r[k] for r in rows if r["variant"] == w) for k in ("wall_s", "cpu_s")} for w in "AB"}
     out = {"case": a.case, "size": a.size, "threads": a.threads, "rows": rows, "outputs": cmp, "min": best,
            "cpu_ratio_B_over_A": round(best["B"]["cpu_s"] / best["A"]["cpu_s"], 3),
-           "base": a.base, "patched": [f"{m}.{x}" for m, x, _ in PATCHES], "meta": run_metadata()}  # fmt: skip
+           "base": a.base, "patched": [f"{m}.{x}" for m, x, _ in PATCHES],
+           "meta": run_metadata()}  # fmt: skip
     print(json.dumps({"outputs": cmp, "min": best, "cpu_ratio_B_over_A": out["cpu_ratio_B_over_A"]}))
     save_json(a.name or f"speed_ab_{a.case}_{a.size}_t{a.threads}_s7", out)
 
