@@ -30,6 +30,8 @@ PATCHES = [
     ("srtorch.operators.functional.warp", "homography_grid", "srtorch/operators/functional/warp.py"),
     ("srtorch.operators.warp", "homography_grid", "srtorch/operators/functional/warp.py"),
     ("srtorch.pipelines.robust", "reference_difference_weights", "srtorch/pipelines/robust.py"),
+    ("srtorch.solvers.frontdoor", "coverage_mask", "srtorch/solvers/frontdoor.py"),
+    ("srtorch.solvers", "coverage_mask", "srtorch/solvers/frontdoor.py"),
 ]
 
 

@@ -174,19 +174,27 @@ def coverage_mask(
     Hb = Hb.to(cdt)
     h, w = lr_size
     Hh, Wh = hr_size
-    ys = torch.arange(h, dtype=cdt, device=Hb.device)
-    xs = torch.arange(w, dtype=cdt, device=Hb.device)
-    gy, gx = torch.meshgrid(ys, xs, indexing="ij")
-    pts = torch.stack([gx, gy, torch.ones_like(gx)], -1).reshape(-1, 3)
-    q = torch.einsum("bnij,pj->bnpi", Hb, pts)
-    z = q[..., 2]
-    ok = z.abs() > 1e-12
-    zs = torch.where(ok, z, torch.ones_like(z))
     half = (scale - 1) / 2.0  # the footprint reaches (F - 1) / 2 HR pixels either side of its centre
-    u = q[..., 0] / zs * scale + half
-    v = q[..., 1] / zs * scale + half
     m = margin + half
-    inside = ok & (u >= m) & (u <= Wh - 1 - m) & (v >= m) & (v <= Hh - 1 - m)
+    # q = H p for every frame pixel p = (x, y, 1), coordinate by coordinate as (x h_i0 + y h_i1) + h_i2
+    # (the values of the points x matrix product), one band of rows at a time
+    ys = torch.arange(h, dtype=cdt, device=Hb.device)[:, None]
+    xs = torch.arange(w, dtype=cdt, device=Hb.device)[None, :]
+    B, N = Hb.shape[:2]
+    inside = torch.empty(B, N, h, w, dtype=torch.bool, device=Hb.device)
+    rows = max(1, min(h, (1 << 15) // max(w, 1)))
+    for b, k in [(b, k) for b in range(B) for k in range(N)]:
+        c = Hb[b, k].tolist()
+        for r0 in range(0, h, rows):
+            y = ys[r0 : r0 + rows]
+            qx = (xs * c[0][0] + y * c[0][1]) + c[0][2]
+            qy = (xs * c[1][0] + y * c[1][1]) + c[1][2]
+            z = (xs * c[2][0] + y * c[2][1]) + c[2][2]
+            ok = z.abs() > 1e-12
+            zs = torch.where(ok, z, torch.ones_like(z))
+            u = qx / zs * scale + half
+            v = qy / zs * scale + half
+            inside[b, k, r0 : r0 + rows] = ok & (u >= m) & (u <= Wh - 1 - m) & (v >= m) & (v <= Hh - 1 - m)
     return inside.reshape(*Hb.shape[:2], 1, h, w).to(
         H_ref_src.dtype if H_ref_src.is_floating_point() else cdt
     )
