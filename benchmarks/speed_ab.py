@@ -55,10 +55,25 @@ class Variant:
             self.new[(modname, attr)] = getattr(mod, attr)
             self.old[(modname, attr)] = getattr(cache[rel], attr)
 
+        self.cpu: dict[str, float] = {}  # CPU seconds inside the patched functions (this thread)
+        self.new = {k: self._timed(k[1], f) for k, f in self.new.items()}
+        self.old = {k: self._timed(k[1], f) for k, f in self.old.items()}
+
+    def _timed(self, name: str, f):
+        def wrapped(*args, **kwargs):
+            c = time.thread_time()
+            try:
+                return f(*args, **kwargs)
+            finally:
+                self.cpu[name] = self.cpu.get(name, 0.0) + time.thread_time() - c
+
+        return wrapped
+
     def use(self, which: str) -> None:
         src = self.old if which == "A" else self.new
         for (modname, attr), f in src.items():
             setattr(importlib.import_module(modname), attr, f)
+        self.cpu = {}
 
 
 def pipeline_case(size: int):
@@ -120,6 +135,7 @@ def main() -> None:
             img, stages = run()
             row = {"variant": which, "rep": rep, "wall_s": round(time.perf_counter() - t0, 3),
                    "cpu_s": round(time.process_time() - c0, 3), "stages_s": stages,
+                   "patched_cpu_s": {k: round(v, 3) for k, v in var.cpu.items()},
                    "load_avg": os.getloadavg()}  # fmt: skip
             outs.setdefault(which, img)
             rows.append(row)

@@ -181,20 +181,19 @@ def coverage_mask(
     ys = torch.arange(h, dtype=cdt, device=Hb.device)[:, None]
     xs = torch.arange(w, dtype=cdt, device=Hb.device)[None, :]
     B, N = Hb.shape[:2]
+    c = Hb[..., None, None]  # (B, N, 3, 3, 1, 1): every frame's coefficients at once
     inside = torch.empty(B, N, h, w, dtype=torch.bool, device=Hb.device)
-    rows = max(1, min(h, (1 << 15) // max(w, 1)))
-    for b, k in [(b, k) for b in range(B) for k in range(N)]:
-        c = Hb[b, k].tolist()
-        for r0 in range(0, h, rows):
-            y = ys[r0 : r0 + rows]
-            qx = (xs * c[0][0] + y * c[0][1]) + c[0][2]
-            qy = (xs * c[1][0] + y * c[1][1]) + c[1][2]
-            z = (xs * c[2][0] + y * c[2][1]) + c[2][2]
-            ok = z.abs() > 1e-12
-            zs = torch.where(ok, z, torch.ones_like(z))
-            u = qx / zs * scale + half
-            v = qy / zs * scale + half
-            inside[b, k, r0 : r0 + rows] = ok & (u >= m) & (u <= Wh - 1 - m) & (v >= m) & (v <= Hh - 1 - m)
+    rows = max(1, min(h, (1 << 16) // max(B * N * w, 1)))
+    for r0 in range(0, h, rows):
+        y = ys[r0 : r0 + rows]
+        qx = (xs * c[:, :, 0, 0] + y * c[:, :, 0, 1]) + c[:, :, 0, 2]
+        qy = (xs * c[:, :, 1, 0] + y * c[:, :, 1, 1]) + c[:, :, 1, 2]
+        z = (xs * c[:, :, 2, 0] + y * c[:, :, 2, 1]) + c[:, :, 2, 2]
+        ok = z.abs() > 1e-12
+        zs = torch.where(ok, z, torch.ones_like(z))
+        u = qx / zs * scale + half
+        v = qy / zs * scale + half
+        inside[:, :, r0 : r0 + rows] = ok & (u >= m) & (u <= Wh - 1 - m) & (v >= m) & (v <= Hh - 1 - m)
     return inside.reshape(*Hb.shape[:2], 1, h, w).to(
         H_ref_src.dtype if H_ref_src.is_floating_point() else cdt
     )

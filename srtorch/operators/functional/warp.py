@@ -184,41 +184,42 @@ def homography_grid(
     # each coordinate as (x h_i0 + y h_i1) + h_i2 by broadcasting: the same values (same
     # operations, same order) as the (P, 3) @ (3, 3) product of the points, without
     # materialising the points or the (B, N, P, 3) product; without autograd one band of rows
-    # at a time into the output (small temporaries the allocator reuses: fresh full-size ones
-    # cost more in page faults than the arithmetic)
-    grad = torch.is_grad_enabled() and Hn.requires_grad
-    rows = h if grad else max(1, min(h, (1 << 15) // max(w, 1)))
-    out = None if grad else torch.empty(B, N, h, w, 2, dtype=out_dt, device=dev)
-    affine = ((Hn[..., 2, 0] == 0) & (Hn[..., 2, 1] == 0) & (Hn[..., 2, 2] == 1)).tolist()
-    frames = []
-    for b in range(B):
-        for k in range(N):
-            # Python numbers without autograd (exact: they hold the tensor's values, and an op
-            # with a Python scalar computes in the tensor's dtype; cheaper than 0-d tensors)
-            m = Hn[b, k] if grad else Hn[b, k].tolist()
-            for r0 in range(0, h, rows):
-                y = ys[r0 : r0 + rows]
-                qx = (xs * m[0][0] + y * m[0][1]) + m[0][2]
-                qy = (xs * m[1][0] + y * m[1][1]) + m[1][2]
-                if affine[b][k] and not grad:  # z = 1 exactly: q / z = q
-                    gx, gy = qx, qy
-                else:
-                    z = (xs * m[2][0] + y * m[2][1]) + m[2][2]
-                    bad = z.abs() <= tiny
-                    if bool(bad.any()):  # points at infinity go outside (zero)
-                        z = torch.where(bad, torch.ones_like(z), z)
-                        gx = torch.where(bad, torch.full_like(z, -4.0), qx / z)
-                        gy = torch.where(bad, torch.full_like(z, -4.0), qy / z)
-                    else:
-                        gx, gy = qx / z, qy / z
-                if out is None:
-                    frames.append(torch.stack([gx.expand(h, w), gy.expand(h, w)], -1).to(out_dt))
-                else:
-                    o = out[b, k, r0 : r0 + rows]
-                    o[..., 0] = gx
-                    o[..., 1] = gy
-    if out is None:
-        out = torch.stack(frames).reshape(B, N, h, w, 2)
+    # of every frame at a time into the output (small temporaries the allocator reuses: fresh
+    # full-size ones cost more in page faults than the arithmetic)
+    if torch.is_grad_enabled() and Hn.requires_grad:
+        frames = []
+        for b in range(B):
+            for k in range(N):
+                m = Hn[b, k]
+                qx = (xs * m[0, 0] + ys * m[0, 1]) + m[0, 2]
+                qy = (xs * m[1, 0] + ys * m[1, 1]) + m[1, 2]
+                z = (xs * m[2, 0] + ys * m[2, 1]) + m[2, 2]
+                bad = z.abs() <= tiny
+                z = torch.where(bad, torch.ones_like(z), z)
+                gx = torch.where(bad, torch.full_like(z, -4.0), qx / z)
+                gy = torch.where(bad, torch.full_like(z, -4.0), qy / z)
+                frames.append(torch.stack([gx, gy], -1).to(out_dt))
+        return torch.stack(frames).reshape(B, N * h, w, 2)
+    c = Hn[..., None, None]  # (B, N, 3, 3, 1, 1)
+    affine = bool(((Hn[..., 2, 0] == 0) & (Hn[..., 2, 1] == 0) & (Hn[..., 2, 2] == 1)).all())
+    out = torch.empty(B, N, h, w, 2, dtype=out_dt, device=dev)
+    rows = max(1, min(h, (1 << 16) // max(B * N * w, 1)))
+    for r0 in range(0, h, rows):
+        y = ys[r0 : r0 + rows]
+        qx = (xs * c[:, :, 0, 0] + y * c[:, :, 0, 1]) + c[:, :, 0, 2]
+        qy = (xs * c[:, :, 1, 0] + y * c[:, :, 1, 1]) + c[:, :, 1, 2]
+        if not affine:  # (for affine maps z = 1 exactly: q / z = q)
+            z = (xs * c[:, :, 2, 0] + y * c[:, :, 2, 1]) + c[:, :, 2, 2]
+            bad = z.abs() <= tiny
+            if bool(bad.any()):  # points at infinity go outside (zero)
+                z = torch.where(bad, torch.ones_like(z), z)
+                qx = torch.where(bad, torch.full_like(z, -4.0), qx / z)
+                qy = torch.where(bad, torch.full_like(z, -4.0), qy / z)
+            else:
+                qx, qy = qx / z, qy / z
+        o = out[:, :, r0 : r0 + rows]
+        o[..., 0] = qx
+        o[..., 1] = qy
     return out.reshape(B, N * h, w, 2)
 
 
