@@ -3,11 +3,12 @@
 The hand-held path's budget (8 x 1 MP, <= 5 s on 2 cores, alignment included) is spent for a
 third on ``register_burst`` (global homographies), which the local alignment refines anyway.
 This measures, on two 8-frame 1 MP bursts with known motion, the CPU time and the corner
-error (``srtorch.metrics.corner_error``: mean over the 4 corners, LR px, against the truth; max and mean over frames) of ``register_burst`` on the
-full frames and on their 2 x 2 box means (homographies moved back to the full grid by
-``scale_homography(H, 2)``: full pixel ``2 x + 1/2``). Bursts: ``benchmarks.handheld_speed``'s
-frames (a smooth random image, translations) and the ``srtorch bench`` burst (a mirror-tiled
-Kodak photo, sub-pixel homographies).
+error (``srtorch.metrics.corner_error``: mean over the 4 corners, LR px, against the truth;
+max and mean over frames) of ``register_burst`` on the full frames and on their 2 x 2 box
+means (homographies moved back to the full grid by ``scale_homography(H, 2)``: full pixel
+``2 x + 1/2``). Bursts: ``benchmarks.handheld_speed``'s frames (a smooth random image,
+translations) and the ``srtorch bench`` burst (a mirror-tiled Kodak photo, sub-pixel
+homographies).
 
 Run:  python -m benchmarks.register_downscaled [--threads 1]
 """

@@ -121,7 +121,7 @@ def main() -> None:
     ap.add_argument("--size", type=int, default=1000, help="LR side (default 1000: 1 MP)")
     ap.add_argument("--reps", type=int, default=2)
     ap.add_argument("--threads", type=int, default=1)
-    ap.add_argument("--base", default="/work/main", help="baseline tree (A)")
+    ap.add_argument("--base", default="/work/main", help="baseline tree (A): e.g. the branch point, unpacked")
     ap.add_argument("--name", default=None)
     a = ap.parse_args()
     torch.set_num_threads(a.threads)
