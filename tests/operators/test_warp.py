@@ -139,3 +139,35 @@ def test_float32_H_with_float64_image_keeps_precision(rng):
     b = Warp(H.double(), (30, 40)).A(x)
     assert a.dtype == torch.float64
     torch.testing.assert_close(a, b, rtol=0, atol=1e-13)
+
+
+def _grid_by_product(H: torch.Tensor, in_size, out_size) -> torch.Tensor:
+    """The grid as the points x matrix product (the construction homography_grid replaced)."""
+    (Hh, Wh), (h, w) = in_size, out_size
+    Nrm = torch.tensor([[2.0 / (Wh - 1), 0, -1], [0, 2.0 / (Hh - 1), -1], [0, 0, 1]], dtype=H.dtype)
+    ys, xs = torch.meshgrid(torch.arange(h, dtype=H.dtype), torch.arange(w, dtype=H.dtype), indexing="ij")
+    pts = torch.stack([xs, ys, torch.ones_like(xs)], -1).reshape(-1, 3)
+    q = torch.matmul(pts, (Nrm @ H).transpose(-1, -2))
+    return (q[..., :2] / q[..., 2:]).reshape(H.shape[0], H.shape[1] * h, w, 2)
+
+
+@pytest.mark.parametrize("dtype", [torch.float32, torch.float64])
+@pytest.mark.parametrize("batch", [1, 3])
+def test_homography_grid_matches_the_point_product(dtype, batch):
+    from srtorch.operators.functional.warp import homography_grid
+
+    g = torch.Generator().manual_seed(batch)
+    H = torch.eye(3, dtype=torch.float64).repeat(batch, 4, 1, 1)
+    H[..., :2, 2] = torch.rand(batch, 4, 2, generator=g, dtype=torch.float64) * 6 - 3
+    H[..., :2, :2] += 0.01 * torch.randn(batch, 4, 2, 2, generator=g, dtype=torch.float64)
+    H[:, 1:, 2, :2] = 1e-4 * torch.randn(batch, 3, 2, generator=g, dtype=torch.float64)  # frame 0 affine
+    H = H.to(dtype)
+    out = homography_grid(H, (310, 120), (300, 100))  # in bands of rows: (1 << 16) // (4 B 100) < 300
+    ref = _grid_by_product(H, (310, 120), (300, 100))
+    assert out.shape == (batch, 4 * 300, 100, 2) and out.dtype == dtype
+    assert torch.allclose(out, ref, rtol=0, atol=8 * torch.finfo(dtype).eps)
+    Hg = H.detach().clone().requires_grad_(True)  # the autograd path: same values, gradient flows
+    gg = homography_grid(Hg, (310, 120), (300, 100))
+    assert torch.allclose(gg.detach(), out, rtol=0, atol=8 * torch.finfo(dtype).eps)
+    gg.square().sum().backward()
+    assert bool(torch.isfinite(Hg.grad).all()) and float(Hg.grad.abs().sum()) > 0
