@@ -29,6 +29,8 @@ from benchmarks.common import run_metadata, save_json
 PATCHES = [
     ("srtorch.operators.functional.warp", "homography_grid", "srtorch/operators/functional/warp.py"),
     ("srtorch.operators.warp", "homography_grid", "srtorch/operators/functional/warp.py"),
+    ("srtorch.operators.warp", "warp_adjoint_chunks", "srtorch/operators/functional/warp.py"),
+    ("srtorch.operators.functional.warp", "warp_adjoint_chunks", "srtorch/operators/functional/warp.py"),
     ("srtorch.pipelines.robust", "reference_difference_weights", "srtorch/pipelines/robust.py"),
     ("srtorch.solvers.frontdoor", "coverage_mask", "srtorch/solvers/frontdoor.py"),
     ("srtorch.solvers", "coverage_mask", "srtorch/solvers/frontdoor.py"),

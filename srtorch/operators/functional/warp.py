@@ -490,7 +490,13 @@ def warp_adjoint_chunks(
             else:  # B == 1
                 copied[0] = copied[0] + z[k // n, :, k % n]
                 z[k // n, :, k % n] = 0
-    shape_ref = z.new_zeros(BT, C, Hh, Wh)  # a real zero tensor (see warp_adjoint_with_grid)
+    if torch.is_grad_enabled() and (z.requires_grad or grid.requires_grad):
+        shape_ref = z.new_zeros(BT, C, Hh, Wh)  # a real zero tensor: double backward needs strides
+    else:
+        # the input gradient does not depend on the input's values, only the (discarded) grid
+        # gradient reads them: one zero seen through stride-0 views (no full-size buffer to
+        # zero, and those reads hit one cache line); the same result, bit for bit
+        shape_ref = z.new_zeros(1, 1, 1, 1).expand(BT, C, Hh, Wh)
     gx, _ = torch.ops.aten.grid_sampler_2d_backward(
         z.reshape(BT, C, n * h, w), shape_ref, grid, mode, 0, True, [True, False]
     )
