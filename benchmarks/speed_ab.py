@@ -57,17 +57,17 @@ class Variant:
             self.new[(modname, attr)] = getattr(mod, attr)
             self.old[(modname, attr)] = getattr(cache[rel], attr)
 
-        self.cpu: dict[str, float] = {}  # CPU seconds inside the patched functions (this thread)
+        self.cpu: dict[str, float] = {}  # process CPU seconds inside the patched functions (nested included)
         self.new = {k: self._timed(k[1], f) for k, f in self.new.items()}
         self.old = {k: self._timed(k[1], f) for k, f in self.old.items()}
 
     def _timed(self, name: str, f):
         def wrapped(*args, **kwargs):
-            c = time.thread_time()
+            c = time.process_time()
             try:
                 return f(*args, **kwargs)
             finally:
-                self.cpu[name] = self.cpu.get(name, 0.0) + time.thread_time() - c
+                self.cpu[name] = self.cpu.get(name, 0.0) + time.process_time() - c
 
         return wrapped
 
