@@ -183,7 +183,7 @@ def coverage_mask(
     B, N = Hb.shape[:2]
     c = Hb[..., None, None]  # (B, N, 3, 3, 1, 1): every frame's coefficients at once
     inside = torch.empty(B, N, h, w, dtype=torch.bool, device=Hb.device)
-    rows = max(1, min(h, (1 << 16) // max(B * N * w, 1)))
+    rows = max(1, min(h, (1 << 16) // max(B * N * w, 1))) if Hb.device.type == "cpu" else h
     for r0 in range(0, h, rows):
         y = ys[r0 : r0 + rows]
         qx = (xs * c[:, :, 0, 0] + y * c[:, :, 0, 1]) + c[:, :, 0, 2]

@@ -203,7 +203,8 @@ def homography_grid(
     c = Hn[..., None, None]  # (B, N, 3, 3, 1, 1)
     affine = bool(((Hn[..., 2, 0] == 0) & (Hn[..., 2, 1] == 0) & (Hn[..., 2, 2] == 1)).all())
     out = torch.empty(B, N, h, w, 2, dtype=out_dt, device=dev)
-    rows = max(1, min(h, (1 << 16) // max(B * N * w, 1)))
+    # (bands on the CPU only: a GPU has no page faults to avoid, and pays per kernel launch)
+    rows = max(1, min(h, (1 << 16) // max(B * N * w, 1))) if dev.type == "cpu" else h
     for r0 in range(0, h, rows):
         y = ys[r0 : r0 + rows]
         qx = (xs * c[:, :, 0, 0] + y * c[:, :, 0, 1]) + c[:, :, 0, 2]
@@ -490,7 +491,7 @@ def warp_adjoint_chunks(
             else:  # B == 1
                 copied[0] = copied[0] + z[k // n, :, k % n]
                 z[k // n, :, k % n] = 0
-    if torch.is_grad_enabled() and (z.requires_grad or grid.requires_grad):
+    if z.device.type != "cpu" or (torch.is_grad_enabled() and (z.requires_grad or grid.requires_grad)):
         shape_ref = z.new_zeros(BT, C, Hh, Wh)  # a real zero tensor: double backward needs strides
     else:
         # the input gradient does not depend on the input's values, only the (discarded) grid
