@@ -177,21 +177,51 @@ def homography_grid(
         [[2.0 / (Wh - 1), 0.0, -1.0], [0.0, 2.0 / (Hh - 1), -1.0], [0.0, 0.0, 1.0]], dtype=cdt, device=dev
     )
     Hn = Nrm @ H_ref_src.to(cdt)  # (B, N, 3, 3)
-    ys = torch.arange(h, device=dev, dtype=cdt)
-    xs = torch.arange(w, device=dev, dtype=cdt)
-    pts = torch.stack(
-        [xs.expand(h, w), ys[:, None].expand(h, w), torch.ones(h, w, dtype=cdt, device=dev)], dim=-1
-    ).reshape(-1, 3)  # (P, 3) as (x, y, 1)
-    q = torch.matmul(pts, Hn.transpose(-1, -2))  # (B, N, P, 3)
-    z = q[..., 2:]
-    bad = z.abs() <= torch.finfo(cdt).eps
-    if bool(bad.any()):  # points at infinity go outside (zero)
-        z = torch.where(bad, torch.ones_like(z), z)
-        grid = torch.where(bad, torch.full_like(q[..., :2], -4.0), q[..., :2] / z)
-    else:
-        grid = q[..., :2] / z
-    grid = grid.reshape(B, N * h, w, 2)
-    return grid.to(dtype or H_ref_src.dtype)
+    ys = torch.arange(h, device=dev, dtype=cdt)[:, None]
+    xs = torch.arange(w, device=dev, dtype=cdt)[None, :]
+    out_dt = dtype or H_ref_src.dtype
+    tiny = torch.finfo(cdt).eps
+    # each coordinate as (x h_i0 + y h_i1) + h_i2 by broadcasting: the same values (same
+    # operations, same order) as the (P, 3) @ (3, 3) product of the points, without
+    # materialising the points or the (B, N, P, 3) product; without autograd one band of rows
+    # of every frame at a time into the output (small temporaries the allocator reuses: fresh
+    # full-size ones cost more in page faults than the arithmetic)
+    if torch.is_grad_enabled() and Hn.requires_grad:
+        frames = []
+        for b in range(B):
+            for k in range(N):
+                m = Hn[b, k]
+                qx = (xs * m[0, 0] + ys * m[0, 1]) + m[0, 2]
+                qy = (xs * m[1, 0] + ys * m[1, 1]) + m[1, 2]
+                z = (xs * m[2, 0] + ys * m[2, 1]) + m[2, 2]
+                bad = z.abs() <= tiny
+                z = torch.where(bad, torch.ones_like(z), z)
+                gx = torch.where(bad, torch.full_like(z, -4.0), qx / z)
+                gy = torch.where(bad, torch.full_like(z, -4.0), qy / z)
+                frames.append(torch.stack([gx, gy], -1).to(out_dt))
+        return torch.stack(frames).reshape(B, N * h, w, 2)
+    c = Hn[..., None, None]  # (B, N, 3, 3, 1, 1)
+    affine = bool(((Hn[..., 2, 0] == 0) & (Hn[..., 2, 1] == 0) & (Hn[..., 2, 2] == 1)).all())
+    out = torch.empty(B, N, h, w, 2, dtype=out_dt, device=dev)
+    # (bands on the CPU only: a GPU has no page faults to avoid, and pays per kernel launch)
+    rows = max(1, min(h, (1 << 16) // max(B * N * w, 1))) if dev.type == "cpu" else h
+    for r0 in range(0, h, rows):
+        y = ys[r0 : r0 + rows]
+        qx = (xs * c[:, :, 0, 0] + y * c[:, :, 0, 1]) + c[:, :, 0, 2]
+        qy = (xs * c[:, :, 1, 0] + y * c[:, :, 1, 1]) + c[:, :, 1, 2]
+        if not affine:  # (for affine maps z = 1 exactly: q / z = q)
+            z = (xs * c[:, :, 2, 0] + y * c[:, :, 2, 1]) + c[:, :, 2, 2]
+            bad = z.abs() <= tiny
+            if bool(bad.any()):  # points at infinity go outside (zero)
+                z = torch.where(bad, torch.ones_like(z), z)
+                qx = torch.where(bad, torch.full_like(z, -4.0), qx / z)
+                qy = torch.where(bad, torch.full_like(z, -4.0), qy / z)
+            else:
+                qx, qy = qx / z, qy / z
+        o = out[:, :, r0 : r0 + rows]
+        o[..., 0] = qx
+        o[..., 1] = qy
+    return out.reshape(B, N * h, w, 2)
 
 
 def warp_homography(
@@ -461,7 +491,13 @@ def warp_adjoint_chunks(
             else:  # B == 1
                 copied[0] = copied[0] + z[k // n, :, k % n]
                 z[k // n, :, k % n] = 0
-    shape_ref = z.new_zeros(BT, C, Hh, Wh)  # a real zero tensor (see warp_adjoint_with_grid)
+    if z.device.type != "cpu" or (torch.is_grad_enabled() and (z.requires_grad or grid.requires_grad)):
+        shape_ref = z.new_zeros(BT, C, Hh, Wh)  # a real zero tensor: double backward needs strides
+    else:
+        # the input gradient does not depend on the input's values, only the (discarded) grid
+        # gradient reads them: one zero seen through stride-0 views (no full-size buffer to
+        # zero, and those reads hit one cache line); the same result, bit for bit
+        shape_ref = z.new_zeros(1, 1, 1, 1).expand(BT, C, Hh, Wh)
     gx, _ = torch.ops.aten.grid_sampler_2d_backward(
         z.reshape(BT, C, n * h, w), shape_ref, grid, mode, 0, True, [True, False]
     )
