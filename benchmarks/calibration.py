@@ -194,6 +194,8 @@ ABLATIONS = (
     "irr_true_all",
     "int_true_t",
     "irr_true_crf",
+    "base",
+    "edge<e>[_rw<k>][_lamx<f>]",
     *(
         f"cal_{k}"
         for k in ("joint3", "joint3_s5", "joint4", "descent", "joint4_ls05", "joint4_sigma", "joint3_sigma")
@@ -228,6 +230,21 @@ def _ablation_kwargs(name: str, sigma_hat, sigma_true: float, lam: float, H_true
         return kw
     if name.startswith("cal_"):
         return {"homographies": H_est, "calibration_options": CAL_VARIANTS[name[4:]]}
+    if name == "base":  # the default SR stage alone, at the default's σ and H (CPU reference)
+        return kw
+    if name.startswith("edge"):  # edge-preserving prior: edge<e>[_rw<k>][_lamx<f>] (sr_cg edge / reweight)
+        parts = name[4:].split("_")
+        kw["edge"] = float(parts[0])
+        for q in parts[1:]:
+            if q.startswith("rw"):
+                kw["reweight"] = int(q[2:])
+            elif q.startswith("lamx"):
+                kw["lam"] = lam * float(q[4:])
+            elif q.startswith("it"):
+                kw["max_iter"] = int(q[2:])
+            else:
+                raise ValueError(f"unknown edge ablation part {q!r} in {name!r}")
+        return kw
     if name == "int_true_t":
         kw["exposure_s"] = gains
     elif name == "true_sigma":

@@ -28,11 +28,12 @@ import torch  # noqa: F401  (doctest namespace)
 
 from srtorch.objectives.noise import noise_sigma_Immerkaer1996
 from srtorch.objectives.nonlocal_prior import NonlocalPrior, nonlocal_weights
-from srtorch.objectives.penalties import L1, GroupL2, Huber, Penalty, Quadratic, huber
+from srtorch.objectives.penalties import L1, Charbonnier, GroupL2, Huber, Penalty, Quadratic, huber
 from srtorch.objectives.problem import Prior, Problem, QuadraticTerm, data_cost, kappa, weighted_norm_sq
 
 __all__ = [
     "L1",
+    "Charbonnier",
     "GroupL2",
     "Huber",
     "NonlocalPrior",

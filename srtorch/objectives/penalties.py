@@ -11,7 +11,11 @@ penalty             ``cost(z, μ)``                        IRLS weights ``u``   
 :class:`Huber`      ``½ μ Σ ρ_T(z)`` (Schultz-Stevenson)  ``min(1, T/|z|)``           closed form
 :class:`L1`         ``μ Σ |z|``                           ``1 / max(|z|, ε)``         soft threshold
 :class:`GroupL2`    ``μ Σ_g w_g √(Σ_{i∈g} z_i² + ε²)``    ``w_g / √(·)`` per element  group shrink (ε = 0)
+:class:`Charbonnier` ``μ ε² Σ_g n_g (√(1 + m_g²/ε²) − 1)`` ``1 / √(1 + m_g²/ε²)``      Newton on ``m_g``
 ==================  ====================================  ==========================  =====================
+
+(:class:`Charbonnier`: ``m_g² = mean_{i∈g} z_i²`` over a group of ``n_g`` elements, e.g. the colour
+channels of one difference; quadratic, ``½ μ Σ z²``, for ``m ≪ ε``, linear for ``m ≫ ε``.)
 
 The IRLS weights ``u`` define the quadratic majoriser ``½ μ Σ u z²`` (plus a constant)
 that touches the penalty at the current ``z`` with the same gradient (the lagged
@@ -33,6 +37,7 @@ from srtorch.objectives._batch import bsum
 
 __all__ = [
     "L1",
+    "Charbonnier",
     "GroupL2",
     "Huber",
     "Penalty",
@@ -210,3 +215,83 @@ def lumchrom_penalty(eps: float, channels: int, group_weight: torch.Tensor | Non
     if channels == 3:
         return GroupL2(eps, _sq_lumchrom, groups_to_channels, group_weight)
     return GroupL2(eps, _sq_all)
+
+
+# ----------------------------------------------------------------------------- Charbonnier
+
+
+class Charbonnier(Penalty):
+    """``φ(z) = ε² Σ_g n_g (√(1 + m_g²/ε²) − 1)``, ``m_g² = mean_{i∈g} z_i²``: the edge-preserving
+    Charbonnier (pseudo-Huber) penalty, normalised so that it is the quadratic ``½ Σ z²`` for small
+    ``z`` (the same ``μ`` as a GMRF) and ``ε m_g n_g`` (linear, TV-like) across edges ``m ≫ ε``.
+
+    Its IRLS weights ``u = 1 / √(1 + m_g²/ε²)`` lie in ``(0, 1]``: the lagged-diffusivity majoriser
+    ``½ μ Σ u z²`` is the GMRF with the differences across edges down-weighted (Charbonnier et al.
+    1997, "Deterministic edge-preserving regularization in computed imaging", IEEE TIP 6(2),
+    doi:10.1109/83.551699).
+
+    Args:
+        eps: the edge scale ``ε > 0``: a number, or per-burst values ``(B,)`` (a tensor).
+        coupled: one magnitude per difference over the channels (dim 1 of ``z``: an edge is an edge
+            in every colour channel), else elementwise (``n_g = 1``).
+
+    Example:
+        >>> phi = Charbonnier(0.1)
+        >>> z = torch.tensor([[[0.001], [1.0]]])  # (B, C, 1): a flat difference and an edge
+        >>> [round(float(v), 4) for v in phi.irls_weights(z).flatten()]
+        [1.0, 0.0995]
+    """
+
+    def __init__(self, eps: float | torch.Tensor, *, coupled: bool = False) -> None:
+        if isinstance(eps, torch.Tensor):
+            if not bool((eps > 0).all()):
+                raise ValueError(f"eps must be > 0, got {eps.tolist()}")
+        elif not eps > 0:
+            raise ValueError(f"eps must be > 0, got {eps}")
+        self.eps = eps
+        self.coupled = bool(coupled)
+
+    def _eps(self, z: torch.Tensor) -> torch.Tensor | float:
+        if isinstance(self.eps, torch.Tensor):
+            return self.eps.to(dtype=z.dtype, device=z.device).view(-1, *([1] * (z.dim() - 1)))
+        return float(self.eps)
+
+    def _msq(self, z: torch.Tensor) -> tuple[torch.Tensor, int]:
+        """``(m_g², n_g)``: the mean square over the group (channels, dim 1) or ``z²``."""
+        if self.coupled and z.dim() > 1:
+            return z.pow(2).mean(1, keepdim=True), z.shape[1]
+        return z * z, 1
+
+    def _root(self, z: torch.Tensor) -> torch.Tensor:
+        m2, _ = self._msq(z)
+        e = self._eps(z)
+        return (1 + m2 / (e * e)).sqrt()
+
+    def cost(self, z: torch.Tensor, mu: torch.Tensor) -> torch.Tensor:
+        m2, n = self._msq(z)
+        # ε²(√(1 + m²/ε²) − 1) = m² / (√(1 + m²/ε²) + 1): no cancellation for small m
+        return mu * n * bsum(m2 / (self._root(z) + 1))
+
+    def grad(self, z: torch.Tensor) -> torch.Tensor:
+        return self.irls_weights(z) * z
+
+    def irls_weights(self, z: torch.Tensor) -> torch.Tensor:
+        u = 1.0 / self._root(z)
+        return u.expand_as(z) if self.coupled and z.dim() > 1 else u
+
+    def prox(self, v: torch.Tensor, t: float | torch.Tensor) -> torch.Tensor:
+        """``argmin_z φ(z) + ‖z − v‖² / (2t)``: ``z = (r / m_v) v`` per group, the magnitude ``r`` of
+        ``r/√(1 + r²/ε²) + (r − m_v)/t = 0`` by Newton's method from the quadratic's ``m_v/(1 + t)``
+        (a lower bound; the function is convex in ``r``)."""
+        m2, _ = self._msq(v)
+        n = m2.sqrt()
+        e = self._eps(v)
+        tt = t if not isinstance(t, torch.Tensor) else t.to(v.dtype).view(-1, *([1] * (v.dim() - 1)))
+        r = n / (1 + tt)
+        for _ in range(30):
+            s = (1 + r * r / (e * e)).sqrt()
+            f = r / s + (r - n) / tt
+            fp = 1 / (s * s * s) + 1 / tt
+            r = torch.minimum(torch.maximum(r - f / fp, n / (1 + tt)), n)
+        scale = torch.where(n > 0, r / n.clamp_min(torch.finfo(v.dtype).tiny), torch.zeros_like(n))
+        return scale * v

@@ -16,12 +16,13 @@ References:
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 from typing import Any
 
 import torch
 
-from srtorch.objectives import Prior, Problem, Quadratic, QuadraticTerm
+from srtorch.objectives import Charbonnier, Prior, Problem, Quadratic, QuadraticTerm
 from srtorch.operators.priors import Cliques, Identity, PairDifferences, gmrf_cliques, laplacian_clique
 from srtorch.solvers._loop import (
     Callback,
@@ -36,7 +37,17 @@ from srtorch.solvers._loop import (
     reject_options,
 )
 
-__all__ = ["ConjugateGradientSR", "DifferenceTerm", "QuadraticTerm", "cg_solve", "irls", "lagged_cg", "sr_cg"]
+__all__ = [
+    "ConjugateGradientSR",
+    "DifferenceTerm",
+    "QuadraticTerm",
+    "cg_solve",
+    "edge_cg",
+    "edge_scale",
+    "irls",
+    "lagged_cg",
+    "sr_cg",
+]
 
 
 def DifferenceTerm(mu: torch.Tensor) -> QuadraticTerm:  # noqa: N802 - the class name of the first version
@@ -62,6 +73,8 @@ def cg_solve(
     precond: Callable[[torch.Tensor], torch.Tensor] | None = None,
     track: bool = True,
     Ax0: torch.Tensor | None = None,
+    r0: torch.Tensor | None = None,
+    keep: dict[str, torch.Tensor] | None = None,
 ) -> tuple[torch.Tensor, torch.Tensor]:
     """Run CG on the normal equations ``(Hᵀ W H + Σ μ Lᵀ U L) x = Hᵀ W y`` of a quadratic ``problem``.
 
@@ -82,6 +95,9 @@ def cg_solve(
     the per-iteration cost (``history["cost"]`` gets ``nan``), the residual norms
     (``info["rel_residual"]`` stays empty) and the final cost (``nan``); the
     iterates are the same. ``Ax0``: ``H x0`` when the caller has it (saves one ``A``).
+    ``r0``: the residual ``b − N x0`` when the caller has it (a restart after the terms changed,
+    :func:`edge_cg`; needs ``Ax0``, no ``state``): the start then applies no operator at all.
+    ``keep``: a dict that receives the final residual (``keep["r"]``).
     """
     if problem.data != "l2":
         raise ValueError(f"cg_solve needs a least-squares data term, got data={problem.data!r}")
@@ -120,6 +136,10 @@ def cg_solve(
             st["AtWAx"], st["Ax"] = data_normal(x)
         Ax, AtWAx = st["Ax"], st["AtWAx"]
         r = b - AtWAx - prior_normal(x)
+    elif r0 is not None:  # a restart: the caller carried the residual
+        if Ax0 is None:
+            raise ValueError("cg_solve: r0 needs Ax0 (the prediction of x0)")
+        Ax, r, AtWAx = Ax0, r0, None
     else:  # one adjoint for the initial residual: Hᵀ W (y − H x)
         Ax = op.A(x) if Ax0 is None else Ax0
         r = op.A_adjoint(wmul(y - Ax)) - prior_normal(x)
@@ -162,6 +182,8 @@ def cg_solve(
             break
     if carry:
         st["Ax"], st["AtWAx"] = Ax, AtWAx
+    if keep is not None:
+        keep["r"] = r
     loop.info["final_cost"] = float(cost(x, Ax).detach().sum()) if track else nan
     return x, Ax
 
@@ -215,6 +237,98 @@ def irls(
 lagged_cg = irls
 
 
+def edge_scale(z: torch.Tensor, edge: float, *, stride: int = 2) -> torch.Tensor:
+    """Per-burst Charbonnier scale ``ε = edge × 1.4826 × median m`` ``(B,)`` of differences ``z``
+    ``(B, C, K, H, W)``: ``m`` the channel RMS of each difference, the median over every
+    ``stride``-th row and column (a robust scale of the image's differences: noise and texture;
+    edges are the differences well above it). Floored at ``1e-6``.
+
+    Example:
+        >>> z = torch.ones(2, 3, 4, 8, 8); z[1] *= 0.1
+        >>> [round(float(v), 4) for v in edge_scale(z, 2.0)]
+        [2.9652, 0.2965]
+    """
+    m = z[..., ::stride, ::stride].pow(2).mean(1).sqrt()
+    med = m.flatten(1).median(dim=1).values
+    return (float(edge) * 1.4826 * med).clamp_min(1e-6)
+
+
+def edge_cg(
+    problem: Problem,
+    x0: torch.Tensor,
+    loop: Loop,
+    *,
+    edge: float,
+    reweight: int = 0,
+    precond: Callable[[torch.Tensor], torch.Tensor] | None = None,
+    track: bool = True,
+    Ax0: torch.Tensor | None = None,
+) -> tuple[torch.Tensor, torch.Tensor, Prior]:
+    """CG on the GMRF of ``problem`` made edge-preserving: the Charbonnier penalty
+    (:class:`~srtorch.objectives.Charbonnier`, channels coupled) on its differences, by lagged
+    diffusivity.
+
+    ``problem`` has one quadratic prior ``½ μ ‖L x‖²``; it becomes ``μ φ_ε(L x)`` with
+    ``ε = edge_scale(L x0, edge)`` fixed for the call. The IRLS weights ``u`` are frozen at ``x0``;
+    the ``loop.max_iter`` iterations are split into ``reweight + 1`` runs of preconditioned CG
+    (:func:`cg_solve`) with ``u`` updated from the estimate between them. A restart costs no
+    operator: the residual of the new system is the old one plus ``μ Lᵀ (u_old − u_new) L x``,
+    and ``H x`` is carried. ``precond`` (e.g. the Fourier preconditioner of the GMRF with
+    ``u = 1``) stays the same: the reweighted normal matrix differs from the one it inverts only
+    by the down-weighted edge differences, and it stays symmetric positive definite.
+
+    Returns ``(x, H x, the Charbonnier prior)`` (the prior with its ``ε``, for the cost).
+    """
+    (prior,) = problem.priors
+    L = prior.operator
+    mu = prior.mu
+    z = L.A(x0)
+    pen = Charbonnier(edge_scale(z, edge), coupled=True)
+    u = pen.irls_weights(z)
+    del z
+    total = loop.max_iter
+    if int(reweight) < 0:
+        raise ValueError(f"reweight must be >= 0, got {reweight}")
+    n = int(reweight) + 1
+    sizes = [total // n + (1 if i < total % n else 0) for i in range(n)]
+    sizes = [k for k in sizes if k > 0] or [0]
+    x, Ax, r = x0, Ax0, None
+    if Ax is None:
+        Ax = problem.op.A(x0)
+    residuals: list[float] = []
+    for i, k in enumerate(sizes):
+        keep: dict[str, torch.Tensor] = {}
+        term = QuadraticTerm(mu, L, u=u)
+        x, Ax = cg_solve(problem, x, _Segment(loop, k), terms=[term], precond=precond, track=track,
+                         Ax0=Ax, r0=r, keep=keep)  # fmt: skip
+        residuals += loop.info.get("rel_residual", [])
+        if loop.stop_reason != "max_iter" or i == len(sizes) - 1:
+            break
+        z = L.A(x)
+        u_new = pen.irls_weights(z)
+        m = _bview(mu, x) if isinstance(mu, torch.Tensor) else float(mu)
+        r = keep["r"] + m * L.A_adjoint((u - u_new) * z)
+        u = u_new
+        del z
+    loop.info["rel_residual"] = residuals
+    return x, Ax, Prior(L, pen, mu)
+
+
+class _Segment:
+    """A view of a :class:`Loop` that yields ``k`` more iterations (the restarts of :func:`edge_cg`
+    share one history, tolerance and callback)."""
+
+    def __init__(self, loop: Loop, k: int) -> None:
+        self._loop, self._k = loop, int(k)
+
+    def __iter__(self):
+        for _ in range(self._k):
+            yield self._loop.k
+
+    def __getattr__(self, name: str):
+        return getattr(self._loop, name)
+
+
 def sr_cg(
     op: Any,
     y: torch.Tensor,
@@ -227,6 +341,8 @@ def sr_cg(
     prior: str = "ridge",
     precondition: str | None = None,
     tau: float = 0.05,
+    edge: float | None = None,
+    reweight: int = 0,
     track: bool = True,
     Ax0: torch.Tensor | None = None,
     differentiable: bool = False,
@@ -266,6 +382,13 @@ def sr_cg(
             burst operator (``op.hr_size``, ``op.blur``).
         tau: floor of the preconditioner's normalised spectrum (``precondition="fourier"``):
             smaller goes further into the frequencies the PSF suppresses per iteration.
+        edge: ``None`` (default): the quadratic prior. A number ``> 0`` (``prior="gmrf"`` or
+            ``"laplacian"``, ``lam > 0``): the prior's differences under the edge-preserving
+            Charbonnier penalty instead, ``ε = edge ×`` the robust scale of the differences of
+            ``x0`` (:func:`edge_scale`), by lagged diffusivity from ``x0`` (:func:`edge_cg`).
+        reweight: with ``edge``: IRLS weight updates within the ``max_iter`` iterations (CG
+            restarts, no extra operator); ``0`` keeps the weights of ``x0`` (a warm-started caller
+            such as the robust stage reweights between its calls).
         track: record the cost and residual norms per iteration (``False``: ``nan``; same iterates).
         Ax0: ``H x0`` (shape of ``y``) when the caller has it: one ``A`` less.
         differentiable: keep the autograd graph (for learning); default is the
@@ -299,6 +422,13 @@ def sr_cg(
         raise ValueError(f"prior must be 'ridge', 'laplacian' or 'gmrf', got {prior!r}")
     if precondition not in (None, "fourier"):
         raise ValueError(f"precondition must be None or 'fourier', got {precondition!r}")
+    if edge is not None:
+        if not (float(edge) > 0 and math.isfinite(float(edge))):
+            raise ValueError(f"edge must be None or a finite number > 0, got {edge}")
+        if prior == "ridge":
+            raise ValueError("edge needs a difference prior (prior='gmrf' or 'laplacian'), got prior='ridge'")
+    if int(reweight) < 0:
+        raise ValueError(f"reweight must be >= 0, got {reweight}")
     y, x0, w, F2 = prepare(op, y, x0, weights, max_iter=max_iter, tol=tol, differentiable=differentiable)
     loop = Loop("cg", max_iter=max_iter, tol=tol, callback=callback)
     with grad_mode(differentiable):
@@ -329,7 +459,14 @@ def sr_cg(
             if tuple(Ax0.shape) != tuple(y.shape):
                 raise ShapeError(f"Ax0 must have the shape of y {tuple(y.shape)}, got {tuple(Ax0.shape)}")
             Ax0 = Ax0.to(y)
-        x, Ax = cg_solve(problem, x0, loop, precond=P, track=track, Ax0=Ax0)
+        if edge is None or lam == 0:
+            x, Ax = cg_solve(problem, x0, loop, precond=P, track=track, Ax0=Ax0)
+        else:
+            x, Ax, pr = edge_cg(problem, x0, loop, edge=float(edge), reweight=reweight, precond=P,
+                                track=track, Ax0=Ax0)  # fmt: skip
+            if track:  # the edge-preserving objective, not the last majoriser's
+                loop.info["final_cost"] = float((problem.data_cost(Ax) + pr.cost(x)).detach().sum())
+            loop.info["edge_eps"] = [float(v) for v in pr.penalty.eps]
     loop.info["Ax"] = Ax
     return loop.result(x, final_cost=loop.info.pop("final_cost"))
 

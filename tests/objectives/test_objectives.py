@@ -7,7 +7,7 @@ import inspect
 import pytest
 import torch
 
-from srtorch.objectives import L1, GroupL2, Huber, Prior, Problem, Quadratic, QuadraticTerm
+from srtorch.objectives import L1, Charbonnier, GroupL2, Huber, Prior, Problem, Quadratic, QuadraticTerm
 from srtorch.operators import priors
 from srtorch.solvers import SOLVERS, takes_prediction
 
@@ -17,6 +17,8 @@ PENALTIES = {
     "huber": Huber(0.3),
     "l1": L1(),
     "group_l2": GroupL2(0.05),
+    "charbonnier": Charbonnier(0.3),
+    "charbonnier_coupled": Charbonnier(torch.tensor([0.2, 0.5], dtype=torch.float64), coupled=True),
 }
 
 
@@ -24,7 +26,7 @@ def _z():
     return torch.randn(2, 3, 2, 5, 6, generator=torch.Generator().manual_seed(1), dtype=torch.float64)
 
 
-@pytest.mark.parametrize("name", ["quadratic", "huber", "group_l2"])
+@pytest.mark.parametrize("name", ["quadratic", "huber", "group_l2", "charbonnier", "charbonnier_coupled"])
 def test_gradient_is_the_derivative_of_the_cost(name):
     phi = PENALTIES[name]
     z = _z().requires_grad_()
@@ -38,7 +40,7 @@ def test_l1_gradient_is_a_subgradient():
     assert torch.equal(L1().grad(z), torch.sign(z))
 
 
-@pytest.mark.parametrize("name", ["quadratic", "huber", "l1"])
+@pytest.mark.parametrize("name", ["quadratic", "huber", "l1", "charbonnier", "charbonnier_coupled"])
 def test_prox_minimises_its_objective(name):
     """prox(v, t) = argmin φ(z) + ‖z − v‖²/(2t): no random perturbation does better."""
     phi = PENALTIES[name]
@@ -66,13 +68,70 @@ def test_group_prox_is_the_group_soft_threshold():
         GroupL2(0.1).prox(v, 0.5)
 
 
-@pytest.mark.parametrize("name", ["huber", "l1", "group_l2"])
+@pytest.mark.parametrize("name", ["huber", "l1", "group_l2", "charbonnier", "charbonnier_coupled"])
 def test_irls_majoriser_touches_the_penalty_with_its_gradient(name):
     """½ μ Σ u z² has the penalty's gradient at the point it was frozen at (lagged diffusivity)."""
     phi = PENALTIES[name]
     z = _z() + 0.01  # no exact zeros (L1's weights are floored there)
     u = phi.irls_weights(z)
     torch.testing.assert_close(u * z, phi.grad(z))
+
+
+def test_charbonnier_gradient_matches_finite_differences():
+    """Central differences of the cost (float64) agree with μ φ'(z) (coupled channels, per-burst ε)."""
+    phi = Charbonnier(torch.tensor([0.1, 0.4], dtype=torch.float64), coupled=True)
+    z = _z()
+    mu = torch.tensor([1.5, 0.5], dtype=torch.float64)
+    g = mu.view(-1, 1, 1, 1, 1) * phi.grad(z)
+    gen = torch.Generator().manual_seed(3)
+    for _ in range(5):
+        d = torch.randn(z.shape, generator=gen, dtype=z.dtype)
+        h = 1e-6
+        fd = (phi.cost(z + h * d, mu) - phi.cost(z - h * d, mu)) / (2 * h)
+        torch.testing.assert_close(fd, (g * d).flatten(1).sum(1), rtol=1e-6, atol=1e-8)
+
+
+def test_charbonnier_is_the_quadratic_for_small_differences_and_linear_across_edges():
+    phi = Charbonnier(0.5)
+    one = torch.ones(1, dtype=torch.float64)
+    small = torch.full((1, 4), 1e-4, dtype=torch.float64)
+    assert float(phi.cost(small, one)) == pytest.approx(float(Quadratic().cost(small, one)), rel=1e-6)
+    big = torch.tensor([[100.0, 200.0]], dtype=torch.float64)
+    # ε² (√(1 + z²/ε²) − 1) → ε |z| − ε²
+    assert float(phi.cost(big, one)) == pytest.approx(0.5 * 300 - 2 * 0.25, rel=1e-4)
+    coupled = Charbonnier(0.5, coupled=True)
+    z = torch.tensor([[[3.0], [3.0], [3.0]]], dtype=torch.float64)  # one edge in every channel
+    assert torch.equal(coupled.irls_weights(z), phi.irls_weights(z))  # equal channels: same weights
+    with pytest.raises(ValueError, match="eps must be > 0"):
+        Charbonnier(0.0)
+    with pytest.raises(ValueError, match="eps must be > 0"):
+        Charbonnier(torch.tensor([0.1, 0.0]))
+
+
+@pytest.mark.parametrize("dtype", [torch.float32, torch.float64])
+def test_charbonnier_follows_the_input_dtype_and_device(dtype):
+    dev = "cuda" if torch.cuda.is_available() else "cpu"
+    z = torch.randn(2, 3, 4, 5, 6, dtype=dtype, device=dev)
+    phi = Charbonnier(torch.tensor([0.1, 0.2]), coupled=True)  # ε given in float32 on the CPU
+    mu = torch.ones(2, dtype=dtype, device=dev)
+    for out in (phi.cost(z, mu), phi.grad(z), phi.irls_weights(z), phi.prox(z, 0.3)):
+        assert out.dtype == dtype and out.device == z.device
+    assert phi.irls_weights(z).shape == z.shape
+
+
+def test_charbonnier_irls_reduces_the_objective():
+    """Lagged diffusivity on data + μ φ(L x): each reweighted quadratic solve lowers the true objective
+    (the majoriser property)."""
+    from srtorch.solvers._loop import Loop
+    from srtorch.solvers.cg import irls
+
+    op, y, w, x0 = _burst()
+    mu = torch.tensor([0.05], dtype=torch.float64)
+    pb = Problem(op, y, w, [Prior(priors.PairDifferences(), Charbonnier(0.05, coupled=True), mu)])
+    res = irls(pb, x0, Loop("irls", max_iter=8, tol=0.0), inner_iter=30)
+    c = res.history["cost"] + [res.final_cost]
+    assert all(b <= a * (1 + 1e-10) for a, b in zip(c, c[1:])), c
+    assert c[-1] < c[0]
 
 
 def test_huber_is_quadratic_then_linear():
