@@ -35,6 +35,7 @@ Usage::
 from __future__ import annotations
 
 import argparse
+import contextlib
 import importlib.util
 import math
 import os
@@ -195,7 +196,9 @@ ABLATIONS = (
     "int_true_t",
     "irr_true_crf",
     "base",
-    "edge<e>[_rw<k>][_lamx<f>]",
+    "quad",
+    "edge<e>[_rw<k>][_lamx<f>][_lo<l>][_it<n>]",
+    "full_edge<e>[_rw<k>]",
     *(
         f"cal_{k}"
         for k in ("joint3", "joint3_s5", "joint4", "descent", "joint4_ls05", "joint4_sigma", "joint3_sigma")
@@ -232,14 +235,20 @@ def _ablation_kwargs(name: str, sigma_hat, sigma_true: float, lam: float, H_true
         return {"homographies": H_est, "calibration_options": CAL_VARIANTS[name[4:]]}
     if name == "base":  # the default SR stage alone, at the default's σ and H (CPU reference)
         return kw
-    if name.startswith("edge"):  # edge-preserving prior: edge<e>[_rw<k>][_lamx<f>] (sr_cg edge / reweight)
-        parts = name[4:].split("_")
+    if name == "quad":  # the quadratic GMRF (the default before session 7), at the default's σ and H
+        kw.update(edge=None, reweight=0)
+        return kw
+    if name.startswith("edge"):  # edge-preserving prior (sr_cg edge / reweight): edge<e>[_rw<k>]
+        parts = name[4:].split("_")  # [_lamx<f>: λ × f][_lo<l>: λ floored at l][_it<n>: iterations]
         kw["edge"] = float(parts[0])
+        kw["lam"] = lam
         for q in parts[1:]:
             if q.startswith("rw"):
                 kw["reweight"] = int(q[2:])
             elif q.startswith("lamx"):
-                kw["lam"] = lam * float(q[4:])
+                kw["lam"] = kw["lam"] * float(q[4:])
+            elif q.startswith("lo"):
+                kw["lam"] = max(kw["lam"], float(q[2:]))
             elif q.startswith("it"):
                 kw["max_iter"] = int(q[2:])
             else:
@@ -272,6 +281,34 @@ def _ablation_kwargs(name: str, sigma_hat, sigma_true: float, lam: float, H_true
     else:
         raise ValueError(f"unknown ablation {name!r}; valid: {', '.join(ABLATIONS)}")
     return kw
+
+
+def _edge_options(spec: str) -> dict:
+    """``edge<e>[_rw<k>]`` -> the solver options ``{"edge": e, "reweight": k}``."""
+    parts = spec[4:].split("_")
+    if not spec.startswith("edge"):
+        raise ValueError(f"full_ ablations take edge<e>[_rw<k>], got {spec!r}")
+    opts: dict = {"edge": float(parts[0])}
+    for q in parts[1:]:
+        if not q.startswith("rw"):
+            raise ValueError(f"full_ ablations take edge<e>[_rw<k>], got {spec!r}")
+        opts["reweight"] = int(q[2:])
+    return opts
+
+
+@contextlib.contextmanager
+def _default_options(opts: dict):
+    """``burst_sr.DEFAULT_SOLVER_OPTIONS`` updated by ``opts`` for the duration (the calibration, the
+    path choice and the final solve all read it), restored afterwards."""
+    from srtorch.pipelines import burst_sr
+
+    saved = dict(burst_sr.DEFAULT_SOLVER_OPTIONS)
+    burst_sr.DEFAULT_SOLVER_OPTIONS.update(opts)
+    try:
+        yield
+    finally:
+        burst_sr.DEFAULT_SOLVER_OPTIONS.clear()
+        burst_sr.DEFAULT_SOLVER_OPTIONS.update(saved)
 
 
 def _irradiance_oracle(frames, H, F: int, gains, sigma: float, lam_intensity: float) -> torch.Tensor:
@@ -324,6 +361,13 @@ def ablate(args) -> dict:
                 c1 = time.process_time()
                 img = _irradiance_oracle(frames, H, args.scale, gains, sigma, res.lam)
                 row[name] = {"gain_db": psnr(_to_np(img), gt) - bic, "cpu_s": time.process_time() - c1}
+                continue
+            if name.startswith("full_"):  # the whole default pipeline with these default solver options
+                c1 = time.process_time()
+                with _default_options(_edge_options(name[5:])):
+                    r2 = enhance_burst(frames, args.scale, generator=torch.Generator().manual_seed(0))
+                row[name] = {"gain_db": psnr(_to_np(r2.image), gt) - bic, "cpu_s": time.process_time() - c1,
+                             "psf_sigma": r2.psf_sigma, "lam": r2.lam}  # fmt: skip
                 continue
             kw = _ablation_kwargs(name, res.psf_sigma, sigma, res.lam, H, res.H_ref_src, gains)
             c1 = time.process_time()

@@ -175,6 +175,9 @@ def run_srtorch(
     if method is not None and method.startswith("path:"):  # the default solver on a forced path
         options = {**options, "path": method[len("path:") :]}
         method = None
+    elif method is not None and method.startswith("opts:"):  # the default solver with these options
+        options = {**options, **method_options(method)}
+        method = None
     t0, c0 = time.perf_counter(), time.process_time()
     res = enhance_burst(
         to_tensor(frames), F, method=method, generator=torch.Generator().manual_seed(0), **options
@@ -195,7 +198,23 @@ def run_srtorch(
     return from_tensor(res.image), {**info, "_result": res}
 
 
+def method_options(method: str) -> dict:
+    """``opts:key=value,...`` (values JSON: numbers, ``null``) -> ``enhance_burst`` keyword options.
+
+    Example:
+        >>> method_options("opts:edge=2,reweight=1")
+        {'edge': 2, 'reweight': 1}
+    """
+    out = {}
+    for kv in method[len("opts:") :].split(","):
+        k, _, v = kv.partition("=")
+        out[k.strip()] = json.loads(v)
+    return out
+
+
 def method_label(method: str | None) -> str:
+    if method is not None and method.startswith("opts:"):
+        return f"srtorch_{method[len('opts:'):]}"
     if method is not None and method.startswith("path:"):
         return f"srtorch_{method[len('path:'):]}"
     return "srtorch" if method is None else f"srtorch_{method}"
@@ -913,7 +932,8 @@ def main(argv=None) -> int:
     ap.add_argument(
         "--method", nargs="+", default=[],
         help="named solvers run beside the default (enhance_burst method=); path:NAME runs the default "
-        "solver on a forced path (enhance_burst path=NAME, e.g. path:map)"
+        "solver on a forced path (enhance_burst path=NAME, e.g. path:map); opts:KEY=JSON,... the default "
+        "solver with these enhance_burst options (e.g. opts:edge=2,reweight=1)"
     )
     ap.add_argument(
         "--extra-options",
