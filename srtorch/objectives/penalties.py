@@ -279,6 +279,12 @@ class Charbonnier(Penalty):
         u = 1.0 / self._root(z)
         return u.expand_as(z) if self.coupled and z.dim() > 1 else u
 
+    def weights_from_msq(self, msq: torch.Tensor) -> torch.Tensor:
+        """The IRLS weights ``1 / √(1 + m²/ε²)`` from the group mean squares ``m²`` (e.g.
+        :meth:`srtorch.operators.priors.PairDifferences.channel_msq`; shape of ``msq``)."""
+        e = self._eps(msq)
+        return torch.rsqrt(1 + msq / (e * e))
+
     def prox(self, v: torch.Tensor, t: float | torch.Tensor) -> torch.Tensor:
         """``argmin_z φ(z) + ‖z − v‖² / (2t)``: ``z = (r / m_v) v`` per group, the magnitude ``r`` of
         ``r/√(1 + r²/ε²) + (r − m_v)/t = 0`` by Newton's method from the quadratic's ``m_v/(1 + t)``

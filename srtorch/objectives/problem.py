@@ -99,7 +99,8 @@ class QuadraticTerm:
     Args:
         mu: per-burst weight ``(B,)`` (or one number for all bursts).
         L: a prior operator (``A`` / ``A_adjoint``; its ``A_adjoint_A`` and ``sq_norm`` fast
-            paths are used when ``u`` is ``None``) or a function ``x -> z``.
+            paths are used when ``u`` is ``None``, ``A_adjoint_U_A(x, u)`` when it has one and ``u``
+            is given) or a function ``x -> z``.
         Lt: the exact adjoint ``z -> x`` (omit when ``L`` is an operator).
         u: optional non-negative per-element weights of ``z`` (IRLS weights).
     """
@@ -116,6 +117,8 @@ class QuadraticTerm:
         mu = bview(self.mu, x) if isinstance(self.mu, torch.Tensor) else float(self.mu)
         if self.u is None and self.operator is not None:
             return mu * self.operator.A_adjoint_A(x)
+        if self.u is not None and hasattr(self.operator, "A_adjoint_U_A"):  # no stack of L x
+            return mu * self.operator.A_adjoint_U_A(x, self.u)
         z = self.L(x)
         if self.u is not None:
             z = self.u * z

@@ -73,7 +73,9 @@ __all__ = [
     "opponent_grad_adjoint",
     "pair_differences",
     "pair_differences_adjoint",
+    "pair_differences_msq",
     "pair_differences_normal",
+    "pair_differences_weighted_normal",
     "schultz_stevenson_cliques",
 ]
 
@@ -319,6 +321,48 @@ def pair_differences_normal(x: torch.Tensor, steps=GMRF_STEPS) -> torch.Tensor:
     return out
 
 
+def pair_differences_weighted_normal(x: torch.Tensor, u: torch.Tensor, steps=GMRF_STEPS) -> torch.Tensor:
+    """``Lᵀ U L x`` of :func:`pair_differences` by slicing, ``u`` ``(B, C|1, K, H, W)`` non-negative
+    weights of the differences (at ``p``, as :func:`pair_differences` places them; an expanded view is
+    fine): no ``(B, C, K, H, W)`` stack of differences (autograd-safe)."""
+    grad = torch.is_grad_enabled() and (x.requires_grad or u.requires_grad)
+    out = torch.zeros_like(x)
+    for i, (dy, dx, wt) in enumerate(steps):
+        a, b = _shifted(x, dy, dx)
+        ua, _ = _shifted(u[:, :, i], dy, dx)
+        d = (b - a) * ua
+        if wt != 1.0:
+            d = d * wt
+        if grad:
+            lo, hi = max(0, -dx), max(0, dx)
+            out = out - nnf.pad(d, (lo, hi, 0, dy)) + nnf.pad(d, (hi, lo, dy, 0))
+            continue
+        oa, ob = _shifted(out, dy, dx)
+        oa.sub_(d)
+        ob.add_(d)
+    return out
+
+
+def pair_differences_msq(x: torch.Tensor, steps=GMRF_STEPS) -> torch.Tensor:
+    """``mean_c (√w_s (x_{p+s} − x_p))²`` at ``p``, zero where ``p + s`` leaves the image:
+    ``(B, C, H, W) -> (B, 1, K, H, W)`` (the channel mean square of :func:`pair_differences`,
+    without its stack).
+
+    Example:
+        >>> x = torch.zeros(1, 2, 2, 2); x[:, 0, :, 1] = 2.0
+        >>> pair_differences_msq(x)[0, 0, 0]
+        tensor([[2., 0.],
+                [2., 0.]])
+    """
+    B, C, H, W = x.shape
+    out = x.new_zeros(B, 1, len(steps), H, W)
+    for i, (dy, dx, wt) in enumerate(steps):
+        a, b = _shifted(x, dy, dx)
+        oa, _ = _shifted(out[:, :, i], dy, dx)
+        oa.copy_((b - a).square().mean(1, keepdim=True) * wt)
+    return out
+
+
 def pair_differences_sq(x: torch.Tensor, steps=GMRF_STEPS) -> torch.Tensor:
     """``Σ_s w_s Σ_p (x_{p+s} − x_p)²`` per burst ``(B,)`` without the ``(B, C, K, H, W)`` stack."""
     c = torch.zeros(x.shape[0], dtype=x.dtype, device=x.device)
@@ -538,6 +582,14 @@ class PairDifferences(LinearOperator):
 
     def A_adjoint_A(self, x: torch.Tensor) -> torch.Tensor:  # noqa: N802
         return pair_differences_normal(x, self.steps)
+
+    def A_adjoint_U_A(self, x: torch.Tensor, u: torch.Tensor) -> torch.Tensor:  # noqa: N802
+        """``Lᵀ diag(u) L x`` without the stack (:func:`pair_differences_weighted_normal`)."""
+        return pair_differences_weighted_normal(x, u, self.steps)
+
+    def channel_msq(self, x: torch.Tensor) -> torch.Tensor:
+        """``mean_c (L x)²`` ``(B, 1, K, H, W)`` without the stack (:func:`pair_differences_msq`)."""
+        return pair_differences_msq(x, self.steps)
 
     def sq_norm(self, x: torch.Tensor) -> torch.Tensor:
         """``‖L x‖²`` per burst ``(B,)`` without the stack."""

@@ -42,6 +42,7 @@ __all__ = [
     "DifferenceTerm",
     "QuadraticTerm",
     "cg_solve",
+    "difference_msq",
     "edge_cg",
     "edge_scale",
     "irls",
@@ -237,20 +238,28 @@ def irls(
 lagged_cg = irls
 
 
-def edge_scale(z: torch.Tensor, edge: float, *, stride: int = 2) -> torch.Tensor:
-    """Per-burst Charbonnier scale ``ε = edge × 1.4826 × median m`` ``(B,)`` of differences ``z``
-    ``(B, C, K, H, W)``: ``m`` the channel RMS of each difference, the median over every
-    ``stride``-th row and column (a robust scale of the image's differences: noise and texture;
-    edges are the differences well above it). Floored at ``1e-6``.
+def edge_scale(msq: torch.Tensor, edge: float, *, stride: int = 2) -> torch.Tensor:
+    """Per-burst Charbonnier scale ``ε = edge × 1.4826 × median m`` ``(B,)`` from the channel mean
+    squares ``msq = m²`` ``(B, 1, K, H, W)`` of an image's differences (:func:`difference_msq`): the
+    median of the channel RMS ``m`` over every ``stride``-th row and column, a robust scale of the
+    image's differences (noise and texture; edges are the differences well above it). Floored at
+    ``1e-6``.
 
     Example:
-        >>> z = torch.ones(2, 3, 4, 8, 8); z[1] *= 0.1
-        >>> [round(float(v), 4) for v in edge_scale(z, 2.0)]
+        >>> msq = torch.ones(2, 1, 4, 8, 8); msq[1] *= 0.01
+        >>> [round(float(v), 4) for v in edge_scale(msq, 2.0)]
         [2.9652, 0.2965]
     """
-    m = z[..., ::stride, ::stride].pow(2).mean(1).sqrt()
-    med = m.flatten(1).median(dim=1).values
+    med = msq[..., ::stride, ::stride].flatten(1).median(dim=1).values.clamp_min(0).sqrt()
     return (float(edge) * 1.4826 * med).clamp_min(1e-6)
+
+
+def difference_msq(L: Any, x: torch.Tensor) -> torch.Tensor:
+    """``mean_c (L x)²`` ``(B, 1, K, H, W)``: by the operator's ``channel_msq`` when it has one (no
+    ``(B, C, K, H, W)`` stack), else from ``L.A(x)``."""
+    if hasattr(L, "channel_msq"):
+        return L.channel_msq(x)
+    return L.A(x).pow(2).mean(1, keepdim=True)
 
 
 def edge_cg(
@@ -269,26 +278,28 @@ def edge_cg(
     diffusivity.
 
     ``problem`` has one quadratic prior ``½ μ ‖L x‖²``; it becomes ``μ φ_ε(L x)`` with
-    ``ε = edge_scale(L x0, edge)`` fixed for the call. The IRLS weights ``u`` are frozen at ``x0``;
-    the ``loop.max_iter`` iterations are split into ``reweight + 1`` runs of preconditioned CG
+    ``ε = edge_scale(mean_c (L x0)², edge)`` fixed for the call. The IRLS weights ``u`` are frozen at
+    ``x0``; the ``loop.max_iter`` iterations are split into ``reweight + 1`` runs of preconditioned CG
     (:func:`cg_solve`) with ``u`` updated from the estimate between them. A restart costs no
     operator: the residual of the new system is the old one plus ``μ Lᵀ (u_old − u_new) L x``,
     and ``H x`` is carried. ``precond`` (e.g. the Fourier preconditioner of the GMRF with
     ``u = 1``) stays the same: the reweighted normal matrix differs from the one it inverts only
-    by the down-weighted edge differences, and it stays symmetric positive definite.
+    by the down-weighted edge differences, and it stays symmetric positive definite. With
+    :class:`~srtorch.operators.priors.PairDifferences` no stack of differences is formed
+    (``channel_msq``, ``A_adjoint_U_A``).
 
     Returns ``(x, H x, the Charbonnier prior)`` (the prior with its ``ε``, for the cost).
     """
     (prior,) = problem.priors
     L = prior.operator
     mu = prior.mu
-    z = L.A(x0)
-    pen = Charbonnier(edge_scale(z, edge), coupled=True)
-    u = pen.irls_weights(z)
-    del z
-    total = loop.max_iter
     if int(reweight) < 0:
         raise ValueError(f"reweight must be >= 0, got {reweight}")
+    msq = difference_msq(L, x0)
+    pen = Charbonnier(edge_scale(msq, edge), coupled=True)
+    u = pen.weights_from_msq(msq)  # (B, 1, K, H, W): one weight per difference, all channels
+    del msq
+    total = loop.max_iter
     n = int(reweight) + 1
     sizes = [total // n + (1 if i < total % n else 0) for i in range(n)]
     sizes = [k for k in sizes if k > 0] or [0]
@@ -304,12 +315,10 @@ def edge_cg(
         residuals += loop.info.get("rel_residual", [])
         if loop.stop_reason != "max_iter" or i == len(sizes) - 1:
             break
-        z = L.A(x)
-        u_new = pen.irls_weights(z)
-        m = _bview(mu, x) if isinstance(mu, torch.Tensor) else float(mu)
-        r = keep["r"] + m * L.A_adjoint((u - u_new) * z)
+        u_new = pen.weights_from_msq(difference_msq(L, x))
+        # the new system's residual: b − N_new x = (b − N_old x) + μ Lᵀ (u_old − u_new) L x
+        r = keep["r"] + QuadraticTerm(mu, L, u=u - u_new).normal(x)
         u = u_new
-        del z
     loop.info["rel_residual"] = residuals
     return x, Ax, Prior(L, pen, mu)
 

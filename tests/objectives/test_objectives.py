@@ -153,6 +153,20 @@ def test_quadratic_term_fast_paths_match_the_stack():
     torch.testing.assert_close(t.cost(x), slow.cost(x))
 
 
+def test_weighted_normal_fast_path_matches_the_stack():
+    """PairDifferences.A_adjoint_U_A(x, u) by slicing = Lᵀ(u · L x) of the stack (u coupled over the
+    channels, an expanded view), also on the autograd path."""
+    L = priors.PairDifferences()
+    x = torch.randn(2, 3, 6, 7, generator=G, dtype=torch.float64)
+    u = torch.rand(2, 1, 4, 6, 7, generator=G, dtype=torch.float64).expand(2, 3, 4, 6, 7)
+    mu = torch.tensor([0.3, 1.2], dtype=torch.float64)
+    fast = QuadraticTerm(mu, L, u=u)
+    slow = QuadraticTerm(mu, L.A, L.A_adjoint, u=u)
+    torch.testing.assert_close(fast.normal(x), slow.normal(x))
+    xg = x.clone().requires_grad_()
+    torch.testing.assert_close(fast.normal(xg), slow.normal(x))
+
+
 def test_gmrf_pairs_cover_the_border_the_valid_cliques_miss():
     """The one GMRF counts every pixel pair inside the image; the 3x3 valid-window cliques skip
     the pairs on the one-pixel border (the two conventions before session 6)."""

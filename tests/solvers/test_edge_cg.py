@@ -38,7 +38,7 @@ def test_restarts_equal_cg_from_scratch_on_each_reweighted_system():
     mu = lam * kappa(y, None, 4.0)
     L = PairDifferences()
     pb = Problem(op, y, None, [Prior(L, mu=mu)])
-    eps = edge_scale(L.A(x0), 2.0)
+    eps = edge_scale(L.A(x0).pow(2).mean(1, keepdim=True), 2.0)  # from the stack: the generic path
     phi = Charbonnier(eps, coupled=True)
     x = x0
     for _ in range(2):
@@ -46,6 +46,17 @@ def test_restarts_equal_cg_from_scratch_on_each_reweighted_system():
         x, _ = cg_solve(pb, x, Loop("cg", max_iter=2, tol=0.0), terms=[term], track=False)
     torch.testing.assert_close(res.x, x, rtol=1e-9, atol=1e-10)
     assert res.iterations == 4 and res.info["edge_eps"] == pytest.approx(eps.tolist())
+
+
+def test_channel_msq_and_weights_without_the_stack_match_the_stack():
+    from srtorch.solvers.cg import difference_msq
+
+    x = torch.randn(2, 3, 9, 8, generator=torch.Generator().manual_seed(1), dtype=torch.float64)
+    L = PairDifferences()
+    z = L.A(x)
+    torch.testing.assert_close(difference_msq(L, x), z.pow(2).mean(1, keepdim=True))
+    phi = Charbonnier(torch.tensor([0.2, 0.6], dtype=x.dtype), coupled=True)
+    torch.testing.assert_close(phi.weights_from_msq(L.channel_msq(x)).expand_as(z), phi.irls_weights(z))
 
 
 def test_edge_prior_lowers_its_objective_and_keeps_the_edge_sharper():
