@@ -197,13 +197,16 @@ ABLATIONS = (
     "irr_true_crf",
     "base",
     "quad",
-    "edge<e>[_rw<k>][_lamx<f>][_lo<l>][_it<n>]",
-    "full_edge<e>[_rw<k>]",
+    "edge2_rw1",
     *(
         f"cal_{k}"
         for k in ("joint3", "joint3_s5", "joint4", "descent", "joint4_ls05", "joint4_sigma", "joint3_sigma")
     ),
 )
+#: ablation name patterns beside :data:`ABLATIONS` (session 7): the edge-preserving prior at the default's σ
+#: and H (``sr_cg`` ``edge``, ``reweight``; λ × f, λ floored at l, n iterations), and the whole default
+#: pipeline with ``edge`` / ``reweight`` in ``DEFAULT_SOLVER_OPTIONS``
+ABLATION_PATTERNS = ("edge<e>[_rw<k>][_lamx<f>][_lo<l>][_it<n>]", "full_edge<e>[_rw<k>]")
 #: ``cal_<name>`` ablations: the default pipeline (σ calibrated) with these calibration options
 CAL_VARIANTS: dict[str, dict] = {
     "joint3": {"lam_grid": (1 / 3, 1.0, 3.0), "lam_scale": 1.0},
@@ -459,7 +462,9 @@ def main() -> None:
     )
     ap.add_argument("--max-frames", type=int, default=9)
     ap.add_argument(
-        "--ablate", default="", help=f"comma list of one-change ablations ({', '.join(ABLATIONS)})"
+        "--ablate",
+        default="",
+        help=f"comma list of one-change ablations ({', '.join(ABLATIONS + ABLATION_PATTERNS)})",
     )
     ap.add_argument("--start", type=int, default=0, help="--ablate: first photo index (sorted)")
     ap.add_argument(

@@ -33,3 +33,13 @@ def test_every_ablation_is_one_change_from_the_default():
         assert set(v) <= set(CALIBRATION_KEYS)
     with pytest.raises(ValueError, match="unknown ablation"):
         _ablation_kwargs("nope", **ARGS)
+
+
+def test_edge_prior_ablations_parse():
+    base = {"homographies": H_EST, "psf": 0.4}
+    assert _ablation_kwargs("quad", **ARGS) == {**base, "edge": None, "reweight": 0}
+    assert _ablation_kwargs("edge2_rw1", **ARGS) == {**base, "edge": 2.0, "lam": 2e-3, "reweight": 1}
+    kw = _ablation_kwargs("edge1.5_lamx2_lo0.005_it4", **ARGS)
+    assert kw == {**base, "edge": 1.5, "lam": pytest.approx(5e-3), "max_iter": 4}
+    with pytest.raises(ValueError, match="unknown edge ablation part"):
+        _ablation_kwargs("edge2_zz", **ARGS)
