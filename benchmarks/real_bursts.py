@@ -178,6 +178,9 @@ def run_srtorch(
     elif method is not None and method.startswith("candidates:"):  # the path choice among these
         options = {**options, "path_options": {"candidates": method[len("candidates:") :].split(",")}}
         method = None
+    elif method is not None and method.startswith("opts:"):  # the default solver with these options
+        options = {**options, **method_options(method)}
+        method = None
     t0, c0 = time.perf_counter(), time.process_time()
     res = enhance_burst(
         to_tensor(frames), F, method=method, generator=torch.Generator().manual_seed(0), **options
@@ -198,7 +201,23 @@ def run_srtorch(
     return from_tensor(res.image), {**info, "_result": res}
 
 
+def method_options(method: str) -> dict:
+    """``opts:key=value,...`` (values JSON: numbers, ``null``) -> ``enhance_burst`` keyword options.
+
+    Example:
+        >>> method_options("opts:edge=2,reweight=1")
+        {'edge': 2, 'reweight': 1}
+    """
+    out = {}
+    for kv in method[len("opts:") :].split(","):
+        k, _, v = kv.partition("=")
+        out[k.strip()] = json.loads(v)
+    return out
+
+
 def method_label(method: str | None) -> str:
+    if method is not None and method.startswith("opts:"):
+        return f"srtorch_{method[len('opts:'):]}"
     if method is not None and method.startswith("path:"):
         return f"srtorch_{method[len('path:'):]}"
     if method is not None and method.startswith("candidates:"):
@@ -919,7 +938,8 @@ def main(argv=None) -> int:
         "--method", nargs="+", default=[],
         help="named solvers run beside the default (enhance_burst method=); path:NAME runs the default "
         "solver on a forced path (enhance_burst path=NAME, e.g. path:map); candidates:A,B,... the path "
-        "choice among those candidates"
+        "choice among those candidates; opts:KEY=JSON,... the default solver with these enhance_burst "
+        "options (e.g. opts:edge=2,reweight=1)"
     )
     ap.add_argument(
         "--extra-options",
