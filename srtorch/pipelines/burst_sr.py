@@ -491,9 +491,9 @@ def enhance_burst(
             :data:`~srtorch.pipelines.choose.DEFAULT_CANDIDATES`: ``"map"`` (the default solver),
             ``"handheld"`` (the kernel-regression merge), ``"map_blend"`` (the solver's estimate, the
             merge where the robust weights left only the reference) and their local-alignment
-            versions ``"handheld_local"`` / ``"map_blend_local"``; or one of
-            :data:`~srtorch.pipelines.choose.PATHS` forced. The path and the candidates' errors
-            are in :attr:`EnhanceResult.path_choice`. Ignored with an explicit ``method``.
+            versions ``"handheld_local"`` / ``"map_blend_local"``; or one of ``choose.PATHS`` forced
+            (``"map_edge"``: with the edge-preserving prior, ``choose.MAP_EDGE_OPTIONS``). The path and
+            the candidates' errors are in :attr:`EnhanceResult.path_choice`. Ignored with a ``method``.
         path_options: options of ``path="auto"`` (``candidates``, ``margin``, ``crop``,
             ``n_crops``, ``n_heldout``, ``handheld_options``).
         callback: per-iteration solver callback ``(k, x, info)``.
@@ -885,6 +885,8 @@ def _intensity_branch(
     if path is not None:  # the path of the default solver (srtorch.pipelines.choose)
         stage = _path_stage(reg.fv, reg.Hv, reg.F, reg.ref, j.pm, j.weights, j.psf, j.method, sr_options,
                             j.robust, j.robust_options, path, path_options, reg.timings, skipped)  # fmt: skip
+        if stage.sr_options:  # map_edge: the edge-preserving prior in the final solve
+            sr_options = {**sr_options, **stage.sr_options}
         if stage.x0 is not None:
             sr_options = {**sr_options, "x0": stage.x0}
         elif not stage.path.startswith("map"):

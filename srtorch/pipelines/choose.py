@@ -31,7 +31,10 @@ only the reference does: :func:`support_fraction`), ``"handheld_local"`` (the me
 alignment on top of the homographies), ``"map_from_handheld_local"``, ``"map_blend_local"`` and
 ``"map_local"`` (the default solver through the local flow, ``burst_operator(flow_ref_src=)``, its
 data weighted by the alignment's tile confidence and re-weighted on its residuals through the flow:
-:func:`solve_map_flow`, :data:`MAP_LOCAL_OPTIONS`).
+:func:`solve_map_flow`, :data:`MAP_LOCAL_OPTIONS`); ``"map_edge"`` (the default solver with the
+edge-preserving prior, :data:`MAP_EDGE_OPTIONS`: the GMRF's differences under a Charbonnier penalty,
+:func:`srtorch.solvers.cg.sr_cg` ``edge=`` / ``reweight=``; solved on the crops as ``"map"`` is, with those
+options, and so is the final solve when it is chosen; the PSF calibration stays quadratic).
 
 Why a blend: where the robust weights reject every frame but the reference (a moving object), the
 MAP estimate is a single-frame deconvolution under a prior weighted for ``N`` frames, below bicubic
@@ -66,6 +69,7 @@ from srtorch.core.checks import BurstError, ShapeError, check_choice, check_shap
 __all__ = [
     "DEFAULT_CANDIDATES",
     "DEFAULT_CHOICE_OPTIONS",
+    "MAP_EDGE_OPTIONS",
     "MAP_LOCAL_OPTIONS",
     "PATHS",
     "PATH_CHOICES",
@@ -79,7 +83,7 @@ __all__ = [
 #: every path :func:`choose_path` can compare
 PATHS: tuple[str, ...] = (
     "map", "handheld", "map_from_handheld", "map_blend",
-    "handheld_local", "map_from_handheld_local", "map_blend_local", "map_local",
+    "handheld_local", "map_from_handheld_local", "map_blend_local", "map_local", "map_edge",
 )  # fmt: skip
 #: the candidates tried by default. Chosen on the tuning set (Kodak-24 photos 1-4, moving-object bursts
 #: of ``benchmarks/handheld.py``'s generator, x2, and MDSP alpaca / text; ``benchmarks/choose_paths.py``,
@@ -102,6 +106,11 @@ DEFAULT_CANDIDATES: tuple[str, ...] = ("map", "handheld", "map_blend", "handheld
 #: (whole / object) on the Kodak moving bursts but −1.72 dB on MDSP alpaca (text equal), so none by
 #: default; ``snap=0.25`` lost 0.09 / 0.69 dB on Kodak.
 MAP_LOCAL_OPTIONS: dict[str, Any] = {"robust_rounds": 0, "robust_options": {}, "snap": None}
+#: solver options of the ``map_edge`` path (added to the default solver's, :func:`srtorch.solvers.cg.sr_cg`):
+#: the edge-preserving prior as the session-7 prior study chose it on its dev split (``edge=2``, one IRLS
+#: re-weighting; ``benchmarks/results/independent.md``). The candidate is dropped where the solve has no
+#: difference prior (``prior="ridge"``) to make edge-preserving.
+MAP_EDGE_OPTIONS: dict[str, Any] = {"edge": 2.0, "reweight": 1}
 #: options of the choice (crops as the calibration's, but larger: the merge and the local
 #: alignment need context; ``margin``: relative MSE advantage a path needs to replace ``"map"``.
 #: 0: on the tuning set 0 and 0.02 made the same picks on the Kodak bursts, and on MDSP alpaca
@@ -200,7 +209,8 @@ def choose_path(
         weights: ``(N, C|1, h, w)`` certainty of the MAP data term (e.g. the hat weights), or ``None``.
         confidence: ``(N, 1, h, w)`` certainty of the merge's samples, or ``None``.
         psf: the camera's Gaussian PSF σ in LR pixels (e.g. calibrated), ``None`` or ``0``: none.
-        candidates: paths to compare (:data:`PATHS`; ``"map"`` must be one of them).
+        candidates: paths to compare (:data:`PATHS`; ``"map"`` must be one of them; ``"map_edge"`` is
+            dropped when ``sr_options`` has no difference prior).
         sr_options: options of the MAP solve (``cg``; ``lam`` a number), e.g. the pipeline's.
         robust: robust MAP and merge (as the pipeline runs them).
         robust_options: options of the robust stage.
@@ -260,6 +270,9 @@ def choose_path(
     for k_ in ("track", "tile", "tile_callback", "x0"):  # the crops' solves: no tiling, no progress
         opts.pop(k_, None)
     dt, dev = frames.dtype, frames.device
+    if "map_edge" in cands and opts.get("prior") not in ("gmrf", "laplacian"):
+        cands.remove("map_edge")  # nothing to make edge-preserving
+    opts_edge = {**opts, **MAP_EDGE_OPTIONS}
 
     # crops and held-out frames, as the calibration's
     c = min(crop, h, w)
@@ -326,17 +339,18 @@ def choose_path(
     def solve_map(x0: torch.Tensor | None, key: str) -> torch.Tensor:
         from srtorch.solvers import super_resolve
 
+        o = opts_edge if key == "map_edge" else opts
         if robust:
             from srtorch.pipelines.robust import robust_super_resolve
 
             res, rw, _ = robust_super_resolve(
                 yb, Hb, F, weights=Wb, reference=ref, method="cg", psf=sigma or None, x0=x0, tile=0,
-                **(robust_options or {}), **opts,
+                **(robust_options or {}), **o,
             )  # fmt: skip
             W_map[key] = Wb * rw
         else:
             res = super_resolve(yb, Hb, F, psf=sigma or None, method="cg", weights=Wb, reference=ref,
-                                x0=x0, tile=0, **opts)  # fmt: skip
+                                x0=x0, tile=0, **o)  # fmt: skip
             W_map[key] = Wb
         return res.x
 
@@ -349,7 +363,7 @@ def choose_path(
     X: dict[str, torch.Tensor] = {}
     for p in cands:
         tp = time.perf_counter()
-        if p == "map":
+        if p in ("map", "map_edge"):
             X[p] = X[p] if p in X else solve_map(None, p)
         elif p == "map_local":
             X[p] = solve_map_flow(yb, flow_ref_src[kk].to(dt), Wb * conf_al[kk].to(dt), F, sigma, ref, opts,
@@ -554,11 +568,14 @@ class PathStage:
     alignment: Any = None  # the LocalAlignment of the ``*_local`` paths
     flow: torch.Tensor | None = None  # (N, 2, h, w) local flow of the ``*_local`` paths
     skipped: str | None = None
+    sr_options: dict[str, Any] = field(default_factory=dict)  # solver options the path adds (``map_edge``)
 
     def to_dict(self) -> dict[str, Any]:
         d: dict[str, Any] = {"path": self.path}
         if self.choice is not None:
             d.update(self.choice.to_dict())
+        if self.sr_options:
+            d["solver_options"] = dict(self.sr_options)
         if self.skipped is not None:
             d["skipped"] = self.skipped
         return d
@@ -586,7 +603,8 @@ def path_stage(
     ``path="auto"`` runs :func:`choose_path` (``options``: its keyword arguments, e.g.
     ``candidates``, ``margin``, ``crop``); a forced path skips the choice. Then the merge the
     chosen path starts from (``map_from_handheld*``: ``x0``) and the local flow (``*_local``) are
-    computed on the whole frames. Bursts with fewer than 3 frames or an explicit PSF kernel keep
+    computed on the whole frames; ``map_edge`` hands its solver options (:data:`MAP_EDGE_OPTIONS`) to the
+    final solve (``PathStage.sr_options``). Bursts with fewer than 3 frames or an explicit PSF kernel keep
     ``"map"``, and so do bursts the PSF calibration skipped (``skip_reason``, e.g. frames smaller than
     its crop: too small to choose on either). Times go into ``timings["path_choice"]`` and
     ``timings["path_prepare"]``.
@@ -622,6 +640,9 @@ def path_stage(
         ch, chosen = None, path
     st = PathStage(chosen, choice=ch)
     if chosen == "map":
+        return st
+    if chosen == "map_edge":
+        st.sr_options = dict(MAP_EDGE_OPTIONS)
         return st
     tp = time.perf_counter()
     if chosen.endswith("_local"):

@@ -202,3 +202,100 @@ def test_map_from_x0_reaches_the_same_minimiser():
     a3 = super_resolve(frames[None], H, 2, psf=0.7, method="cg", tile=0, **{**OPTS, "max_iter": 1}).x
     b3 = super_resolve(frames[None], H, 2, psf=0.7, method="cg", tile=0, x0=x0, **{**OPTS, "max_iter": 1}).x
     assert not torch.allclose(a3, b3, atol=1e-4)
+
+
+def _blocks(seed=0, size=96, n=6, psf=0.5, noise=0.01):
+    """Frames of a piecewise-constant scene (overlapping flat rectangles): edges the quadratic GMRF blurs
+    at a strong weight and the edge-preserving prior keeps."""
+    g = torch.Generator().manual_seed(seed)
+    img = torch.rand(3, 1, 1, generator=g).expand(3, size, size).clone()
+    for _ in range(24):
+        y, x = torch.randint(0, size - 8, (2,), generator=g).tolist()
+        hh, ww = torch.randint(6, size // 2, (2,), generator=g).tolist()
+        img[:, y : y + hh, x : x + ww] = torch.rand(3, 1, 1, generator=g)
+    sb = synthesize_burst(img[None], n, 2, psf=psf, noise_sigma=noise, generator=g)
+    return sb.frames[0], sb.H_ref_src[0]
+
+
+class TestMapEdge:
+    """``"map_edge"``: the default solver with the edge-preserving prior (:data:`MAP_EDGE_OPTIONS`)."""
+
+    STRONG = {**OPTS, "lam": 0.05}  # a weight at which the quadratic prior visibly blurs the edges
+
+    def test_candidate_runs_and_wins_on_flat_regions(self):
+        from srtorch.pipelines.choose import MAP_EDGE_OPTIONS
+
+        assert "map_edge" in PATHS and MAP_EDGE_OPTIONS == {"edge": 2.0, "reweight": 1}
+        frames, H = _blocks()
+        ch = choose_path(
+            frames, H, 2, psf=0.5, sr_options=self.STRONG, candidates=("map", "map_edge"), **SMALL
+        )
+        assert ch.candidates == ["map", "map_edge"] and set(ch.errors) == {"map", "map_edge"}
+        assert ch.path == "map_edge" and ch.psnr["map_edge"] > ch.psnr["map"] + 0.5, ch.psnr
+        d = ch.to_dict()
+        json.dumps(d)
+        assert "map_edge" in d["mse"] and "map_edge" in d["timings_s"]
+
+    def test_same_as_map_without_the_options(self, monkeypatch):
+        """On the crops it is exactly ``"map"``'s solve plus the edge options: with them emptied, equal."""
+        from srtorch.pipelines import choose as choose_mod
+
+        frames, H = _blocks(n=4, size=64)
+        monkeypatch.setattr(choose_mod, "MAP_EDGE_OPTIONS", {})
+        ch = choose_path(
+            frames, H, 2, psf=0.5, sr_options=self.STRONG, candidates=("map", "map_edge"), **SMALL
+        )
+        assert ch.errors["map_edge"] == ch.errors["map"] and ch.path == "map"  # ties keep the default
+
+    def test_dropped_without_a_difference_prior(self):
+        frames, H = _blocks(n=4, size=64)
+        ch = choose_path(frames, H, 2, psf=0.5, sr_options={**OPTS, "prior": "ridge"},
+                         candidates=("map", "handheld", "map_edge"), **SMALL)  # fmt: skip
+        assert ch.candidates == ["map", "handheld"] and "map_edge" not in ch.errors
+
+    def test_device_and_dtype_follow_input(self):
+        frames, H = _blocks(n=4, size=64)
+        ch = choose_path(frames.double(), H.double(), 2, psf=0.5, sr_options=self.STRONG,
+                         candidates=("map", "map_edge"), **SMALL)  # fmt: skip
+        assert ch.path == "map_edge" and all(torch.isfinite(torch.tensor(v)) for v in ch.errors.values())
+        res = enhance_burst(frames.double(), 2, homographies=H.double(), path="map_edge", lam=0.05)
+        assert res.image.dtype == torch.float64
+
+    @pytest.mark.cuda
+    def test_cuda(self):
+        if not torch.cuda.is_available():
+            pytest.skip("no CUDA device")
+        frames, H = _blocks(n=4, size=64)
+        kw = dict(psf=0.5, sr_options=self.STRONG, candidates=("map", "map_edge"), **SMALL)
+        cpu = choose_path(frames, H, 2, **kw)
+        gpu = choose_path(frames.cuda(), H.cuda(), 2, **kw)
+        assert gpu.path == cpu.path == "map_edge"
+        for p in cpu.candidates:
+            assert abs(gpu.psnr[p] - cpu.psnr[p]) < 0.05
+        res = enhance_burst(frames.cuda(), 2, homographies=H.cuda(), path="map_edge", lam=0.05)
+        assert res.image.device.type == "cuda" and res.sr_info["options"]["edge"] == 2.0
+
+    def test_forced_path_solves_with_the_edge_prior(self):
+        frames, H = _blocks(size=128)
+        m = enhance_burst(frames, 2, homographies=H, path="map", lam=0.05)
+        e = enhance_burst(frames, 2, homographies=H, path="map_edge", lam=0.05)
+        assert e.method == "cg"
+        assert e.path_choice == {"path": "map_edge", "solver_options": {"edge": 2.0, "reweight": 1}}
+        assert e.sr_info["options"]["edge"] == 2.0 and e.sr_info["options"]["reweight"] == 1
+        assert "edge" not in m.sr_info["options"] and "edge_eps" in e.sr_info["info"]
+        assert e.psf_sigma == m.psf_sigma  # the PSF calibration stays quadratic
+        assert not torch.equal(e.image, m.image)
+        # and the same as the default solver given those options directly
+        d = enhance_burst(frames, 2, homographies=H, path="map", lam=0.05, edge=2.0, reweight=1)
+        torch.testing.assert_close(e.image, d.image)
+
+    def test_chosen_by_auto_runs_the_final_solve_with_the_edge_prior(self):
+        frames, H = _blocks(size=128)
+        po = {**SMALL, "candidates": ("map", "map_blend", "map_edge")}
+        res = enhance_burst(frames, 2, homographies=H, lam=0.05, path_options=po)
+        pc = res.path_choice
+        assert pc["path"] == "map_edge", pc["psnr_db"]
+        assert pc["solver_options"] == {"edge": 2.0, "reweight": 1} and "map_edge" in pc["mse"]
+        assert res.sr_info["options"]["edge"] == 2.0
+        forced = enhance_burst(frames, 2, homographies=H, lam=0.05, path="map_edge")
+        torch.testing.assert_close(res.image, forced.image)
