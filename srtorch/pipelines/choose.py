@@ -97,6 +97,11 @@ PATHS: tuple[str, ...] = (
 #: bursts 27.90 / 25.52 vs 27.34 / 24.47, on the parallax bursts it is picked on 7 of 8; but on the
 #: real tuning burst MDSP alpaca the crops rank it first on 2 of 3 held-out runs where the benchmark puts
 #: it 2.9 and 0.9 dB below the choice without it (the crops' mis-ranking of alpaca, ``choose.md``).
+#: ``map_edge`` (session 7, helper edgechoice) is left out: the crops rank it first on 16 of 18 held-out runs
+#: of ``real_bursts --quick`` (×2) and it gains on alpaca (21.94 → 22.75 dB), eia_lr (25.01 → 26.17) and
+#: HDR+ (+0.10), but text loses 0.74 dB (29.14 → 28.40; picked on 2 of 3 runs, where the crops put it
+#: +0.04 / +0.24 dB ahead of map and the benchmark 1.7 / 0.6 dB behind) and Book / disk 0.05 / 0.04
+#: (``benchmarks/results/real_bursts.md``, session 7, ``edgechoice_real_quick.json``).
 DEFAULT_CANDIDATES: tuple[str, ...] = ("map", "handheld", "map_blend", "handheld_local", "map_blend_local")
 #: options of the ``map_local`` path (:func:`solve_map_flow` through the local flow): ``robust_rounds``
 #: re-weighting rounds on the flow's residuals, ``robust_options`` their ramp
