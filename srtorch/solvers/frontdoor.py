@@ -170,6 +170,8 @@ def coverage_mask(
         >>> m.shape, m[0, 0, 0].sum().item()  # LR rows 1..2, columns 1..3 are interior
         (torch.Size([1, 1, 1, 4, 5]), 6.0)
     """
+    from srtorch.operators.functional.warp import project_rows, row_bands
+
     Hb = H_ref_src if H_ref_src.dim() == 4 else H_ref_src[None]
     cdt = torch.float64 if Hb.dtype == torch.float64 else torch.float32
     Hb = Hb.to(cdt)
@@ -177,24 +179,18 @@ def coverage_mask(
     Hh, Wh = hr_size
     half = (scale - 1) / 2.0  # the footprint reaches (F - 1) / 2 HR pixels either side of its centre
     m = margin + half
-    # q = H p for every frame pixel p = (x, y, 1), coordinate by coordinate as (x h_i0 + y h_i1) + h_i2
-    # (the values of the points x matrix product), one band of rows at a time
     ys = torch.arange(h, dtype=cdt, device=Hb.device)[:, None]
     xs = torch.arange(w, dtype=cdt, device=Hb.device)[None, :]
     B, N = Hb.shape[:2]
     c = Hb[..., None, None]  # (B, N, 3, 3, 1, 1): every frame's coefficients at once
     inside = torch.empty(B, N, h, w, dtype=torch.bool, device=Hb.device)
-    rows = max(1, min(h, (1 << 16) // max(B * N * w, 1))) if Hb.device.type == "cpu" else h
-    for r0 in range(0, h, rows):
-        y = ys[r0 : r0 + rows]
-        qx = (xs * c[:, :, 0, 0] + y * c[:, :, 0, 1]) + c[:, :, 0, 2]
-        qy = (xs * c[:, :, 1, 0] + y * c[:, :, 1, 1]) + c[:, :, 1, 2]
-        z = (xs * c[:, :, 2, 0] + y * c[:, :, 2, 1]) + c[:, :, 2, 2]
+    for rows in row_bands(h, B * N * w, Hb.device):
+        qx, qy, z = project_rows(c, xs, ys[rows])
         ok = z.abs() > 1e-12
         zs = torch.where(ok, z, torch.ones_like(z))
         u = qx / zs * scale + half
         v = qy / zs * scale + half
-        inside[:, :, r0 : r0 + rows] = ok & (u >= m) & (u <= Wh - 1 - m) & (v >= m) & (v <= Hh - 1 - m)
+        inside[:, :, rows] = ok & (u >= m) & (u <= Wh - 1 - m) & (v >= m) & (v <= Hh - 1 - m)
     return inside.reshape(*Hb.shape[:2], 1, h, w).to(
         H_ref_src.dtype if H_ref_src.is_floating_point() else cdt
     )

@@ -36,6 +36,8 @@ __all__ = [
     "homography_grid",
     "identity_frames",
     "normalize_homographies",
+    "project_rows",
+    "row_bands",
     "scale_homography",
     "warp_adjoint_chunks",
     "warp_adjoint_with_grid",
@@ -181,36 +183,19 @@ def homography_grid(
     xs = torch.arange(w, device=dev, dtype=cdt)[None, :]
     out_dt = dtype or H_ref_src.dtype
     tiny = torch.finfo(cdt).eps
-    # each coordinate as (x h_i0 + y h_i1) + h_i2 by broadcasting: the same values (same
-    # operations, same order) as the (P, 3) @ (3, 3) product of the points, without
-    # materialising the points or the (B, N, P, 3) product; without autograd one band of rows
-    # of every frame at a time into the output (small temporaries the allocator reuses: fresh
-    # full-size ones cost more in page faults than the arithmetic)
-    if torch.is_grad_enabled() and Hn.requires_grad:
-        frames = []
-        for b in range(B):
-            for k in range(N):
-                m = Hn[b, k]
-                qx = (xs * m[0, 0] + ys * m[0, 1]) + m[0, 2]
-                qy = (xs * m[1, 0] + ys * m[1, 1]) + m[1, 2]
-                z = (xs * m[2, 0] + ys * m[2, 1]) + m[2, 2]
-                bad = z.abs() <= tiny
-                z = torch.where(bad, torch.ones_like(z), z)
-                gx = torch.where(bad, torch.full_like(z, -4.0), qx / z)
-                gy = torch.where(bad, torch.full_like(z, -4.0), qy / z)
-                frames.append(torch.stack([gx, gy], -1).to(out_dt))
-        return torch.stack(frames).reshape(B, N * h, w, 2)
     c = Hn[..., None, None]  # (B, N, 3, 3, 1, 1)
+    if torch.is_grad_enabled() and Hn.requires_grad:  # full tensors: autograd keeps them anyway
+        qx, qy, z = project_rows(c, xs, ys)
+        bad = z.abs() <= tiny
+        z = torch.where(bad, torch.ones_like(z), z)
+        gx = torch.where(bad, torch.full_like(z, -4.0), qx / z)
+        gy = torch.where(bad, torch.full_like(z, -4.0), qy / z)
+        return torch.stack([gx, gy], -1).to(out_dt).reshape(B, N * h, w, 2)
     affine = bool(((Hn[..., 2, 0] == 0) & (Hn[..., 2, 1] == 0) & (Hn[..., 2, 2] == 1)).all())
     out = torch.empty(B, N, h, w, 2, dtype=out_dt, device=dev)
-    # (bands on the CPU only: a GPU has no page faults to avoid, and pays per kernel launch)
-    rows = max(1, min(h, (1 << 16) // max(B * N * w, 1))) if dev.type == "cpu" else h
-    for r0 in range(0, h, rows):
-        y = ys[r0 : r0 + rows]
-        qx = (xs * c[:, :, 0, 0] + y * c[:, :, 0, 1]) + c[:, :, 0, 2]
-        qy = (xs * c[:, :, 1, 0] + y * c[:, :, 1, 1]) + c[:, :, 1, 2]
-        if not affine:  # (for affine maps z = 1 exactly: q / z = q)
-            z = (xs * c[:, :, 2, 0] + y * c[:, :, 2, 1]) + c[:, :, 2, 2]
+    for rows in row_bands(h, B * N * w, dev):
+        qx, qy, z = project_rows(c, xs, ys[rows], projective=not affine)
+        if z is not None:  # (for affine maps z = 1 exactly: q / z = q)
             bad = z.abs() <= tiny
             if bool(bad.any()):  # points at infinity go outside (zero)
                 z = torch.where(bad, torch.ones_like(z), z)
@@ -218,10 +203,38 @@ def homography_grid(
                 qy = torch.where(bad, torch.full_like(z, -4.0), qy / z)
             else:
                 qx, qy = qx / z, qy / z
-        o = out[:, :, r0 : r0 + rows]
+        o = out[:, :, rows]
         o[..., 0] = qx
         o[..., 1] = qy
     return out.reshape(B, N * h, w, 2)
+
+
+def project_rows(
+    c: torch.Tensor, xs: torch.Tensor, ys: torch.Tensor, *, projective: bool = True
+) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor | None]:
+    """``H p`` for the pixels ``p = (x, y, 1)`` of a block of rows, every frame at once.
+
+    ``c`` is ``(B, N, 3, 3, 1, 1)`` (homographies viewed for broadcasting), ``xs`` is ``(1, w)`` and
+    ``ys`` is ``(r, 1)``. Each coordinate is ``(x h_i0 + y h_i1) + h_i2``: the same operations, in the
+    same order, as the ``(P, 3) @ (3, 3)`` product of the points. No point list and no
+    ``(B, N, P, 3)`` product is materialised. Returns ``(qx, qy, z)``, each ``(B, N, r, w)``;
+    ``z`` is ``None`` when ``projective`` is false.
+    """
+    qx = (xs * c[:, :, 0, 0] + ys * c[:, :, 0, 1]) + c[:, :, 0, 2]
+    qy = (xs * c[:, :, 1, 0] + ys * c[:, :, 1, 1]) + c[:, :, 1, 2]
+    z = (xs * c[:, :, 2, 0] + ys * c[:, :, 2, 1]) + c[:, :, 2, 2] if projective else None
+    return qx, qy, z
+
+
+def row_bands(h: int, row_elems: int, device: torch.device) -> list[slice]:
+    """Slices of ``h`` rows in bands of about ``2^16`` elements (``row_elems`` per row) on the CPU.
+
+    Small temporaries the allocator reuses cost less than fresh full-size ones, which pay in page
+    faults. Elsewhere there is one band: a GPU has no page faults to avoid, and pays per kernel
+    launch.
+    """
+    rows = max(1, min(h, (1 << 16) // max(row_elems, 1))) if device.type == "cpu" else h
+    return [slice(r0, r0 + rows) for r0 in range(0, h, rows)]
 
 
 def warp_homography(
