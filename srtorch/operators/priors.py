@@ -263,6 +263,21 @@ def _shifted(x: torch.Tensor, dy: int, dx: int) -> tuple[torch.Tensor, torch.Ten
     return a, b
 
 
+def _scatter_difference(out: torch.Tensor, d: torch.Tensor, dy: int, dx: int, grad: bool) -> torch.Tensor:
+    """``out`` plus the adjoint placement of the pair values ``d`` (``−d`` at ``p``, ``+d`` at ``p + s``).
+
+    In place on the two views of ``out`` (returned), or, under autograd (``grad``), out of place:
+    ``d`` padded back to ``(H, W)`` at both places.
+    """
+    if grad:
+        lo, hi = max(0, -dx), max(0, dx)
+        return out - nnf.pad(d, (lo, hi, 0, dy)) + nnf.pad(d, (hi, lo, dy, 0))
+    oa, ob = _shifted(out, dy, dx)
+    oa.sub_(d)
+    ob.add_(d)
+    return out
+
+
 def pair_differences(x: torch.Tensor, steps=GMRF_STEPS) -> torch.Tensor:
     """``√w_s (x_{p+s} − x_p)`` at ``p`` for each step, zero where ``p + s`` leaves the image:
     ``(B, C, H, W) -> (B, C, K, H, W)``.
@@ -288,36 +303,18 @@ def pair_differences_adjoint(z: torch.Tensor, steps=GMRF_STEPS) -> torch.Tensor:
         d, _ = _shifted(z[:, :, i], dy, dx)
         if wt != 1.0:
             d = d * math.sqrt(wt)
-        if grad:
-            lo, hi = max(0, -dx), max(0, dx)
-            out = out - nnf.pad(d, (lo, hi, 0, dy)) + nnf.pad(d, (hi, lo, dy, 0))
-            continue
-        oa, ob = _shifted(out, dy, dx)
-        oa.sub_(d)
-        ob.add_(d)
+        out = _scatter_difference(out, d, dy, dx, grad)
     return out
 
 
 def pair_differences_normal(x: torch.Tensor, steps=GMRF_STEPS) -> torch.Tensor:
     """``Lᵀ L x`` of :func:`pair_differences` by slicing (a few elementwise passes; autograd-safe)."""
-    if torch.is_grad_enabled() and x.requires_grad:
-        out = torch.zeros_like(x)
-        for dy, dx, wt in steps:
-            a, b = _shifted(x, dy, dx)
-            d = wt * (b - a)
-            lo, hi = max(0, -dx), max(0, dx)
-            # d sits at p (for -d) and at p + s (for +d): pad it back to (H, W) at both places
-            out = out - nnf.pad(d, (lo, hi, 0, dy)) + nnf.pad(d, (hi, lo, dy, 0))
-        return out
+    grad = torch.is_grad_enabled() and x.requires_grad
     out = torch.zeros_like(x)
     for dy, dx, wt in steps:
         a, b = _shifted(x, dy, dx)
-        d = b - a
-        if wt != 1.0:
-            d.mul_(wt)
-        oa, ob = _shifted(out, dy, dx)
-        oa.sub_(d)
-        ob.add_(d)
+        d = b - a if wt == 1.0 else (b - a) * wt
+        out = _scatter_difference(out, d, dy, dx, grad)
     return out
 
 
@@ -333,13 +330,7 @@ def pair_differences_weighted_normal(x: torch.Tensor, u: torch.Tensor, steps=GMR
         d = (b - a) * ua
         if wt != 1.0:
             d = d * wt
-        if grad:
-            lo, hi = max(0, -dx), max(0, dx)
-            out = out - nnf.pad(d, (lo, hi, 0, dy)) + nnf.pad(d, (hi, lo, dy, 0))
-            continue
-        oa, ob = _shifted(out, dy, dx)
-        oa.sub_(d)
-        ob.add_(d)
+        out = _scatter_difference(out, d, dy, dx, grad)
     return out
 
 
