@@ -43,7 +43,7 @@ import torch
 import torch.nn.functional as F
 
 from srtorch.core.cfa import cfa_channel_index, check_cfa
-from srtorch.core.checks import BurstError, check_finite, check_shape
+from srtorch.core.checks import BurstError, check_choice, check_finite, check_shape
 from srtorch.demosaic._common import DEFAULT_METHOD, check_mosaic, masks_for, sym_valid
 from srtorch.demosaic.gevrekci2009 import _MAX_EXP, demosaic_Gevrekci2009
 from srtorch.demosaic.gunturk2002 import (
@@ -304,8 +304,6 @@ def multiframe_settings(
         ``{"n_iter", "t_d", "consistency", "t_g", "t_o_rb"}`` plus ``"settings"`` (the name
         used) and ``"noise_sigma"`` (``None`` for ``"dissertation"``).
     """
-    from srtorch.core.checks import check_choice
-
     check_choice(settings, MULTIFRAME_SETTINGS, "multi-frame settings")
     if settings == "dissertation":
         return {**DISSERTATION_SETTINGS, "settings": "dissertation", "noise_sigma": None}
@@ -412,8 +410,6 @@ def demosaic_multiframe(
     if not -n <= ref < n:
         raise BurstError(f"reference frame index {ref} is out of range for {n} frames")
     ref = ref % n
-    from srtorch.core.checks import check_choice
-
     check_choice(settings, MULTIFRAME_SETTINGS, "multi-frame settings")
     pattern = check_cfa(pattern)
     check_mosaic(burst[:, 0], "burst frame")

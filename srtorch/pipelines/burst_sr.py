@@ -32,7 +32,7 @@ Convention:
     Frames ``(N, C, h, w)`` on [0, 1]; ``H_ref_src`` ``(N, 3, 3)`` in LR pixels maps
     frame pixels to reference pixels; IMF tables ``(N, C, L)`` map frame ``i``'s
     intensities to the reference's; the output ``(C, F h, F w)`` lies on the
-    reference's HR grid (LR pixel ``i`` at HR pixel ``F i``).
+    reference's HR grid (LR pixel ``i`` centred at HR ``F i + (F - 1) / 2``, the standard grid).
 """
 
 from __future__ import annotations

@@ -10,8 +10,9 @@ frame's scene), to test robustness to model violations.
 
 Convention:
     ``H_ref_src`` ``(N, 3, 3)`` in LR pixels, frame -> reference (frame 0 or
-    ``reference``); LR pixel ``i`` at HR pixel ``F i``. The ground truth of the
-    intensity domain is ``f(t_ref q)`` on the HR grid (the reference's tonal range).
+    ``reference``); LR pixel ``i`` centred at HR ``F i + (F - 1) / 2`` (the standard grid). The
+    ground truth of the intensity domain is ``f(t_ref q)`` on the HR grid (the reference's tonal
+    range).
 """
 
 from __future__ import annotations

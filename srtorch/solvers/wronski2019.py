@@ -74,7 +74,7 @@ import torch
 import torch.nn.functional as F_
 
 from srtorch.core.checks import BurstError, ShapeError, check_finite, check_shape
-from srtorch.core.geometry import pixel_grid_to_normalized, sample_bilinear
+from srtorch.core.geometry import homography_flow, pixel_grid_to_normalized, sample_bilinear
 
 __all__ = [
     "DEFAULT_KERNEL",
@@ -136,8 +136,6 @@ def flow_from_homographies(H_ref_src: torch.Tensor, size: tuple[int, int]) -> to
         >>> f.shape, f[1, 0].unique().tolist(), f[1, 1].unique().tolist()
         (torch.Size([2, 2, 2, 3]), [-0.5], [0.0])
     """
-    from srtorch.registration import homography_flow
-
     check_shape(H_ref_src, "N 3 3", name="H_ref_src")
     h, w = size
     dt = H_ref_src.dtype if H_ref_src.is_floating_point() else torch.float32
