@@ -482,6 +482,12 @@ def solve_map_flow(
     from srtorch.solvers import SOLVERS
     from srtorch.solvers.frontdoor import _psf_kernel, _psf_margin, coverage_mask
 
+    if isinstance(robust_rounds, bool) or not isinstance(robust_rounds, int) or robust_rounds < 0:
+        raise ValueError(f"robust_rounds must be an integer >= 0, got {robust_rounds!r}")
+    ro = dict(robust_options or {})
+    bad = sorted(set(ro) - {"k_low", "k_high", "sigma_min", "dilate"})
+    if bad:
+        raise TypeError(f"unknown robust option(s) {bad}; valid: k_low, k_high, sigma_min, dilate")
     B, N, C, h, w = frames.shape
     hr = (scale * h, scale * w)
     k = _psf_kernel(psf or None, scale, frames.dtype, frames.device)
@@ -493,15 +499,9 @@ def solve_map_flow(
     opts = {k_: v for k_, v in sr_options.items()
             if k_ not in ("track", "tile", "tile_callback", "interpolation", "x0")}  # fmt: skip
     res = SOLVERS["cg"](op, frames, x0, weights=W, **opts)
-    if isinstance(robust_rounds, bool) or not isinstance(robust_rounds, int) or robust_rounds < 0:
-        raise ValueError(f"robust_rounds must be an integer >= 0, got {robust_rounds!r}")
     if robust_rounds:
         from srtorch.pipelines.robust import residual_weights
 
-        ro = dict(robust_options or {})
-        bad = sorted(set(ro) - {"k_low", "k_high", "sigma_min", "dilate"})
-        if bad:
-            raise TypeError(f"unknown robust option(s) {bad}; valid: k_low, k_high, sigma_min, dilate")
         valid = (W > 0).to(frames.dtype)
         for _ in range(robust_rounds):
             with torch.no_grad():
