@@ -559,11 +559,17 @@ def _profile_sigma(z_ref: torch.Tensor, pattern: str, wb, prof) -> float:
     idx = torch.tensor(cfa_channel_index(pattern))
     h, w = z_ref.shape
     chan = idx[torch.arange(h)[:, None] % 2, torch.arange(w)[None] % 2].to(z_ref.device)
-    g = torch.tensor([float(v) for v in wb[:3]], dtype=torch.float64, device=z_ref.device)
-    a_, b_ = (torch.as_tensor(v, dtype=torch.float64, device=z_ref.device).expand(3) for v in prof)
-    # white balance by g: var(g x) = g alpha (g x) + g^2 beta
-    var = (g * a_)[chan] * z_ref.double().clamp_min(0) + (g * g * b_)[chan]
+    a_, b_ = (v.to(z_ref.device) for v in _balanced_profile(wb, prof))
+    var = a_[chan] * z_ref.double().clamp_min(0) + b_[chan]
     return float(var.mean().sqrt())
+
+
+def _balanced_profile(wb, prof) -> tuple[torch.Tensor, torch.Tensor]:
+    """The raw noise profile ``(alpha, beta)`` (one value or one per channel) after white balance by
+    ``wb``: ``var(g x) = g alpha (g x) + g^2 beta``, per channel, float64 ``(3,)`` each."""
+    g = torch.tensor([float(v) for v in wb[:3]], dtype=torch.float64)
+    a_, b_ = (torch.as_tensor(v, dtype=torch.float64).expand(3) for v in prof)
+    return g * a_, g * g * b_
 
 
 def _reconstruction_stage(mode, z, Hu, F, pattern, ref, meta, wb, demosaic_method, demosaic_options, method,
@@ -584,10 +590,8 @@ def _reconstruction_stage(mode, z, Hu, F, pattern, ref, meta, wb, demosaic_metho
         from srtorch.solvers.wronski2019 import merge_Wronski2019
 
         prof = meta.get("noise_profile")  # (alpha, beta) on the normalised raw scale, if known
-        if prof is not None:  # white balance by g: var(g x) = g alpha (g x) + g^2 beta
-            g = torch.tensor([float(v) for v in wb[:3]], dtype=torch.float64)
-            a_, b_ = (torch.as_tensor(v, dtype=torch.float64).expand(3) for v in prof)
-            prof = ((g * a_).tolist(), (g * g * b_).tolist())
+        if prof is not None:
+            prof = tuple(v.tolist() for v in _balanced_profile(wb, prof))
         mres = merge_Wronski2019(z, F, H_ref_src=Hu, reference=ref, cfa=pattern, noise_profile=prof,
                                  **sr_options)  # fmt: skip
         return mres.image.clamp_min(0), mres.to_dict()
