@@ -102,7 +102,10 @@ DEFAULT_KERNEL: dict[str, float] = {
 #: kernel parameters for Bayer mosaics (units: Bayer blocks = 2 raw pixels)
 DEFAULT_KERNEL_RAW: dict[str, float] = {**DEFAULT_KERNEL, "k_detail": 0.1}
 #: weight of the bicubic-upsampled reference added to every output pixel's sum (a fill where
-#: the kernels of the accepted samples hardly reach, e.g. where only the reference is accepted)
+#: the kernels of the accepted samples hardly reach, e.g. where only the reference is accepted);
+#: by default (``fill_rejected=True``, session 8) scaled by the share of the other frames' weight
+#: the robustness removed: a constant 0.2 cost 0.3-1.2 dB on real static MDSP bursts
+#: (``benchmarks/results/handheld.md``, session 8)
 DEFAULT_FILL_WEIGHT = 0.2
 #: the same for mosaics: none (the half-resolution fill is blurrier than the sparse colour
 #: lattices' own samples; any weight lowered the kodak24 raw figures: 0.01 -> -0.1 dB)
@@ -417,6 +420,7 @@ def merge_Wronski2019(
     kernel: dict[str, float] | None = None,
     robustness: dict[str, float] | None = None,
     fill_weight: float | None = None,
+    fill_rejected: bool = True,
     tile_pixels: int = 1 << 21,
 ) -> HandheldResult:
     """Merge a burst into one HR image by steered kernel regression (Wronski et al. 2019).
@@ -451,6 +455,11 @@ def merge_Wronski2019(
             of its half-resolution RGB) in every output pixel's weighted sum; ``None``:
             :data:`DEFAULT_FILL_WEIGHT` (:data:`DEFAULT_FILL_WEIGHT_RAW` with ``cfa``); ``0``:
             none, the same fill with weight ``1e-6`` covers only pixels no kernel reaches.
+        fill_rejected: scale the fill's weight at each output pixel by the share of the other
+            frames' weight that the robustness, ``confidence`` or the frame border removed there
+            (``1 − mean_k w_k``): the fill stands in for rejected samples (a moving object, where
+            the lone reference samples interpolate worse than bicubic) and stays out of a static
+            burst's result; ``False``: the constant ``fill_weight`` everywhere (sessions 5-7).
         tile_pixels: output pixels per band.
 
     Returns:
@@ -623,14 +632,22 @@ def merge_Wronski2019(
             del g_s, g_f
         a, b2, c = ic[0] * -0.5, ic[1] * -1.0, ic[2] * -0.5  # -Ω⁻¹/2, the cross term doubled
         del ic
-        num = torch.mul(fill[:, r0 : r0 + hb], eps).view(Cout, P)  # (Cout, P)
-        den = torch.full((Cw, P), eps, dtype=dt, device=dev)
+        band_fill = fill[:, r0 : r0 + hb].reshape(Cout, P)
+        acc = torch.zeros(P, dtype=dt, device=dev) if fill_rejected and n > 1 else None
+        if acc is None:  # a constant fill weight, in every output pixel's sum from the start
+            num = torch.mul(band_fill, eps)  # (Cout, P)
+            den = torch.full((Cw, P), eps, dtype=dt, device=dev)
+        else:  # the fill is added after the frames, weighted by what they left out
+            num = torch.zeros(Cout, P, dtype=dt, device=dev)
+            den = torch.zeros(Cw, P, dtype=dt, device=dev)
         Xf, Yf = X.flatten(), Y.flatten()
         for k in range(n):
             px = Xf + fq[k, 0]
             py = Yf + fq[k, 1]
             # output pixels that frame k does not see get no samples from it
             wk = wq[k] * ((px >= -0.5) & (px <= w - 0.5) & (py >= -0.5) & (py <= h - 0.5))
+            if acc is not None and k != reference:
+                acc.add_(wk)
             bx = torch.floor(px) if use_floor else torch.round(px)
             by = torch.floor(py) if use_floor else torch.round(py)
             fx, fy = px - bx, py - by  # position relative to the base sample
@@ -658,12 +675,18 @@ def merge_Wronski2019(
                     else:
                         num.addcmul_(v, wgt)
                         den.add_(wgt)
+        if acc is None:
+            fill_w: Any = eps
+        else:  # weight eps where every other frame is rejected (or unseen), ~0 where all agree
+            fill_w = (1 - acc / (n - 1)).clamp(0, 1).mul(eps).clamp_min(1e-6)  # (P,)
+            num = num.addcmul_(band_fill, fill_w) if inplace else num + band_fill * fill_w
+            den = den.add_(fill_w)
         if inplace:
             image[:, r0 : r0 + hb] = num.div_(den).view(Cout, hb, Wo)
-            weight[:, r0 : r0 + hb] = den.sub_(eps).view(Cw, hb, Wo)
+            weight[:, r0 : r0 + hb] = den.sub_(fill_w).view(Cw, hb, Wo)
         else:
             out_img.append((num / den).view(Cout, hb, Wo))
-            out_w.append((den - eps).view(Cw, hb, Wo))
+            out_w.append((den - fill_w).view(Cw, hb, Wo))
     if not inplace:
         image, weight = torch.cat(out_img, 1), torch.cat(out_w, 1)
     return HandheldResult(

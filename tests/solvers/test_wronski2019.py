@@ -179,6 +179,28 @@ class TestMerge:
         b = merge_Wronski2019(frames[:1], 2, H_ref_src=_eye(1)).image
         torch.testing.assert_close(a, b)
 
+    def test_fill_rejected_static_burst_has_no_fill(self):
+        # every frame accepted everywhere: the fill's weight falls to its floor (1e-6), as with fill_weight=0
+        g = torch.Generator().manual_seed(11)
+        frames = _texture(14, 16, g)[None].repeat(4, 1, 1, 1)
+        H = _eye(4)
+        a = merge_Wronski2019(frames, 2, H_ref_src=H)
+        b = merge_Wronski2019(frames, 2, H_ref_src=H, fill_weight=0.0, fill_rejected=False)
+        c = merge_Wronski2019(frames, 2, H_ref_src=H, fill_rejected=False)
+        torch.testing.assert_close(a.image, b.image, rtol=0, atol=1e-5)
+        assert float((c.image - b.image).abs().max()) > 1e-3  # the constant fill does change it
+        torch.testing.assert_close(a.weight, c.weight)  # the weight excludes the fill in both modes
+
+    def test_fill_rejected_full_weight_where_others_rejected(self):
+        # the other frames carry no weight: the full fill weight, i.e. the reference merged alone
+        g = torch.Generator().manual_seed(12)
+        frames = torch.stack([_texture(12, 14, g), *torch.rand(2, 3, 12, 14, generator=g)])
+        conf = torch.ones(3, 1, 12, 14)
+        conf[1:] = 0
+        a = merge_Wronski2019(frames, 2, H_ref_src=_eye(3), confidence=conf, robust=False).image
+        b = merge_Wronski2019(frames[:1], 2, H_ref_src=_eye(1)).image
+        torch.testing.assert_close(a, b)
+
     def test_tiling_invariant(self):
         g = torch.Generator().manual_seed(5)
         frames = _texture(16, 20, g)[None].repeat(3, 1, 1, 1) + 0.01 * torch.randn(3, 3, 16, 20, generator=g)
