@@ -11,6 +11,7 @@ crop criterion (the crop solves :func:`srtorch.pipelines.choose.choose_path` run
 - ``a_fine``   pooled MSE, σ_p on a fine grid (0 … 1.5 σ, step σ/8);
 - ``a_db_fine``  both;
 - ``a_bicubic``  pooled, the prediction warped with bicubic instead of bilinear interpolation;
+- ``a_inner4`` / ``a_inner8``  pooled, crop grid, pixels within 4 / 8 px of the crop's edges left out;
 - ``a_it10``   the crop solves with ``max_iter`` 10 instead of 3 (pooled, crop grid);
 nested, full frame (``--nested``): the pipeline forced to ``P`` (PSF σ, λ fixed to the choice's) on the 7
 frames without each nested frame ``k``:
@@ -100,7 +101,7 @@ class Capture:
         self.rb.robust_super_resolve = self.orig
 
 
-def item_sse(X, yb, Hb, jj, base_j, F, sig_p, interpolation="bilinear"):
+def item_sse(X, yb, Hb, jj, base_j, F, sig_p, interpolation="bilinear", border=0):
     """Per (crop, nested held-out) item and σ_p: (masked SSE, masked count), as ``choose_path`` scores."""
     from srtorch.operators import burst_operator
     from srtorch.solvers.frontdoor import _psf_kernel, _psf_margin, coverage_mask
@@ -112,6 +113,10 @@ def item_sse(X, yb, Hb, jj, base_j, F, sig_p, interpolation="bilinear"):
     Hj = Hb[bb, jj][:, None]
     kmax = _psf_kernel(max(sig_p) or None, F, dt, yb.device)
     mask = coverage_mask(Hj, (c, c), hr, F, _psf_margin(kmax)).to(dt)[:, 0] * base_j
+    if border:
+        inner = torch.zeros_like(mask)
+        inner[..., border:-border, border:-border] = 1
+        mask = mask * inner
     y_out = yb[bb, jj]
     cnt = mask.flatten(1).sum(1) * (C if mask.shape[1] == 1 else 1)
     sse = {}
@@ -126,7 +131,12 @@ def aggregate(sse, cnt, how: str) -> float:
     """PSNR of the criterion: ``pooled`` (Σ SSE / Σ count, min over σ) or ``db`` (mean per-item PSNR, max over σ)."""
     if how == "pooled":
         return psnr(min(float(v.sum() / cnt.sum()) for v in sse.values()))
-    return max(float((10 * torch.log10(cnt / v.clamp(min=1e-12))).mean()) for v in sse.values())
+    if how == "db":
+        return max(float((10 * torch.log10(cnt / v.clamp(min=1e-12))).mean()) for v in sse.values())
+    best = torch.stack(list(sse.values())).amin(0)  # every item at its own best σ
+    if how == "pooled_item":
+        return psnr(float(best.sum() / cnt.sum()))
+    return float((10 * torch.log10(cnt / best.clamp(min=1e-12))).mean())  # db_item
 
 
 def crop_measures(cap: Capture, pc: dict, F: int, sigma: float) -> dict[str, dict[str, float]]:
@@ -144,19 +154,29 @@ def crop_measures(cap: Capture, pc: dict, F: int, sigma: float) -> dict[str, dic
     base_j = Wb[alt, jj]
     crop_grid = sorted({0.0, round(sigma / 2, 4), round(sigma, 4)})
     fine = sorted({round(sigma * i / 8, 4) for i in range(13)})
+    absf = [round(0.05 * i, 2) for i in range(21)]
     out: dict[str, dict[str, float]] = {}
     for p in PATHS2:
         X = by[p]["res"].x
         s_c, n_c = item_sse(X, yb, Hb, jj, base_j, F, crop_grid)
         s_f, n_f = item_sse(X, yb, Hb, jj, base_j, F, fine)
+        s_a, n_a = item_sse(X, yb, Hb, jj, base_j, F, absf)
+        s_ab, n_ab = item_sse(X, yb, Hb, jj, base_j, F, absf, "bicubic")
         s_b, n_b = item_sse(X, yb, Hb, jj, base_j, F, crop_grid, "bicubic")
+        s_i, n_i = item_sse(X, yb, Hb, jj, base_j, F, crop_grid, border=4)
+        s_i8, n_i8 = item_sse(X, yb, Hb, jj, base_j, F, crop_grid, border=8)
         kw = {**by[p]["kw"], "max_iter": 10}
         X10 = robust_super_resolve(by[p]["frames"], by[p]["H"], F, **kw)[0].x
         s_10, n_10 = item_sse(X10, yb, Hb, jj, base_j, F, crop_grid)
         out[p] = {
             "a_re": aggregate(s_c, n_c, "pooled"), "a_db": aggregate(s_c, n_c, "db"),
-            "a_fine": aggregate(s_f, n_f, "pooled"), "a_db_fine": aggregate(s_f, n_f, "db"),
-            "a_bicubic": aggregate(s_b, n_b, "pooled"), "a_it10": aggregate(s_10, n_10, "pooled"),
+            "a_fine": aggregate(s_f, n_f, "pooled"),
+            "a_item": aggregate(s_c, n_c, "pooled_item"), "a_db_item": aggregate(s_c, n_c, "db_item"),
+            "a_abs": aggregate(s_a, n_a, "pooled"), "a_abs_db": aggregate(s_a, n_a, "db"),
+            "a_abs_item": aggregate(s_a, n_a, "pooled_item"), "a_abs_db_item": aggregate(s_a, n_a, "db_item"),
+            "a_abs_bic": aggregate(s_ab, n_ab, "pooled"), "a_abs_bic_db_item": aggregate(s_ab, n_ab, "db_item"), "a_db_fine": aggregate(s_f, n_f, "db"),
+            "a_bicubic": aggregate(s_b, n_b, "pooled"),
+            "a_inner4": aggregate(s_i, n_i, "pooled"), "a_inner8": aggregate(s_i8, n_i8, "pooled"), "a_it10": aggregate(s_10, n_10, "pooled"),
             "per_item_db": [round(max(psnr(float(s_c[s][b] / n_c[b])) for s in crop_grid), 3) for b in bb.tolist()],
         }  # fmt: skip
     return out
@@ -190,7 +210,7 @@ def main() -> None:
             pc = r_auto.path_choice
             sigma, lam = float(r_auto.psf_sigma), float(r_auto.lam)
             nested = [oi[k] for k in pc["heldout"]]
-            row: dict = {"j": j, "sigma": sigma, "lam": lam, "nested": nested, "crops": pc["crops_yx"],
+            row: dict = {"motion": pc["motion"], "j": j, "sigma": sigma, "lam": lam, "nested": nested, "crops": pc["crops_yx"],
                          "crop": pc["crop"], "picked": pc["path"], "psnr_db": pc["psnr_db"]}  # fmt: skip
             m = {p: {"a": pc["psnr_db"][p]} for p in PATHS2}
             cm = crop_measures(cap, pc, F, sigma)
@@ -225,7 +245,7 @@ def main() -> None:
             row["seconds"] = round(time.perf_counter() - t0, 1)
             rows.append(row)
             keys = [k for k in m["map"] if isinstance(m["map"][k], float)]
-            print(f"{burst} j={j} nested={nested} σ={sigma:.3f} λ={lam:.2e} picked={row['picked']} ({row['seconds']} s)"
+            print(f"{burst} j={j} motion={pc['motion']} nested={nested} σ={sigma:.3f} λ={lam:.2e} picked={row['picked']} ({row['seconds']} s)"
                   "\n   edge−map: " + "  ".join(f"{k} {m['map_edge'][k] - m['map'][k]:+.2f}" for k in keys)
                   + "\n   per item (crop grid, dB): "
                   + " ".join(f"{e - q:+.2f}" for e, q in zip(m["map_edge"]["per_item_db"], m["map"]["per_item_db"])),

@@ -278,6 +278,9 @@ def summarise(scores: dict[str, list[list[float]]], sigmas, shifts: dict | None 
     """Per method: the sigma that suits it best on this burst (mean over held-out frames), its PSNR and
     the mean translation the scorer absorbed at that sigma (LR px; a grid offset shows here)."""
     out = {}
+    sig = [round(float(v), 6) for v in sigmas]
+    # on a finer grid than the default one, the default grid's figure too (its sigmas a subset)
+    sub = [sig.index(v) for v in ind.SIGMAS] if sig != list(ind.SIGMAS) and set(ind.SIGMAS) <= set(sig) else None
     for name, per_frame in scores.items():
         a = np.asarray(per_frame)  # (heldout, sigma)
         if a.size == 0:
@@ -290,6 +293,10 @@ def summarise(scores: dict[str, list[list[float]]], sigmas, shifts: dict | None 
             "psnr_db_sigma_per_frame": round(float(a.max(axis=1).mean()), 3),
             "psnr_db_per_heldout": [round(float(v), 3) for v in a[:, k]],
         }
+        if sub is not None:
+            kc = sub[int(np.argmax(m[sub]))]
+            out[name]["psnr_db_default_grid"] = round(float(m[kc]), 3)
+            out[name]["sigma_lr_default_grid"] = float(sigmas[kc])
         if shifts is not None and name in shifts:
             t = np.asarray(shifts[name])[:, k]  # (heldout, 2)
             out[name]["translation_lr_px"] = [round(float(v), 3) for v in t.mean(axis=0)]
@@ -371,6 +378,21 @@ def loo_burst(
     }
 
 
+def sigma_grid(step: float | None) -> tuple[float, ...]:
+    """The blur widths the scorer tries (LR px): :data:`benchmarks.independent.SIGMAS` (0 … 1 by 0.25), or
+    0 … 1 by ``step`` (``--sigma-step``).
+
+    Example:
+        >>> sigma_grid(None), len(sigma_grid(0.05)), sigma_grid(0.5)
+        ((0.0, 0.25, 0.5, 0.75, 1.0), 21, (0.0, 0.5, 1.0))
+    """
+    if step is None:
+        return tuple(ind.SIGMAS)
+    if not 0 < step <= 1:
+        sys.exit(f"--sigma-step must be in (0, 1], got {step}")
+    return tuple(round(step * i, 6) for i in range(int(round(1 / step)) + 1) if step * i <= 1 + 1e-9)
+
+
 def margins(summary: dict[str, dict], label: str) -> dict[str, float]:
     s = summary[label]["psnr_db"]
     return {f"vs_{p}_db": round(s - summary[p]["psnr_db"], 3) for p in PEERS if p in summary}
@@ -414,7 +436,8 @@ def real_mode(a: argparse.Namespace, methods, options) -> dict:
             print(f"{b} x{F}: {len(frames)} frames {frames[0].shape}", flush=True)
             c0 = time.process_time()
             r = loo_burst(
-                frames, F, methods, options, a.heldout, refold=not a.lr_align, registration=a.registration
+                frames, F, methods, options, a.heldout, refold=not a.lr_align, registration=a.registration,
+                sigmas=sigma_grid(a.sigma_step),
             )
             r.pop("_hr")
             case = {
@@ -431,7 +454,11 @@ def real_mode(a: argparse.Namespace, methods, options) -> dict:
             s = r["methods"]
             print(
                 f"{b} x{F}: "
-                + ", ".join(f"{k} {v['psnr_db']:.2f} (s {v['sigma_lr']})" for k, v in s.items())
+                + ", ".join(
+                    f"{k} {v['psnr_db']:.2f} (s {v['sigma_lr']}"
+                    + (f"; grid 0.25: {v['psnr_db_default_grid']:.2f})" if "psnr_db_default_grid" in v else ")")
+                    for k, v in s.items()
+                )
                 + f" | srtorch - shift_add {case['margins_srtorch']['vs_shift_add_db']:+.2f} dB",
                 flush=True,
             )
@@ -973,6 +1000,12 @@ def main(argv=None) -> int:
         default="srtorch",
         help="homographies of the forward model and the peers: srtorch register_burst on the whole burst "
         "(default) or OpenCV ECC (independent of srtorch)",
+    )
+    ap.add_argument(
+        "--sigma-step",
+        type=float,
+        help="real bursts: the scorer's blur widths 0 … 1 LR px by this step (default: 0, 0.25 … 1); the "
+        "default grid's figures are reported beside (psnr_db_default_grid)",
     )
     ap.add_argument("--markdown", metavar="JSON", help="print the markdown tables of a result file and exit")
     a = ap.parse_args(argv)

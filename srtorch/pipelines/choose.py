@@ -10,8 +10,11 @@ re-weighting whose first residuals come from the merge). Which one predicts unse
 the same question :mod:`srtorch.pipelines.calibrate` asks of the PSF width, and it is answered the
 same way (Stone 1974): for every candidate path ``P`` and held-out frame ``j``,
 
-``x̂_P^(−j)`` = path ``P`` run on the other frames (on a few textured crops),
-``E(P) = min_{σ_p} Σ_j Σ_p m_j(p) (y_j(p) − [D C(σ_p) W_j x̂_P^(−j)](p))² / Σ_j Σ_p m_j(p)``
+``x̂_P^(−j)`` = path ``P`` run on the other frames (on a few textured crops ``k``),
+``e_kj(P, σ_p) = Σ_p m_j(p) (y_j(p) − [D C(σ_p) W_j x̂_P^(−j)](p))² / Σ_p m_j(p)`` on crop ``k``,
+``E(P) = exp(mean_{k,j} log min_{σ_p} e_kj(P, σ_p))`` (``score="frame_db"``, the default: every
+(crop, held-out frame) item at its own best ``σ_p``, the mean of the items' PSNR; ``score="pooled"``,
+sessions 6-7: ``min_{σ_p}`` of every item's squared errors pooled)
 
 with ``W_j`` the motion of frame ``j`` (its homography; the local flow of
 :func:`srtorch.registration.align_local` when a flow-aware candidate is tried and that flow predicts
@@ -20,9 +23,10 @@ dropped: the same motion for every candidate, so that no path is credited for th
 model), ``σ_p`` taken from
 ``(0, σ/2, σ)`` for every candidate alike (a merge is not deconvolved: it predicts best through a
 narrower PSF than the MAP estimate does; the real-bursts benchmark grants every method its best
-σ in the same way) and ``m_j`` the held-out frame's certainty times the pixels every model
-explains. The path with the lowest ``E`` wins; another path replaces the default MAP only when its
-error is lower by more than ``margin`` (relative), so ties keep the default.
+σ in the same way; per item, because a held-out frame's apparent blur differs with its sub-pixel
+phase under the bilinear warp of the prediction) and ``m_j`` the held-out frame's certainty times the
+pixels every model explains. The path with the lowest ``E`` wins; another path replaces the default MAP
+only when its error is lower by more than ``margin`` (relative), so ties keep the default.
 
 Candidates (:data:`PATHS`): ``"map"`` (the default solver), ``"handheld"`` (the merge with the
 homographies), ``"map_from_handheld"`` (the default solver started from that merge),
@@ -75,6 +79,7 @@ __all__ = [
     "PATH_CHOICES",
     "PathChoice",
     "PathStage",
+    "SCORES",
     "choose_path",
     "path_stage",
     "support_fraction",
@@ -121,7 +126,17 @@ MAP_EDGE_OPTIONS: dict[str, Any] = {"edge": 2.0, "reweight": 1}
 #: 0: on the tuning set 0 and 0.02 made the same picks on the Kodak bursts, and on MDSP alpaca
 #: ``map_blend`` is ahead of ``map`` by only 0.05 dB on the crops but by 0.85 dB in the real-bursts
 #: benchmark; where every frame agrees ``map_blend`` is ``map``, so the default loses nothing)
-DEFAULT_CHOICE_OPTIONS: dict[str, Any] = {"crop": 64, "n_crops": 4, "n_heldout": 3, "margin": 0.0}
+#: ``score``: ``"frame_db"`` (session 8, helper crit; ``benchmarks/results/choose.md``): each (crop, held-out
+#: frame) item predicted at its own best ``σ_p``, the items' PSNR averaged, as the real-bursts benchmark
+#: averages its held-out frames' PSNR. The pooled MSE at one ``σ_p`` per candidate (``"pooled"``, sessions
+#: 6-7) let the worst-predicted item decide and one ``σ_p`` for items whose apparent blur differs (the
+#: bilinear warp of the prediction blurs a frame by its sub-pixel phase): on MDSP text (one 49 px crop,
+#: 3 items) it ranked ``map_edge`` +0.04 / +0.24 dB ahead of ``map`` on held-out runs where the items'
+#: mean says −0.24 / −0.01 (the benchmark −1.49 / −0.56); alpaca keeps its ranking (+0.33 / +0.27 / +0.19)
+DEFAULT_CHOICE_OPTIONS: dict[str, Any] = {"crop": 64, "n_crops": 4, "n_heldout": 3, "margin": 0.0,
+                                          "score": "frame_db"}  # fmt: skip
+#: ``score`` of :func:`choose_path`
+SCORES: tuple[str, ...] = ("frame_db", "pooled")
 
 
 @dataclass
@@ -132,9 +147,12 @@ class PathChoice:
         path: the chosen candidate (one of :data:`PATHS`).
         candidates: the candidates compared, in order (the ``*_local`` ones dropped where the local flow
             predicted the held-out frames worse than the homographies).
-        errors: leave-one-frame-out prediction MSE of each candidate (at its best ``σ_p``).
+        errors: leave-one-frame-out prediction MSE of each candidate (at its best ``σ_p``; with
+            ``score="frame_db"`` the geometric mean over the items).
         psnr: the same as PSNR (dB, peak 1).
-        predict_sigma: the prediction PSF σ (LR px) that suited each candidate best.
+        predict_sigma: the prediction PSF σ (LR px) that suited each candidate best (``"frame_db"``:
+            the mean over the items of each item's best).
+        score: how the items were aggregated (:data:`SCORES`).
         motion: the motion of the prediction, ``"homography"`` or ``"flow"``.
         margin: relative MSE advantage required to replace ``"map"``.
         reason: one line saying why.
@@ -154,12 +172,14 @@ class PathChoice:
     crop: int = 0
     heldout: list[int] = field(default_factory=list)
     timings: dict[str, float] = field(default_factory=dict)
+    score: str = DEFAULT_CHOICE_OPTIONS["score"]
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-ready summary."""
         return {
             "path": self.path,
             "criterion": "leave-one-frame-out prediction MSE",
+            "score": self.score,
             "reason": self.reason,
             "candidates": list(self.candidates),
             "mse": {k: float(v) for k, v in self.errors.items()},
@@ -196,6 +216,7 @@ def choose_path(
     n_crops: int = DEFAULT_CHOICE_OPTIONS["n_crops"],
     n_heldout: int = DEFAULT_CHOICE_OPTIONS["n_heldout"],
     margin: float = DEFAULT_CHOICE_OPTIONS["margin"],
+    score: str = DEFAULT_CHOICE_OPTIONS["score"],
 ) -> PathChoice:
     """Choose among reconstruction paths of a burst by leave-one-frame-out prediction.
 
@@ -223,6 +244,10 @@ def choose_path(
         crop, n_crops, n_heldout: crops (:func:`srtorch.pipelines.calibrate.choose_crops`) and
             held-out frames (spread over the burst).
         margin: a path other than ``"map"`` wins only with an MSE below ``(1 − margin) ×`` map's.
+        score: how the (crop, held-out frame) items make one error (:data:`SCORES`): ``"frame_db"``
+            (default) each item at its own best ``σ_p``, the mean of the items' PSNR (``errors``: the
+            geometric mean of their MSE); ``"pooled"`` (sessions 6-7) one ``σ_p`` per candidate, the MSE
+            of every masked pixel of every item together.
 
     Returns:
         :class:`PathChoice`.
@@ -262,6 +287,7 @@ def choose_path(
         raise ValueError(f"candidates must include 'map' (the default path), got {cands}")
     if not (isinstance(margin, (int, float)) and 0 <= margin < 1):
         raise ValueError(f"margin must be a number in [0, 1), got {margin!r}")
+    score_by = check_choice(score, SCORES, "score")
     for name, v, lo in (("crop", crop, 8), ("n_crops", n_crops, 1), ("n_heldout", n_heldout, 1)):
         if isinstance(v, bool) or not isinstance(v, int) or v < lo:
             raise ValueError(f"{name} must be an integer >= {lo}, got {v!r}")
@@ -390,15 +416,17 @@ def choose_path(
     cov = coverage_mask(Hj, (c, c), hr, F, _psf_margin(kmax)).to(dt)[:, 0]  # (B, 1, c, c)
     mask = cov * base_b[bb, jj]
     y_out = yb[bb, jj]  # (B, C, c, c)
-    denom = float(mask.sum()) * (C if mask.shape[1] == 1 else 1)
-    if not denom > 0:
+    if not float(mask.sum()) > 0:
         raise BurstError("choose_path: no held-out pixel is explained by the other frames (frames do not "
                          "overlap the reference crops)")  # fmt: skip
     fl_j = None if flow_ref_src is None else flow_ref_src[kk, jj][:, None].to(dt)  # (B, 1, 2, c, c)
 
+    # masked pixel count of every item (the items without one, all outside the other frames, are left out)
+    count = mask.flatten(1).sum(1).double() * (C if mask.shape[1] == 1 else 1)
+    live = count > 0
+
     def score(flow_j: torch.Tensor | None, paths: list[str]) -> tuple[dict[str, float], dict[str, float]]:
-        errs: dict[str, float] = {}
-        sig_best: dict[str, float] = {}
+        sse: dict[str, list[torch.Tensor]] = {p: [] for p in paths}  # per σ_p: (B,) masked SSE
         for s in sig_p:
             kern = _psf_kernel(s or None, F, dt, dev)
             if flow_j is None:
@@ -407,9 +435,19 @@ def choose_path(
                 op = burst_operator(None, F, kern, hr, flow_ref_src=flow_j)
             for p in paths:
                 r = op.A(X[p].to(dt))[:, 0] - y_out
-                e = float((mask * r.square()).sum().double()) / denom
-                if p not in errs or e < errs[p]:
-                    errs[p], sig_best[p] = e, s
+                sse[p].append((mask * r.square()).flatten(1).sum(1).double())
+        errs: dict[str, float] = {}
+        sig_best: dict[str, float] = {}
+        sig_t = torch.as_tensor(sig_p, dtype=torch.float64)
+        for p in paths:
+            e_s = torch.stack(sse[p])[:, live] / count[live]  # (σ_p, items) MSE
+            if score_by == "pooled":
+                k_ = int((e_s * count[live]).sum(1).argmin())
+                errs[p], sig_best[p] = float((e_s[k_] * count[live]).sum() / count[live].sum()), sig_p[k_]
+            else:  # "frame_db": every item at its own best σ_p, the mean of the items' PSNR
+                e_min, k_ = e_s.min(0)
+                errs[p] = float(e_min.clamp(min=1e-12).log().mean().exp())  # 10^(−mean PSNR / 10)
+                sig_best[p] = round(float(sig_t[k_].mean()), 4)
         return errs, sig_best
 
     errors, best_sig = score(None, cands)
@@ -439,6 +477,7 @@ def choose_path(
         path=path, candidates=cands, errors=errors, psnr=ps, predict_sigma=best_sig,
         motion=motion, margin=float(margin), reason=why,
         crops=[(int(a), int(b)) for a, b in corners], crop=c, heldout=heldout, timings=timings,
+        score=score_by,
     )  # fmt: skip
 
 
@@ -616,10 +655,11 @@ def path_stage(
     """
     check_choice(path, PATH_CHOICES, "path")
     opts = dict(options or {})
-    bad = sorted(set(opts) - {"candidates", "margin", "crop", "n_crops", "n_heldout", "handheld_options"})
+    valid = {"candidates", "margin", "crop", "n_crops", "n_heldout", "score", "handheld_options"}
+    bad = sorted(set(opts) - valid)
     if bad:
         raise TypeError(f"unknown path option(s) {bad}; valid: candidates, margin, crop, n_crops, n_heldout, "
-                        "handheld_options")  # fmt: skip
+                        "score, handheld_options")  # fmt: skip
     sigma = 0.0 if psf is None else (float(psf) if isinstance(psf, (int, float)) else None)
     if path == "map":
         return PathStage("map")

@@ -94,6 +94,15 @@ class TestProtocol:
         s = rb.summarise({"a": [[1.0, 3.0], [2.0, 1.0]]}, (0.0, 0.5))
         assert s["a"]["sigma_lr"] == 0.5 and s["a"]["psnr_db"] == 2.0
         assert s["a"]["psnr_db_sigma_per_frame"] == 2.5
+        assert "psnr_db_default_grid" not in s["a"]  # the default grid: nothing beside
+
+    def test_summarise_fine_grid_reports_the_default_grid_beside(self):
+        sig = rb.sigma_grid(0.125)  # 0, 0.125 … 1: the default grid every second value
+        row = [float(i == 3) for i in range(len(sig))]  # peak at 0.375, off the default grid
+        row[2] = 0.5  # 0.25: the default grid's best
+        s = rb.summarise({"a": [row, row]}, sig)
+        assert s["a"]["sigma_lr"] == 0.375 and s["a"]["psnr_db"] == 1.0
+        assert s["a"]["sigma_lr_default_grid"] == 0.25 and s["a"]["psnr_db_default_grid"] == 0.5
 
     def test_validation_ranking(self):
         """Truth > srtorch with the true PSF (standard grid) > shift-and-add > bicubic."""
