@@ -1,10 +1,10 @@
-"""Why the path choice's crop criterion and the real-bursts benchmark rank ``map`` / ``map_edge`` apart (issue 14).
+"""Why the path choice's crop criterion and the real-bursts benchmark rank ``map`` / ``map_edge`` apart.
 
 Scratch diagnosis (session 8, helper crit). For every benchmark held-out frame ``j`` of a burst (as
 ``benchmarks.real_bursts``: ``linspace(1, n-1, 3)``, the pipeline gets the other 8 frames) it measures the
 ``map_edge − map`` PSNR difference (dB) under one measurement after another, each switching one factor:
 
-crop criterion (the crop solves :func:`srtorch.pipelines.choose.choose_path` runs inside the pipeline, captured):
+crop criterion (the crop solves :func:`srtorch.pipelines.choose.choose_path` runs in the pipeline, captured):
 - ``a``        the choice's own report (pooled MSE over crops × nested held-out frames, σ_p ∈ {0, σ/2, σ});
 - ``a_re``     the same recomputed here (checks the capture);
 - ``a_db``     mean over (crop, nested frame) items of the per-item PSNR instead of the pooled MSE;
@@ -47,7 +47,9 @@ def psnr(mse: float) -> float:
     return float(10 * np.log10(1.0 / max(mse, 1e-12)))
 
 
-def srt_mse(x: torch.Tensor, H: np.ndarray, F: int, y: torch.Tensor, sigmas, mask=None, interpolation="bilinear"):
+def srt_mse(
+    x: torch.Tensor, H: np.ndarray, F: int, y: torch.Tensor, sigmas, mask=None, interpolation="bilinear"
+):
     """MSE (on [0, 1]) of ``y`` (C, h, w) predicted by srtorch's ``D C(σ) W(H) x`` (``x`` (C, H, W)) on the
     coverage mask (∩ ``mask`` (h, w)), for every σ (LR px): ``{σ: mse}``."""
     from srtorch.operators import burst_operator
@@ -69,7 +71,9 @@ def srt_mse(x: torch.Tensor, H: np.ndarray, F: int, y: torch.Tensor, sigmas, mas
     return out
 
 
-def bench_psnr(hr255: np.ndarray, H: np.ndarray, F: int, real: np.ndarray, mask: np.ndarray, sigmas=ind.SIGMAS):
+def bench_psnr(
+    hr255: np.ndarray, H: np.ndarray, F: int, real: np.ndarray, mask: np.ndarray, sigmas=ind.SIGMAS
+):
     return ind.score_prediction(hr255, H, F, real.astype(np.float64), mask, sigmas)[0]
 
 
@@ -128,7 +132,8 @@ def item_sse(X, yb, Hb, jj, base_j, F, sig_p, interpolation="bilinear", border=0
 
 
 def aggregate(sse, cnt, how: str) -> float:
-    """PSNR of the criterion: ``pooled`` (Σ SSE / Σ count, min over σ) or ``db`` (mean per-item PSNR, max over σ)."""
+    """PSNR of the criterion: ``pooled`` (Σ SSE / Σ count, min over σ), ``db`` (mean per-item PSNR, max over
+    σ), ``pooled_item`` / ``db_item`` (the same, every item at its own best σ)."""
     if how == "pooled":
         return psnr(min(float(v.sum() / cnt.sum()) for v in sse.values()))
     if how == "db":
@@ -169,23 +174,35 @@ def crop_measures(cap: Capture, pc: dict, F: int, sigma: float) -> dict[str, dic
         X10 = robust_super_resolve(by[p]["frames"], by[p]["H"], F, **kw)[0].x
         s_10, n_10 = item_sse(X10, yb, Hb, jj, base_j, F, crop_grid)
         out[p] = {
-            "a_re": aggregate(s_c, n_c, "pooled"), "a_db": aggregate(s_c, n_c, "db"),
+            "a_re": aggregate(s_c, n_c, "pooled"),
+            "a_db": aggregate(s_c, n_c, "db"),
             "a_fine": aggregate(s_f, n_f, "pooled"),
-            "a_item": aggregate(s_c, n_c, "pooled_item"), "a_db_item": aggregate(s_c, n_c, "db_item"),
-            "a_abs": aggregate(s_a, n_a, "pooled"), "a_abs_db": aggregate(s_a, n_a, "db"),
-            "a_abs_item": aggregate(s_a, n_a, "pooled_item"), "a_abs_db_item": aggregate(s_a, n_a, "db_item"),
-            "a_abs_bic": aggregate(s_ab, n_ab, "pooled"), "a_abs_bic_db_item": aggregate(s_ab, n_ab, "db_item"), "a_db_fine": aggregate(s_f, n_f, "db"),
+            "a_item": aggregate(s_c, n_c, "pooled_item"),
+            "a_db_item": aggregate(s_c, n_c, "db_item"),
+            "a_abs": aggregate(s_a, n_a, "pooled"),
+            "a_abs_db": aggregate(s_a, n_a, "db"),
+            "a_abs_item": aggregate(s_a, n_a, "pooled_item"),
+            "a_abs_db_item": aggregate(s_a, n_a, "db_item"),
+            "a_abs_bic": aggregate(s_ab, n_ab, "pooled"),
+            "a_abs_bic_db_item": aggregate(s_ab, n_ab, "db_item"),
+            "a_db_fine": aggregate(s_f, n_f, "db"),
             "a_bicubic": aggregate(s_b, n_b, "pooled"),
-            "a_inner4": aggregate(s_i, n_i, "pooled"), "a_inner8": aggregate(s_i8, n_i8, "pooled"), "a_it10": aggregate(s_10, n_10, "pooled"),
-            "per_item_db": [round(max(psnr(float(s_c[s][b] / n_c[b])) for s in crop_grid), 3) for b in bb.tolist()],
-        }  # fmt: skip
+            "a_inner4": aggregate(s_i, n_i, "pooled"),
+            "a_inner8": aggregate(s_i8, n_i8, "pooled"),
+            "a_it10": aggregate(s_10, n_10, "pooled"),
+            "per_item_db": [
+                round(max(psnr(float(s_c[s][b] / n_c[b])) for s in crop_grid), 3) for b in bb.tolist()
+            ],
+        }
     return out
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--bursts", nargs="+", default=["mdsp/text"])
-    ap.add_argument("--heldout", type=int, nargs="*", default=None, help="benchmark held-out frames (default 1 4 8)")
+    ap.add_argument(
+        "--heldout", type=int, nargs="*", default=None, help="benchmark held-out frames (default 1 4 8)"
+    )
     ap.add_argument("--scale", type=int, default=2)
     ap.add_argument("--max-frames", type=int, default=9)
     ap.add_argument("--nested", action="store_true", help="also the full-frame solves on the nested frames")
@@ -210,8 +227,17 @@ def main() -> None:
             pc = r_auto.path_choice
             sigma, lam = float(r_auto.psf_sigma), float(r_auto.lam)
             nested = [oi[k] for k in pc["heldout"]]
-            row: dict = {"motion": pc["motion"], "j": j, "sigma": sigma, "lam": lam, "nested": nested, "crops": pc["crops_yx"],
-                         "crop": pc["crop"], "picked": pc["path"], "psnr_db": pc["psnr_db"]}  # fmt: skip
+            row: dict = {
+                "motion": pc["motion"],
+                "j": j,
+                "sigma": sigma,
+                "lam": lam,
+                "nested": nested,
+                "crops": pc["crops_yx"],
+                "crop": pc["crop"],
+                "picked": pc["path"],
+                "psnr_db": pc["psnr_db"],
+            }
             m = {p: {"a": pc["psnr_db"][p]} for p in PATHS2}
             cm = crop_measures(cap, pc, F, sigma)
             for p in PATHS2:
@@ -226,8 +252,12 @@ def main() -> None:
                     yk = to_tensor([frames[k]])[0]
                     for p in PATHS2:
                         r = enhance(seven, F, path=p, psf=sigma, lam=lam)
-                        m[p]["d_srt_k"].append(psnr(min(srt_mse(r.image, Hs[k], F, yk, sig_p, mask=mk).values())))
-                        m[p]["d_bench_k"].append(max(bench_psnr(from_tensor(r.image), Hs[k], F, frames[k], mk)))
+                        m[p]["d_srt_k"].append(
+                            psnr(min(srt_mse(r.image, Hs[k], F, yk, sig_p, mask=mk).values()))
+                        )
+                        m[p]["d_bench_k"].append(
+                            max(bench_psnr(from_tensor(r.image), Hs[k], F, frames[k], mk))
+                        )
                 for p in PATHS2:
                     m[p]["d_srt"] = float(np.mean(m[p]["d_srt_k"]))
                     m[p]["d_bench"] = float(np.mean(m[p]["d_bench_k"]))
@@ -245,22 +275,33 @@ def main() -> None:
             row["seconds"] = round(time.perf_counter() - t0, 1)
             rows.append(row)
             keys = [k for k in m["map"] if isinstance(m["map"][k], float)]
-            print(f"{burst} j={j} motion={pc['motion']} nested={nested} σ={sigma:.3f} λ={lam:.2e} picked={row['picked']} ({row['seconds']} s)"
-                  "\n   edge−map: " + "  ".join(f"{k} {m['map_edge'][k] - m['map'][k]:+.2f}" for k in keys)
-                  + "\n   per item (crop grid, dB): "
-                  + " ".join(f"{e - q:+.2f}" for e, q in zip(m["map_edge"]["per_item_db"], m["map"]["per_item_db"])),
-                  flush=True)  # fmt: skip
-        # the benchmark's per-burst figure: one σ per method (mean over held-out frames), coarse and fine grids
+            print(
+                f"{burst} j={j} motion={pc['motion']} nested={nested} σ={sigma:.3f} λ={lam:.2e} "
+                f"picked={row['picked']} ({row['seconds']} s)"
+                "\n   edge−map: "
+                + "  ".join(f"{k} {m['map_edge'][k] - m['map'][k]:+.2f}" for k in keys)
+                + "\n   per item (crop grid, dB): "
+                + " ".join(
+                    f"{e - q:+.2f}" for e, q in zip(m["map_edge"]["per_item_db"], m["map"]["per_item_db"])
+                ),
+                flush=True,
+            )
+        # the benchmark's per-burst figure: one σ per method (mean over held-out frames), both grids
         summ = {}
         for p in PATHS2:
             for key, grid in (("b", ind.SIGMAS), ("b_fine", FINE)):
-                arr = np.array([r["measures"][p][key + "_by_sigma" if key == "b" else "b_by_sigma_fine"] for r in rows])
+                arr = np.array(
+                    [r["measures"][p][key + "_by_sigma" if key == "b" else "b_by_sigma_fine"] for r in rows]
+                )
                 summ.setdefault(p, {})[key + "_burst"] = float(arr.mean(0).max())
                 summ[p][key + "_burst_sigma"] = float(grid[int(arr.mean(0).argmax())])
-        print(f"{burst} per-burst benchmark (one σ per method): grid 0.25: map {summ['map']['b_burst']:.2f} "
-              f"edge {summ['map_edge']['b_burst']:.2f}; grid 0.05: map {summ['map']['b_fine_burst']:.2f} "
-              f"@{summ['map']['b_fine_burst_sigma']} edge {summ['map_edge']['b_fine_burst']:.2f} "
-              f"@{summ['map_edge']['b_fine_burst_sigma']}", flush=True)  # fmt: skip
+        print(
+            f"{burst} per-burst benchmark (one σ per method): grid 0.25: map {summ['map']['b_burst']:.2f} "
+            f"edge {summ['map_edge']['b_burst']:.2f}; grid 0.05: map {summ['map']['b_fine_burst']:.2f} "
+            f"@{summ['map']['b_fine_burst_sigma']} edge {summ['map_edge']['b_fine_burst']:.2f} "
+            f"@{summ['map_edge']['b_fine_burst_sigma']}",
+            flush=True,
+        )
         result["bursts"][burst] = {"rows": rows, "summary": summ}
         save_json(a.out, result)
 

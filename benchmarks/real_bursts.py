@@ -280,7 +280,8 @@ def summarise(scores: dict[str, list[list[float]]], sigmas, shifts: dict | None 
     out = {}
     sig = [round(float(v), 6) for v in sigmas]
     # on a finer grid than the default one, the default grid's figure too (its sigmas a subset)
-    sub = [sig.index(v) for v in ind.SIGMAS] if sig != list(ind.SIGMAS) and set(ind.SIGMAS) <= set(sig) else None
+    finer = sig != list(ind.SIGMAS) and set(ind.SIGMAS) <= set(sig)
+    sub = [sig.index(v) for v in ind.SIGMAS] if finer else None
     for name, per_frame in scores.items():
         a = np.asarray(per_frame)  # (heldout, sigma)
         if a.size == 0:
@@ -456,7 +457,8 @@ def real_mode(a: argparse.Namespace, methods, options) -> dict:
                 f"{b} x{F}: "
                 + ", ".join(
                     f"{k} {v['psnr_db']:.2f} (s {v['sigma_lr']}"
-                    + (f"; grid 0.25: {v['psnr_db_default_grid']:.2f})" if "psnr_db_default_grid" in v else ")")
+                    + (f"; grid 0.25: {v['psnr_db_default_grid']:.2f})" if "psnr_db_default_grid" in v
+                       else ")")
                     for k, v in s.items()
                 )
                 + f" | srtorch - shift_add {case['margins_srtorch']['vs_shift_add_db']:+.2f} dB",

@@ -10,7 +10,14 @@ import torch.nn.functional as tF
 
 from srtorch.core.checks import BurstError, ShapeError
 from srtorch.pipelines import enhance_burst
-from srtorch.pipelines.choose import DEFAULT_CANDIDATES, PATHS, PathChoice, choose_path, support_fraction
+from srtorch.pipelines.choose import (
+    DEFAULT_CANDIDATES,
+    DEFAULT_CHOICE_OPTIONS,
+    PATHS,
+    PathChoice,
+    choose_path,
+    support_fraction,
+)
 from srtorch.pipelines.synthetic import textured_scene
 from srtorch.synth import synthesize_burst
 
@@ -75,6 +82,33 @@ class TestChoosePath:
         assert d["criterion"].startswith("leave-one-frame-out") and d["reason"]
         assert len(d["crops_yx"]) >= 1 and d["crop"] == 32 and d["heldout"] and 0 not in d["heldout"]
 
+    def test_scores_agree_on_one_item(self):
+        """One crop and one held-out frame: the items' mean PSNR at their best σ_p is the pooled MSE's."""
+        frames, H = _static(n=5)
+        kw = {"psf": 0.7, "sr_options": OPTS, "candidates": ("map", "handheld"), "crop": 32, "n_crops": 1,
+              "n_heldout": 1}  # fmt: skip
+        a = choose_path(frames, H, 2, score="frame_db", **kw)
+        b = choose_path(frames, H, 2, score="pooled", **kw)
+        assert DEFAULT_CHOICE_OPTIONS["score"] == "frame_db" and a.score == "frame_db" and b.score == "pooled"
+        assert a.to_dict()["score"] == "frame_db"
+        for p in ("map", "handheld"):
+            assert a.errors[p] == pytest.approx(b.errors[p], rel=1e-6)
+            assert a.predict_sigma[p] == b.predict_sigma[p]
+
+    def test_frame_db_is_the_mean_of_the_items_psnr(self):
+        """Several items: ``frame_db``'s error, the geometric mean of the items' best MSE, is at most the
+        pooled MSE at one σ_p where the items have the same pixel count (AM-GM, then each item's best σ_p)."""
+        frames, H = _static(n=6)
+        kw = {"psf": 0.7, "sr_options": OPTS, "candidates": ("map", "handheld"), **SMALL}
+        a = choose_path(frames, H, 2, **kw)
+        b = choose_path(frames, H, 2, score="pooled", **kw)
+        assert len(a.crops) * len(a.heldout) > 1
+        for p in ("map", "handheld"):
+            assert a.errors[p] <= b.errors[p] * (1 + 1e-6)
+            assert a.psnr[p] >= b.psnr[p] - 1e-6
+        with pytest.raises(ValueError, match="score"):
+            choose_path(frames, H, 2, score="mean", **kw)
+
     def test_margin_keeps_the_default(self):
         frames, H = _moving()
         ch = choose_path(frames, H, 2, psf=0.0, sr_options=OPTS, candidates=PATHS, margin=0.99, **SMALL)
@@ -125,7 +159,9 @@ class TestEnhanceBurstPath:
         assert "path_choice" in res.timings
         rep = res.to_dict()
         json.dumps(rep)
-        assert rep["path"]["path"] == pc["path"] and rep["path"]["reason"]
+        assert rep["path"]["path"] == pc["path"] and rep["path"]["reason"] and pc["score"] == "frame_db"
+        pooled = enhance_burst(frames, 2, homographies=H, path_options={**SMALL, "score": "pooled"})
+        assert pooled.path_choice["score"] == "pooled"
 
     def test_forced_paths(self):
         frames, H = _static(n=5, size=64)
