@@ -12,9 +12,9 @@ same way (Stone 1974): for every candidate path ``P`` and held-out frame ``j``,
 
 ``x̂_P^(−j)`` = path ``P`` run on the other frames (on a few textured crops ``k``),
 ``e_kj(P, σ_p) = Σ_p m_j(p) (y_j(p) − [D C(σ_p) W_j x̂_P^(−j)](p))² / Σ_p m_j(p)`` on crop ``k``,
-``E(P) = exp(mean_{k,j} log min_{σ_p} e_kj(P, σ_p))`` (``score="frame_db"``, the default: every
-(crop, held-out frame) item at its own best ``σ_p``, the mean of the items' PSNR; ``score="pooled"``,
-sessions 6-7: ``min_{σ_p}`` of every item's squared errors pooled)
+``E(P) = min_{σ_p} Σ_{k,j} e_kj(P, σ_p) n_kj / Σ_{k,j} n_kj`` (``score="pooled"``, the default; ``n_kj`` the
+item's masked pixels), or with ``score="frame_db"`` ``E(P) = exp(mean_{k,j} log min_{σ_p} e_kj(P, σ_p))``:
+every (crop, held-out frame) item at its own best ``σ_p``, the mean of the items' PSNR
 
 with ``W_j`` the motion of frame ``j`` (its homography; the local flow of
 :func:`srtorch.registration.align_local` when a flow-aware candidate is tried and that flow predicts
@@ -23,10 +23,10 @@ dropped: the same motion for every candidate, so that no path is credited for th
 model), ``σ_p`` taken from
 ``(0, σ/2, σ)`` for every candidate alike (a merge is not deconvolved: it predicts best through a
 narrower PSF than the MAP estimate does; the real-bursts benchmark grants every method its best
-σ in the same way; per item, because a held-out frame's apparent blur differs with its sub-pixel
-phase under the bilinear warp of the prediction) and ``m_j`` the held-out frame's certainty times the
-pixels every model explains. The path with the lowest ``E`` wins; another path replaces the default MAP
-only when its error is lower by more than ``margin`` (relative), so ties keep the default.
+σ in the same way; ``"frame_db"``: per item, a held-out frame's apparent blur differing with its
+sub-pixel phase under the bilinear warp of the prediction) and ``m_j`` the held-out frame's certainty
+times the pixels every model explains. The path with the lowest ``E`` wins; another path replaces the
+default MAP only when its error is lower by more than ``margin`` (relative), so ties keep the default.
 
 Candidates (:data:`PATHS`): ``"map"`` (the default solver), ``"handheld"`` (the merge with the
 homographies), ``"map_from_handheld"`` (the default solver started from that merge),
@@ -106,7 +106,11 @@ PATHS: tuple[str, ...] = (
 #: of ``real_bursts --quick`` (×2) and it gains on alpaca (21.94 → 22.75 dB), eia_lr (25.01 → 26.17) and
 #: HDR+ (+0.10), but text loses 0.74 dB (29.14 → 28.40; picked on 2 of 3 runs, where the crops put it
 #: +0.04 / +0.24 dB ahead of map and the benchmark 1.7 / 0.6 dB behind) and Book / disk 0.05 / 0.04
-#: (``benchmarks/results/real_bursts.md``, session 7, ``edgechoice_real_quick.json``).
+#: (``benchmarks/results/real_bursts.md``, session 7, ``edgechoice_real_quick.json``). Session 8 (helper
+#: crit): most of text's loss is the benchmark's 0.25 σ grid (on a 0.05 grid forced map_edge is −0.11 dB,
+#: not −0.86), and with ``score="frame_db"`` the choice keeps map on text (alpaca 22.86 > bicubic 22.80,
+#: eia_lr 26.17), but the exposure-diverse synthetic set loses 0.13 dB (302008 −1.57): still out
+#: (``choose.md``, session 8).
 DEFAULT_CANDIDATES: tuple[str, ...] = ("map", "handheld", "map_blend", "handheld_local", "map_blend_local")
 #: options of the ``map_local`` path (:func:`solve_map_flow` through the local flow): ``robust_rounds``
 #: re-weighting rounds on the flow's residuals, ``robust_options`` their ramp
@@ -126,15 +130,15 @@ MAP_EDGE_OPTIONS: dict[str, Any] = {"edge": 2.0, "reweight": 1}
 #: 0: on the tuning set 0 and 0.02 made the same picks on the Kodak bursts, and on MDSP alpaca
 #: ``map_blend`` is ahead of ``map`` by only 0.05 dB on the crops but by 0.85 dB in the real-bursts
 #: benchmark; where every frame agrees ``map_blend`` is ``map``, so the default loses nothing)
-#: ``score``: ``"frame_db"`` (session 8, helper crit; ``benchmarks/results/choose.md``): each (crop, held-out
-#: frame) item predicted at its own best ``σ_p``, the items' PSNR averaged, as the real-bursts benchmark
-#: averages its held-out frames' PSNR. The pooled MSE at one ``σ_p`` per candidate (``"pooled"``, sessions
-#: 6-7) let the worst-predicted item decide and one ``σ_p`` for items whose apparent blur differs (the
-#: bilinear warp of the prediction blurs a frame by its sub-pixel phase): on MDSP text (one 49 px crop,
-#: 3 items) it ranked ``map_edge`` +0.04 / +0.24 dB ahead of ``map`` on held-out runs where the items'
-#: mean says −0.24 / −0.01 (the benchmark −1.49 / −0.56); alpaca keeps its ranking (+0.33 / +0.27 / +0.19)
+#: ``score``: ``"pooled"`` (sessions 6-7): one ``σ_p`` per candidate, the MSE of every masked pixel of
+#: every (crop, held-out frame) item together. ``"frame_db"`` (session 8, helper crit, opt-in): every item
+#: at its own best ``σ_p``, the items' PSNR averaged (as the real-bursts benchmark averages its frames');
+#: it ranks ``map_edge`` right on the tuning bursts (MDSP text −0.24 / −0.01 / −0.01 dB vs map where
+#: pooled said +0.04 / +0.24 ahead; alpaca +0.33 / +0.27 / +0.19) but as the default it lost eia_lr
+#: 0.21 dB (25.01 → 24.80) and disk 0.08, and with ``map_edge`` the exposure-diverse synthetic set
+#: 0.13 dB (``benchmarks/results/choose.md``, session 8), so it is not the default
 DEFAULT_CHOICE_OPTIONS: dict[str, Any] = {"crop": 64, "n_crops": 4, "n_heldout": 3, "margin": 0.0,
-                                          "score": "frame_db"}  # fmt: skip
+                                          "score": "pooled"}  # fmt: skip
 #: ``score`` of :func:`choose_path`
 SCORES: tuple[str, ...] = ("frame_db", "pooled")
 
@@ -176,10 +180,12 @@ class PathChoice:
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-ready summary."""
+        crit = "leave-one-frame-out prediction MSE"
+        if self.score != "pooled":
+            crit += f" (score={self.score!r}: the items' mean PSNR, each at its best σ_p)"
         return {
             "path": self.path,
-            "criterion": "leave-one-frame-out prediction MSE",
-            "score": self.score,
+            "criterion": crit,
             "reason": self.reason,
             "candidates": list(self.candidates),
             "mse": {k: float(v) for k, v in self.errors.items()},
@@ -244,10 +250,10 @@ def choose_path(
         crop, n_crops, n_heldout: crops (:func:`srtorch.pipelines.calibrate.choose_crops`) and
             held-out frames (spread over the burst).
         margin: a path other than ``"map"`` wins only with an MSE below ``(1 − margin) ×`` map's.
-        score: how the (crop, held-out frame) items make one error (:data:`SCORES`): ``"frame_db"``
-            (default) each item at its own best ``σ_p``, the mean of the items' PSNR (``errors``: the
-            geometric mean of their MSE); ``"pooled"`` (sessions 6-7) one ``σ_p`` per candidate, the MSE
-            of every masked pixel of every item together.
+        score: how the (crop, held-out frame) items make one error (:data:`SCORES`): ``"pooled"``
+            (default) one ``σ_p`` per candidate, the MSE of every masked pixel of every item together;
+            ``"frame_db"`` each item at its own best ``σ_p``, the mean of the items' PSNR (``errors``: the
+            geometric mean of their MSE).
 
     Returns:
         :class:`PathChoice`.
@@ -421,12 +427,16 @@ def choose_path(
                          "overlap the reference crops)")  # fmt: skip
     fl_j = None if flow_ref_src is None else flow_ref_src[kk, jj][:, None].to(dt)  # (B, 1, 2, c, c)
 
-    # masked pixel count of every item (the items without one, all outside the other frames, are left out)
+    denom = float(mask.sum()) * (C if mask.shape[1] == 1 else 1)
+    # frame_db: the masked pixel count of every item (items without one, outside the other frames, left out)
     count = mask.flatten(1).sum(1).double() * (C if mask.shape[1] == 1 else 1)
     live = count > 0
+    sig_t = torch.as_tensor(sig_p, dtype=torch.float64)
 
     def score(flow_j: torch.Tensor | None, paths: list[str]) -> tuple[dict[str, float], dict[str, float]]:
-        sse: dict[str, list[torch.Tensor]] = {p: [] for p in paths}  # per σ_p: (B,) masked SSE
+        errs: dict[str, float] = {}
+        sig_best: dict[str, float] = {}
+        sse: dict[str, list[torch.Tensor]] = {p: [] for p in paths}  # frame_db: per σ_p, (B,) masked SSE
         for s in sig_p:
             kern = _psf_kernel(s or None, F, dt, dev)
             if flow_j is None:
@@ -435,17 +445,15 @@ def choose_path(
                 op = burst_operator(None, F, kern, hr, flow_ref_src=flow_j)
             for p in paths:
                 r = op.A(X[p].to(dt))[:, 0] - y_out
-                sse[p].append((mask * r.square()).flatten(1).sum(1).double())
-        errs: dict[str, float] = {}
-        sig_best: dict[str, float] = {}
-        sig_t = torch.as_tensor(sig_p, dtype=torch.float64)
-        for p in paths:
-            e_s = torch.stack(sse[p])[:, live] / count[live]  # (σ_p, items) MSE
-            if score_by == "pooled":
-                k_ = int((e_s * count[live]).sum(1).argmin())
-                errs[p], sig_best[p] = float((e_s[k_] * count[live]).sum() / count[live].sum()), sig_p[k_]
-            else:  # "frame_db": every item at its own best σ_p, the mean of the items' PSNR
-                e_min, k_ = e_s.min(0)
+                if score_by == "frame_db":
+                    sse[p].append((mask * r.square()).flatten(1).sum(1).double())
+                    continue
+                e = float((mask * r.square()).sum().double()) / denom  # pooled
+                if p not in errs or e < errs[p]:
+                    errs[p], sig_best[p] = e, s
+        if score_by == "frame_db":  # every item at its own best σ_p, the mean of the items' PSNR
+            for p in paths:
+                e_min, k_ = (torch.stack(sse[p])[:, live] / count[live]).min(0)  # (items,)
                 errs[p] = float(e_min.clamp(min=1e-12).log().mean().exp())  # 10^(−mean PSNR / 10)
                 sig_best[p] = round(float(sig_t[k_].mean()), 4)
         return errs, sig_best

@@ -89,8 +89,9 @@ class TestChoosePath:
               "n_heldout": 1}  # fmt: skip
         a = choose_path(frames, H, 2, score="frame_db", **kw)
         b = choose_path(frames, H, 2, score="pooled", **kw)
-        assert DEFAULT_CHOICE_OPTIONS["score"] == "frame_db" and a.score == "frame_db" and b.score == "pooled"
-        assert a.to_dict()["score"] == "frame_db"
+        assert DEFAULT_CHOICE_OPTIONS["score"] == "pooled" and a.score == "frame_db" and b.score == "pooled"
+        assert "frame_db" in a.to_dict()["criterion"]
+        assert b.to_dict()["criterion"] == "leave-one-frame-out prediction MSE"
         for p in ("map", "handheld"):
             assert a.errors[p] == pytest.approx(b.errors[p], rel=1e-6)
             assert a.predict_sigma[p] == b.predict_sigma[p]
@@ -100,8 +101,8 @@ class TestChoosePath:
         pooled MSE at one σ_p where the items have the same pixel count (AM-GM, then each item's best σ_p)."""
         frames, H = _static(n=6)
         kw = {"psf": 0.7, "sr_options": OPTS, "candidates": ("map", "handheld"), **SMALL}
-        a = choose_path(frames, H, 2, **kw)
-        b = choose_path(frames, H, 2, score="pooled", **kw)
+        a = choose_path(frames, H, 2, score="frame_db", **kw)
+        b = choose_path(frames, H, 2, **kw)
         assert len(a.crops) * len(a.heldout) > 1
         for p in ("map", "handheld"):
             assert a.errors[p] <= b.errors[p] * (1 + 1e-6)
@@ -159,9 +160,10 @@ class TestEnhanceBurstPath:
         assert "path_choice" in res.timings
         rep = res.to_dict()
         json.dumps(rep)
-        assert rep["path"]["path"] == pc["path"] and rep["path"]["reason"] and pc["score"] == "frame_db"
-        pooled = enhance_burst(frames, 2, homographies=H, path_options={**SMALL, "score": "pooled"})
-        assert pooled.path_choice["score"] == "pooled"
+        assert rep["path"]["path"] == pc["path"] and rep["path"]["reason"]
+        assert pc["criterion"] == "leave-one-frame-out prediction MSE"  # score="pooled", the default
+        fd = enhance_burst(frames, 2, homographies=H, path_options={**SMALL, "score": "frame_db"})
+        assert "frame_db" in fd.path_choice["criterion"]
 
     def test_forced_paths(self):
         frames, H = _static(n=5, size=64)
