@@ -495,7 +495,7 @@ def enhance_burst(
             (``"map_edge"``: with the edge-preserving prior, ``choose.MAP_EDGE_OPTIONS``). The path and
             the candidates' errors are in :attr:`EnhanceResult.path_choice`. Ignored with a ``method``.
         path_options: options of ``path="auto"`` (``candidates``, ``margin``, ``crop``,
-            ``n_crops``, ``n_heldout``, ``handheld_options``).
+            ``n_crops``, ``n_heldout``, ``score``, ``handheld_options``).
         callback: per-iteration solver callback ``(k, x, info)``.
         generator: randomness of the registration (RANSAC).
         **sr_options: solver options (``max_iter``, ``lam``, ...). ``lam="auto"`` (the
