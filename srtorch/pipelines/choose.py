@@ -10,8 +10,11 @@ re-weighting whose first residuals come from the merge). Which one predicts unse
 the same question :mod:`srtorch.pipelines.calibrate` asks of the PSF width, and it is answered the
 same way (Stone 1974): for every candidate path ``P`` and held-out frame ``j``,
 
-``x̂_P^(−j)`` = path ``P`` run on the other frames (on a few textured crops),
-``E(P) = min_{σ_p} Σ_j Σ_p m_j(p) (y_j(p) − [D C(σ_p) W_j x̂_P^(−j)](p))² / Σ_j Σ_p m_j(p)``
+``x̂_P^(−j)`` = path ``P`` run on the other frames (on a few textured crops ``k``),
+``e_kj(P, σ_p) = Σ_p m_j(p) (y_j(p) − [D C(σ_p) W_j x̂_P^(−j)](p))² / Σ_p m_j(p)`` on crop ``k``,
+``E(P) = min_{σ_p} Σ_{k,j} e_kj(P, σ_p) n_kj / Σ_{k,j} n_kj`` (``score="pooled"``, the default; ``n_kj`` the
+item's masked pixels), or with ``score="frame_db"`` ``E(P) = exp(mean_{k,j} log min_{σ_p} e_kj(P, σ_p))``:
+every (crop, held-out frame) item at its own best ``σ_p``, the mean of the items' PSNR
 
 with ``W_j`` the motion of frame ``j`` (its homography; the local flow of
 :func:`srtorch.registration.align_local` when a flow-aware candidate is tried and that flow predicts
@@ -20,9 +23,10 @@ dropped: the same motion for every candidate, so that no path is credited for th
 model), ``σ_p`` taken from
 ``(0, σ/2, σ)`` for every candidate alike (a merge is not deconvolved: it predicts best through a
 narrower PSF than the MAP estimate does; the real-bursts benchmark grants every method its best
-σ in the same way) and ``m_j`` the held-out frame's certainty times the pixels every model
-explains. The path with the lowest ``E`` wins; another path replaces the default MAP only when its
-error is lower by more than ``margin`` (relative), so ties keep the default.
+σ in the same way; ``"frame_db"``: per item, a held-out frame's apparent blur differing with its
+sub-pixel phase under the bilinear warp of the prediction) and ``m_j`` the held-out frame's certainty
+times the pixels every model explains. The path with the lowest ``E`` wins; another path replaces the
+default MAP only when its error is lower by more than ``margin`` (relative), so ties keep the default.
 
 Candidates (:data:`PATHS`): ``"map"`` (the default solver), ``"handheld"`` (the merge with the
 homographies), ``"map_from_handheld"`` (the default solver started from that merge),
@@ -75,6 +79,7 @@ __all__ = [
     "PATH_CHOICES",
     "PathChoice",
     "PathStage",
+    "SCORES",
     "choose_path",
     "path_stage",
     "support_fraction",
@@ -101,7 +106,11 @@ PATHS: tuple[str, ...] = (
 #: of ``real_bursts --quick`` (×2) and it gains on alpaca (21.94 → 22.75 dB), eia_lr (25.01 → 26.17) and
 #: HDR+ (+0.10), but text loses 0.74 dB (29.14 → 28.40; picked on 2 of 3 runs, where the crops put it
 #: +0.04 / +0.24 dB ahead of map and the benchmark 1.7 / 0.6 dB behind) and Book / disk 0.05 / 0.04
-#: (``benchmarks/results/real_bursts.md``, session 7, ``edgechoice_real_quick.json``).
+#: (``benchmarks/results/real_bursts.md``, session 7, ``edgechoice_real_quick.json``). Session 8 (helper
+#: crit): most of text's loss is the benchmark's 0.25 σ grid (on a 0.05 grid forced map_edge is −0.11 dB,
+#: not −0.86), and with ``score="frame_db"`` the choice keeps map on text (alpaca 22.86 > bicubic 22.80,
+#: eia_lr 26.17), but the exposure-diverse synthetic set loses 0.13 dB (302008 −1.57): still out
+#: (``choose.md``, session 8).
 DEFAULT_CANDIDATES: tuple[str, ...] = ("map", "handheld", "map_blend", "handheld_local", "map_blend_local")
 #: options of the ``map_local`` path (:func:`solve_map_flow` through the local flow): ``robust_rounds``
 #: re-weighting rounds on the flow's residuals, ``robust_options`` their ramp
@@ -121,7 +130,17 @@ MAP_EDGE_OPTIONS: dict[str, Any] = {"edge": 2.0, "reweight": 1}
 #: 0: on the tuning set 0 and 0.02 made the same picks on the Kodak bursts, and on MDSP alpaca
 #: ``map_blend`` is ahead of ``map`` by only 0.05 dB on the crops but by 0.85 dB in the real-bursts
 #: benchmark; where every frame agrees ``map_blend`` is ``map``, so the default loses nothing)
-DEFAULT_CHOICE_OPTIONS: dict[str, Any] = {"crop": 64, "n_crops": 4, "n_heldout": 3, "margin": 0.0}
+#: ``score``: ``"pooled"`` (sessions 6-7): one ``σ_p`` per candidate, the MSE of every masked pixel of
+#: every (crop, held-out frame) item together. ``"frame_db"`` (session 8, helper crit, opt-in): every item
+#: at its own best ``σ_p``, the items' PSNR averaged (as the real-bursts benchmark averages its frames');
+#: it ranks ``map_edge`` right on the tuning bursts (MDSP text −0.24 / −0.01 / −0.01 dB vs map where
+#: pooled said +0.04 / +0.24 ahead; alpaca +0.33 / +0.27 / +0.19) but as the default it lost eia_lr
+#: 0.21 dB (25.01 → 24.80) and disk 0.08, and with ``map_edge`` the exposure-diverse synthetic set
+#: 0.13 dB (``benchmarks/results/choose.md``, session 8), so it is not the default
+DEFAULT_CHOICE_OPTIONS: dict[str, Any] = {"crop": 64, "n_crops": 4, "n_heldout": 3, "margin": 0.0,
+                                          "score": "pooled"}  # fmt: skip
+#: ``score`` of :func:`choose_path`
+SCORES: tuple[str, ...] = ("frame_db", "pooled")
 
 
 @dataclass
@@ -132,9 +151,12 @@ class PathChoice:
         path: the chosen candidate (one of :data:`PATHS`).
         candidates: the candidates compared, in order (the ``*_local`` ones dropped where the local flow
             predicted the held-out frames worse than the homographies).
-        errors: leave-one-frame-out prediction MSE of each candidate (at its best ``σ_p``).
+        errors: leave-one-frame-out prediction MSE of each candidate (at its best ``σ_p``; with
+            ``score="frame_db"`` the geometric mean over the items).
         psnr: the same as PSNR (dB, peak 1).
-        predict_sigma: the prediction PSF σ (LR px) that suited each candidate best.
+        predict_sigma: the prediction PSF σ (LR px) that suited each candidate best (``"frame_db"``:
+            the mean over the items of each item's best).
+        score: how the items were aggregated (:data:`SCORES`).
         motion: the motion of the prediction, ``"homography"`` or ``"flow"``.
         margin: relative MSE advantage required to replace ``"map"``.
         reason: one line saying why.
@@ -154,12 +176,16 @@ class PathChoice:
     crop: int = 0
     heldout: list[int] = field(default_factory=list)
     timings: dict[str, float] = field(default_factory=dict)
+    score: str = DEFAULT_CHOICE_OPTIONS["score"]
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-ready summary."""
+        crit = "leave-one-frame-out prediction MSE"
+        if self.score != "pooled":
+            crit += f" (score={self.score!r}: the items' mean PSNR, each at its best σ_p)"
         return {
             "path": self.path,
-            "criterion": "leave-one-frame-out prediction MSE",
+            "criterion": crit,
             "reason": self.reason,
             "candidates": list(self.candidates),
             "mse": {k: float(v) for k, v in self.errors.items()},
@@ -196,6 +222,7 @@ def choose_path(
     n_crops: int = DEFAULT_CHOICE_OPTIONS["n_crops"],
     n_heldout: int = DEFAULT_CHOICE_OPTIONS["n_heldout"],
     margin: float = DEFAULT_CHOICE_OPTIONS["margin"],
+    score: str = DEFAULT_CHOICE_OPTIONS["score"],
 ) -> PathChoice:
     """Choose among reconstruction paths of a burst by leave-one-frame-out prediction.
 
@@ -223,6 +250,10 @@ def choose_path(
         crop, n_crops, n_heldout: crops (:func:`srtorch.pipelines.calibrate.choose_crops`) and
             held-out frames (spread over the burst).
         margin: a path other than ``"map"`` wins only with an MSE below ``(1 − margin) ×`` map's.
+        score: how the (crop, held-out frame) items make one error (:data:`SCORES`): ``"pooled"``
+            (default) one ``σ_p`` per candidate, the MSE of every masked pixel of every item together;
+            ``"frame_db"`` each item at its own best ``σ_p``, the mean of the items' PSNR (``errors``: the
+            geometric mean of their MSE).
 
     Returns:
         :class:`PathChoice`.
@@ -262,6 +293,7 @@ def choose_path(
         raise ValueError(f"candidates must include 'map' (the default path), got {cands}")
     if not (isinstance(margin, (int, float)) and 0 <= margin < 1):
         raise ValueError(f"margin must be a number in [0, 1), got {margin!r}")
+    score_by = check_choice(score, SCORES, "score")
     for name, v, lo in (("crop", crop, 8), ("n_crops", n_crops, 1), ("n_heldout", n_heldout, 1)):
         if isinstance(v, bool) or not isinstance(v, int) or v < lo:
             raise ValueError(f"{name} must be an integer >= {lo}, got {v!r}")
@@ -390,15 +422,21 @@ def choose_path(
     cov = coverage_mask(Hj, (c, c), hr, F, _psf_margin(kmax)).to(dt)[:, 0]  # (B, 1, c, c)
     mask = cov * base_b[bb, jj]
     y_out = yb[bb, jj]  # (B, C, c, c)
-    denom = float(mask.sum()) * (C if mask.shape[1] == 1 else 1)
-    if not denom > 0:
+    if not float(mask.sum()) > 0:
         raise BurstError("choose_path: no held-out pixel is explained by the other frames (frames do not "
                          "overlap the reference crops)")  # fmt: skip
     fl_j = None if flow_ref_src is None else flow_ref_src[kk, jj][:, None].to(dt)  # (B, 1, 2, c, c)
 
+    denom = float(mask.sum()) * (C if mask.shape[1] == 1 else 1)
+    # frame_db: the masked pixel count of every item (items without one, outside the other frames, left out)
+    count = mask.flatten(1).sum(1).double() * (C if mask.shape[1] == 1 else 1)
+    live = count > 0
+    sig_t = torch.as_tensor(sig_p, dtype=torch.float64)
+
     def score(flow_j: torch.Tensor | None, paths: list[str]) -> tuple[dict[str, float], dict[str, float]]:
         errs: dict[str, float] = {}
         sig_best: dict[str, float] = {}
+        sse: dict[str, list[torch.Tensor]] = {p: [] for p in paths}  # frame_db: per σ_p, (B,) masked SSE
         for s in sig_p:
             kern = _psf_kernel(s or None, F, dt, dev)
             if flow_j is None:
@@ -407,9 +445,17 @@ def choose_path(
                 op = burst_operator(None, F, kern, hr, flow_ref_src=flow_j)
             for p in paths:
                 r = op.A(X[p].to(dt))[:, 0] - y_out
-                e = float((mask * r.square()).sum().double()) / denom
+                if score_by == "frame_db":
+                    sse[p].append((mask * r.square()).flatten(1).sum(1).double())
+                    continue
+                e = float((mask * r.square()).sum().double()) / denom  # pooled
                 if p not in errs or e < errs[p]:
                     errs[p], sig_best[p] = e, s
+        if score_by == "frame_db":  # every item at its own best σ_p, the mean of the items' PSNR
+            for p in paths:
+                e_min, k_ = (torch.stack(sse[p])[:, live] / count[live]).min(0)  # (items,)
+                errs[p] = float(e_min.clamp(min=1e-12).log().mean().exp())  # 10^(−mean PSNR / 10)
+                sig_best[p] = round(float(sig_t[k_].mean()), 4)
         return errs, sig_best
 
     errors, best_sig = score(None, cands)
@@ -439,6 +485,7 @@ def choose_path(
         path=path, candidates=cands, errors=errors, psnr=ps, predict_sigma=best_sig,
         motion=motion, margin=float(margin), reason=why,
         crops=[(int(a), int(b)) for a, b in corners], crop=c, heldout=heldout, timings=timings,
+        score=score_by,
     )  # fmt: skip
 
 
@@ -616,10 +663,11 @@ def path_stage(
     """
     check_choice(path, PATH_CHOICES, "path")
     opts = dict(options or {})
-    bad = sorted(set(opts) - {"candidates", "margin", "crop", "n_crops", "n_heldout", "handheld_options"})
+    valid = {"candidates", "margin", "crop", "n_crops", "n_heldout", "score", "handheld_options"}
+    bad = sorted(set(opts) - valid)
     if bad:
         raise TypeError(f"unknown path option(s) {bad}; valid: candidates, margin, crop, n_crops, n_heldout, "
-                        "handheld_options")  # fmt: skip
+                        "score, handheld_options")  # fmt: skip
     sigma = 0.0 if psf is None else (float(psf) if isinstance(psf, (int, float)) else None)
     if path == "map":
         return PathStage("map")
