@@ -82,6 +82,8 @@ class LocalAlignment:
         tile_size: ``T`` (finest level), ``tile_stride``: ``T / 2``.
         reference: the reference index.
         H_ref_src: the homographies the alignment started from (or ``None``).
+        tile_local: ``(N, ty, tx)`` bool with ``fallback``: the tiles that kept their local offset
+            (``False``: the tile follows the homography alone); ``None`` without ``fallback``.
     """
 
     flow_src_ref: torch.Tensor
@@ -93,6 +95,7 @@ class LocalAlignment:
     tile_stride: int
     reference: int
     H_ref_src: torch.Tensor | None = None
+    tile_local: torch.Tensor | None = None
 
     def flow_ref_src(self, iters: int = 8) -> torch.Tensor:
         """The inverse motion on each frame's own grid (see :func:`invert_flow`).
@@ -258,6 +261,8 @@ def align_local(
     lk_iters: int = 3,
     prior: float | tuple[float | None, float | None] | None = (0.125, 0.25),
     snap: float | None = None,
+    fallback: float | None = None,
+    fallback_shift: float = 0.15,
     max_pixels: int = 1 << 23,
 ) -> LocalAlignment:
     """Align every frame of a burst to the reference, tile by tile, coarse to fine.
@@ -307,6 +312,19 @@ def align_local(
             Makes the field piecewise (not smooth) at motion boundaries; about doubles the
             cost (8 x 1 MP: 8.6 vs 4.2 CPU s, contended). ``0.25`` was chosen on CBSD68
             photos 0-3 (moving-region EPE 0.507 -> 0.422 px).
+        fallback: fall back to the global motion (the homography; zero motion without one) in every
+            tile whose local offset does not clearly predict the reference better: after the
+            Lucas-Kanade steps, per tile ``t`` of the finest level, ``E_1`` = sum of squared
+            differences between the reference and the frame warped by the (interpolated) local field
+            and ``E_0`` = the same with the homography alone, over the samples inside both; the
+            tile keeps its offset only where ``E_1 < (1 - fallback) E_0`` (a relative drop larger
+            than ``fallback``: fitting two parameters to noise or to aliasing of a rigid scene lowers
+            ``E`` by a small fraction, a moving object's misalignment by most of it) and the offset
+            is at least ``fallback_shift`` LR px long; the other tiles' offsets are set to 0 and
+            the kept ones interpolated as usual (so the field is the homography wherever no tile
+            nearby moved). ``None`` (default): every tile keeps its offset.
+        fallback_shift: residual offsets (to the homography) shorter than this, in LR px, are set
+            to 0 when ``fallback`` is on.
         max_pixels: frames are processed in chunks of at most this many pixels (at least one
             frame per chunk); peak memory is a few dozen bytes per pixel of a chunk.
 
@@ -362,6 +380,11 @@ def align_local(
     if len(prior) != 2 or any(p is not None and not p > 0 for p in prior):
         raise ValueError(f"prior must be > 0 or None (or a (finest, coarse) pair of them), got {prior!r}")
     prior = (prior[0], prior[1])
+    if fallback is not None and not (isinstance(fallback, (int, float)) and 0 <= fallback < 1):
+        raise ValueError(f"fallback must be a relative drop in [0, 1) or None, got {fallback!r}")
+    if not (isinstance(fallback_shift, (int, float)) and fallback_shift >= 0):
+        raise ValueError(f"fallback_shift must be >= 0 LR px, got {fallback_shift!r}")
+    fb = None if fallback is None else (float(fallback), float(fallback_shift))
     dev = frames.device
     cdt = frames.dtype if frames.dtype in (torch.float32, torch.float64) else torch.float32
     Hs = None
@@ -399,6 +422,7 @@ def align_local(
 
     offs = torch.zeros(B, N, 2, ty, tx, dtype=cdt, device=dev)  # residual offsets to the homography
     resid = torch.zeros(B, N, ty, tx, dtype=cdt, device=dev)
+    kept = None if fb is None else torch.zeros(B, N, ty, tx, dtype=torch.bool, device=dev)
     res_dense = None
     for start in range(0, len(pairs), per):
         chunk = pairs[start : start + per]
@@ -406,8 +430,12 @@ def align_local(
         ki = torch.tensor([p[1] for p in chunk], device=dev)
         alt = grey[bi, ki]  # (M, h, w)
         Hc = None if Hs is None else Hs[bi, ki]
-        u, r, dense = _align_chunk(ref[bi], alt, Hc, T, factors, radii, int(lk_iters), prior, Tc, snap)
+        u, r, dense, kp = _align_chunk(
+            ref[bi], alt, Hc, T, factors, radii, int(lk_iters), prior, Tc, snap, fb
+        )
         offs[bi, ki] = u
+        if kept is not None:
+            kept[bi, ki] = kp
         resid[bi, ki] = r
         if dense is not None:
             if res_dense is None:
@@ -450,6 +478,7 @@ def align_local(
         tile_stride=T // 2,
         reference=reference,
         H_ref_src=None if H_ref_src is None else out(Hs),
+        tile_local=None if kept is None else out(kept),
     )
 
 
@@ -464,8 +493,11 @@ def _align_chunk(
     prior: tuple[float | None, float | None],
     coarse_tile: int,
     snap: float | None = None,
-) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor | None]:
-    """Residual offsets ``(M, 2, ty, tx)`` and residuals ``(M, ty, tx)`` of ``M`` frame pairs.
+    fallback: tuple[float, float] | None = None,
+) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor | None, torch.Tensor | None]:
+    """Residual offsets ``(M, 2, ty, tx)``, residuals ``(M, ty, tx)``, the snapped dense field (or
+    ``None``) and the tiles that kept their offset (``(M, ty, tx)`` bool with ``fallback``, else ``None``)
+    of ``M`` frame pairs.
 
     Every level works on whole images: the frame is resampled once by the current field
     (tile offsets interpolated between centres), each candidate shift is a shifted view of
@@ -599,10 +631,21 @@ def _align_chunk(
             dy = (a * by - b * bx) / det
             d = torch.stack([dx, dy], 1).clamp(-1.0, 1.0)
             U = U - torch.where(ok[:, None], d, torch.zeros_like(d))
+    keep = None
+    if fallback is not None:  # keep a tile's offset only where it clearly predicts better than the homography
+        tau, min_shift = fallback
+        I1, m1 = warped(U)
+        I0, m0 = warped(torch.zeros_like(U))
+        both = m1 * m0
+        e1 = _tile_sum((I1 - R).square_().mul_(both), T, S)
+        e0 = _tile_sum((I0 - R).square_().mul_(both), T, S)
+        del I1, I0, m1, m0, both
+        keep = (e1 < (1 - tau) * e0) & (U.norm(dim=1) >= min_shift)
+        U = U * keep[:, None].to(dt)
     Iw, m = warped(U)
     res = _tile_sum((Iw - R).abs() * m, T, S) / _tile_sum(m, T, S).clamp_min(1.0)
     if snap is None:
-        return U, res, None
+        return U, res, None, keep
     # per pixel: keep the smooth field, or take one of the four surrounding tiles' offsets (or the
     # global motion) where it explains the 5x5 neighbourhood better by > snap sigma (motion boundaries)
     fs = _offsets_dense(U, T, S, (hp, wp))
@@ -627,7 +670,7 @@ def _align_chunk(
         take = cc < best_c - thr
         best_f = torch.where(take[:, None], fc, best_f)
         best_c = torch.where(take, cc + thr, best_c)
-    return U, res, best_f[:, :, :h, :w]
+    return U, res, best_f[:, :, :h, :w], keep
 
 
 def _tile_count(n: int, T: int, S: int) -> tuple[int, int]:

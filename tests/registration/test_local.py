@@ -179,6 +179,118 @@ class TestAlignLocal:
         torch.testing.assert_close(gpu.cpu(), cpu, rtol=0, atol=1e-3)
 
 
+def _aliased_rigid_burst(rng, n=6, h=72, w=96):
+    """Rigid burst of an aliased scene: a fine HR texture shifted sub-pixel, area-downsampled x2, noise 0.01.
+
+    Returns the frames ``(n, 1, h, w)`` and their true ``H_ref_src`` (translations in LR px).
+    """
+    m = 12
+    hr = _texture(rng, 2 * (h + 2 * m), 2 * (w + 2 * m), sigma=0.7, dtype=torch.float64)
+    frames, Hs = [], []
+    for k in range(n):
+        d = (
+            (torch.rand(2, generator=rng, dtype=torch.float64) * 4 - 2)
+            if k
+            else torch.zeros(2, dtype=torch.float64)
+        )
+        f = F.avg_pool2d(_shifted(hr, (2 * d).tolist()), 2)[..., m:-m, m:-m]
+        frames.append(f + 0.01 * torch.randn(f.shape, generator=rng, dtype=torch.float64))
+        H = torch.eye(3, dtype=torch.float64)
+        H[0, 2], H[1, 2] = -d[0], -d[1]
+        Hs.append(H)
+    return torch.cat(frames).float(), torch.stack(Hs).float()
+
+
+class TestFallback:
+    """``fallback``: the homography wherever a tile's local offset does not clearly predict better."""
+
+    def test_rigid_burst_is_the_homography(self, rng):
+        frames, H = _aliased_rigid_burst(rng)
+        true = homography_flow(torch.linalg.inv(H), frames.shape[-2:])
+        plain = align_local(frames, 0, H)
+        fb = align_local(frames, 0, H, fallback=0.5)
+        assert plain.tile_local is None
+        assert fb.tile_local.shape == fb.tile_confidence.shape and fb.tile_local.dtype == torch.bool
+        assert not bool(fb.tile_local.any())  # every tile falls back
+        dev_plain = (plain.flow_src_ref - true).norm(dim=1)
+        dev_fb = (fb.flow_src_ref - true).norm(dim=1)
+        assert float(dev_plain.max()) > 0.05  # without it the tiles wander (noise and aliasing)
+        assert float(dev_fb.max()) < 1e-4  # with it the field is the homography's
+        assert not bool(fb.tile_local[0].any())  # the reference keeps a zero field
+
+    def test_shift_threshold_alone(self, rng):
+        frames, H = _aliased_rigid_burst(rng)
+        # fallback=0: any drop keeps an offset, but offsets below fallback_shift never survive
+        al = align_local(frames, 0, H, fallback=0.0, fallback_shift=0.15)
+        d = -H[:, :2, 2]  # the translations: the homography's displacement on the reference grid
+        resid = (al.tile_offsets - d[:, :, None, None]).norm(dim=1)  # offsets to the homography
+        assert bool((resid[al.tile_local] >= 0.15 - 1e-5).all())
+        assert float(resid[~al.tile_local].max()) < 1e-5
+        anyd = align_local(frames, 0, H, fallback=0.0, fallback_shift=0.0)
+        assert int(anyd.tile_local.sum()) > int(al.tile_local.sum())
+
+    def test_moving_object_kept(self, rng):
+        bg = _texture(rng, 128, 160)
+        obj = _texture(rng, 128, 160, sigma=1.0)
+        mask = torch.zeros(1, 1, 128, 160)
+        mask[..., 32:96, 40:120] = 1
+        ref = bg * (1 - mask) + obj * mask
+        d = (4.0, -3.0)
+        moved_obj, moved_mask = _shifted(obj, d), _shifted(mask, d)
+        frame = bg * (1 - moved_mask) + moved_obj * moved_mask
+        plain = align_local(torch.cat([ref, frame]), 0)
+        al = align_local(torch.cat([ref, frame]), 0, fallback=0.5)
+        fl = al.flow_src_ref[1]
+        inner = fl[:, 52:76, 60:100]  # more than a tile inside the object: its motion is kept
+        assert float((inner - torch.tensor(d)[:, None, None]).norm(dim=0).max()) < 0.2
+        torch.testing.assert_close(inner, plain.flow_src_ref[1][:, 52:76, 60:100])
+        # the static background, which the plain field contaminates near the object, is exactly still
+        outer = torch.cat([fl[:, :12].flatten(1), fl[:, -12:].flatten(1)], 1)
+        assert float(outer.abs().max()) == 0.0
+        c = al.tile_centres
+        on_obj = (c[..., 0] > 48) & (c[..., 0] < 112) & (c[..., 1] > 40) & (c[..., 1] < 88)
+        assert bool(al.tile_local[1][on_obj].all())
+        far = (c[..., 1] < 16) | (c[..., 1] > 112)
+        assert not bool(al.tile_local[1][far].any())
+
+    def test_batched_chunked_dtype(self, rng):
+        frames, H = _aliased_rigid_burst(rng, n=4, h=48, w=64)
+        x = _texture(rng, 48, 64)
+        moving = torch.cat([x, _shifted(x, (2.5, -1.0)), _shifted(x, (0.0, 1.5)), _shifted(x, (-1.0, 0.0))])
+        both = align_local(torch.stack([frames, moving]), 0, fallback=0.5)
+        one = align_local(moving, 0, fallback=0.5)
+        assert both.tile_local.shape == (2, *one.tile_local.shape)
+        torch.testing.assert_close(both.flow_src_ref[1], one.flow_src_ref, rtol=0, atol=1e-5)
+        chunked = align_local(moving, 0, fallback=0.5, max_pixels=1)
+        assert torch.equal(chunked.tile_local, one.tile_local)
+        f64 = align_local(moving.double(), 0, fallback=0.5)
+        assert f64.flow_src_ref.dtype == torch.float64
+        # a global translation with no homography given: every tile moves, every tile is kept
+        assert bool(one.tile_local[1:].float().mean() > 0.9)
+
+    @pytest.mark.parametrize(
+        ("kwargs", "match"),
+        [
+            ({"fallback": 1.0}, "fallback must be"),
+            ({"fallback": -0.1}, "fallback must be"),
+            ({"fallback": 0.5, "fallback_shift": -1}, "fallback_shift"),
+        ],
+    )
+    def test_exception(self, kwargs, match):
+        with pytest.raises(ValueError, match=match):
+            align_local(torch.rand(2, 1, 32, 32), 0, **kwargs)
+
+    @pytest.mark.cuda
+    def test_cuda_matches_cpu(self, rng):
+        x = _texture(rng)
+        frames = torch.cat([x, _shifted(x, (2.3, -1.7)), x])
+        cpu = align_local(frames, 0, fallback=0.5)
+        gpu = align_local(frames.cuda(), 0, fallback=0.5)
+        assert gpu.tile_local.device.type == "cuda"
+        assert torch.equal(gpu.tile_local.cpu(), cpu.tile_local)
+        torch.testing.assert_close(gpu.flow_src_ref.cpu(), cpu.flow_src_ref, rtol=0, atol=1e-3)
+
+
 class TestInvertFlow:
     def test_translation_exact(self):
         f = torch.zeros(2, 2, 5, 7, dtype=torch.float64)
