@@ -109,3 +109,47 @@ def save_json(name: str, payload: dict[str, Any]) -> Path:
     tmp.write_text(json.dumps({"meta": run_metadata(), **payload}, indent=2, default=float) + "\n")
     os.replace(tmp, out)
     return out
+
+
+def split_path_variant(path: str) -> tuple[str, dict[str, Any]]:
+    """``"map_local@fallback=0.3,fallback_shift=0.1"`` -> ``("map_local", {"fallback": 0.3, ...})``.
+
+    The part after ``@`` overrides :data:`srtorch.pipelines.choose.MAP_LOCAL_OPTIONS` for one run (values
+    JSON: numbers, ``null``), so that variants of the ``map_local`` path run side by side in one process.
+
+    Example:
+        >>> split_path_variant("map_local@fallback=0.3,fallback_shift=null")
+        ('map_local', {'fallback': 0.3, 'fallback_shift': None})
+    """
+    name, _, spec = path.partition("@")
+    opts: dict[str, Any] = {}
+    for kv in filter(None, spec.split(",")):
+        k, _, v = kv.partition("=")
+        opts[k.strip()] = json.loads(v)
+    return name, opts
+
+
+class map_local_options:  # noqa: N801 (a context manager used like a function)
+    """Temporarily update :data:`srtorch.pipelines.choose.MAP_LOCAL_OPTIONS` (restored on exit)."""
+
+    def __init__(self, overrides: dict[str, Any]):
+        self.overrides = dict(overrides)
+
+    def __enter__(self):
+        from srtorch.pipelines import choose
+
+        bad = sorted(set(self.overrides) - set(choose.MAP_LOCAL_OPTIONS))
+        if bad:
+            raise ValueError(
+                f"unknown MAP_LOCAL_OPTIONS key(s) {bad}; valid: {sorted(choose.MAP_LOCAL_OPTIONS)}"
+            )
+        self.saved = dict(choose.MAP_LOCAL_OPTIONS)
+        choose.MAP_LOCAL_OPTIONS.update(self.overrides)
+        return self
+
+    def __exit__(self, *exc):
+        from srtorch.pipelines import choose
+
+        choose.MAP_LOCAL_OPTIONS.clear()
+        choose.MAP_LOCAL_OPTIONS.update(self.saved)
+        return False

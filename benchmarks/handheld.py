@@ -15,8 +15,10 @@ only): the far layer (the photo) moves by a random hand-shake affine map (±3 LR
 the set) by the same map plus its own 2-5 LR px translation; PSF σ 0.5 LR px, area sensor, noise
 0.01, 8 bits; ground truth the reference's scene on the HR grid; PSNR whole / far layer / near
 layer (the layers as the reference sees them); ``shift_add`` warps by the far layer's maps.
-``--paths`` adds ``enhance_burst(path=...)`` peers (forced paths, e.g. ``map_local``), ``--candidates``
-the path choice among other candidates (``auto_candidates``).
+``--paths`` adds ``enhance_burst(path=...)`` peers (forced paths, e.g. ``map_local``;
+``map_local@fallback=0.3`` runs it with those ``MAP_LOCAL_OPTIONS``), ``--candidates`` the path
+choice among other candidates (``auto_candidates``; an ``@`` suffix on the last one sets
+``MAP_LOCAL_OPTIONS`` the same way), ``--paths-only`` skips the default itself.
 
 Compared in one process, PSNR against the ground truth (border of 4F HR px cropped; inside
 the object's disc on every frame's position for ``--moving``):
@@ -52,7 +54,13 @@ import cv2
 import numpy as np
 import torch
 
-from benchmarks.common import data_root, run_metadata, save_json
+from benchmarks.common import (
+    data_root,
+    map_local_options,
+    run_metadata,
+    save_json,
+    split_path_variant,
+)
 
 THREADS = int(os.environ.get("SRTORCH_BENCH_THREADS", "1"))
 
@@ -243,26 +251,32 @@ def run_quality(a) -> dict:
                 hl_ = merge_Wronski2019(ft, F, flow=al.flow_src_ref, kernel=kernel, robustness=rob)
                 score("handheld_local", hl_.image.permute(1, 2, 0).numpy())
             if not a.no_default:
-                t0 = time.process_time()
-                res = enhance_burst(ft, F, homographies=H_est)
-                row["cpu_default_sr"] = time.process_time() - t0
-                score("default", res.image.permute(1, 2, 0).numpy())
-                if res.path_choice is not None:
-                    row["default_path"] = res.path_choice["path"]
+                if not a.paths_only:
+                    t0 = time.process_time()
+                    res = enhance_burst(ft, F, homographies=H_est)
+                    row["cpu_default_sr"] = time.process_time() - t0
+                    score("default", res.image.permute(1, 2, 0).numpy())
+                    if res.path_choice is not None:
+                        row["default_path"] = res.path_choice["path"]
                 if a.map_peer:  # the session-5 default (path="map") in the same process
                     t0 = time.process_time()
                     res = enhance_burst(ft, F, homographies=H_est, path="map")
                     row["cpu_default_map"] = time.process_time() - t0
                     score("default_map", res.image.permute(1, 2, 0).numpy())
                 if a.candidates:  # the path choice among other candidates (a default under study)
+                    cands, ov = split_path_variant(",".join(a.candidates))  # ... map_local@fallback=0.3
                     t0 = time.process_time()
-                    res = enhance_burst(ft, F, homographies=H_est, path_options={"candidates": a.candidates})
+                    with map_local_options(ov):
+                        res = enhance_burst(ft, F, homographies=H_est,
+                                            path_options={"candidates": cands.split(",")})  # fmt: skip
                     row["cpu_auto_candidates"] = time.process_time() - t0
                     score("auto_candidates", res.image.permute(1, 2, 0).numpy())
                     row["auto_candidates_path"] = res.path_choice["path"]
-                for pth in a.paths:  # forced paths of the pipeline, e.g. map_local
+                for pth in a.paths:  # forced paths of the pipeline, e.g. map_local, map_local@fallback=0.3
+                    name, ov = split_path_variant(pth)
                     t0 = time.process_time()
-                    res = enhance_burst(ft, F, homographies=H_est, path=pth)
+                    with map_local_options(ov):
+                        res = enhance_burst(ft, F, homographies=H_est, path=name)
                     row[f"cpu_path_{pth}"] = time.process_time() - t0
                     score(f"path_{pth}", res.image.permute(1, 2, 0).numpy())
         rows.append(row)
@@ -356,6 +370,11 @@ def main() -> None:
     ap.add_argument("--candidates", nargs="*", default=[],
                     help="also path='auto' among these candidates (peer 'auto_candidates')")  # fmt: skip
     ap.add_argument("--no-default", action="store_true", help="skip the (slow) pipeline peers")
+    ap.add_argument(
+        "--paths-only",
+        action="store_true",
+        help="of the pipeline peers run only --map-peer, --candidates and --paths (not the default)",
+    )
     ap.add_argument("--map-peer", action="store_true",
                     help="also enhance_burst(path='map'), the default before the path choice")  # fmt: skip
     ap.add_argument("--peer-psf", type=float, default=None, help="raw: PSF sigma (LR px) of DSR/OSR")

@@ -53,7 +53,7 @@ import cv2
 import numpy as np
 
 from benchmarks import independent as ind
-from benchmarks.common import data_root, save_json
+from benchmarks.common import data_root, map_local_options, save_json, split_path_variant
 
 #: the shared real bursts: every MDSP sequence (first 9 frames) and the HDR+ phone burst (centre crop)
 MDSP = ("mdsp/Book_case1_small", "mdsp/alpaca", "mdsp/disk", "mdsp/eia_lr", "mdsp/text")
@@ -172,19 +172,23 @@ def run_srtorch(
 
     from srtorch.pipelines.burst_sr import enhance_burst
 
+    overrides: dict = {}
     if method is not None and method.startswith("path:"):  # the default solver on a forced path
-        options = {**options, "path": method[len("path:") :]}
+        path, overrides = split_path_variant(method[len("path:") :])  # path:map_local@fallback=0.3
+        options = {**options, "path": path}
         method = None
     elif method is not None and method.startswith("candidates:"):  # the path choice among these
-        options = {**options, "path_options": {"candidates": method[len("candidates:") :].split(",")}}
+        cands, overrides = split_path_variant(method[len("candidates:") :])  # candidates:a,b@fallback=0.3
+        options = {**options, "path_options": {"candidates": cands.split(",")}}
         method = None
     elif method is not None and method.startswith("opts:"):  # the default solver with these options
         options = {**options, **method_options(method)}
         method = None
     t0, c0 = time.perf_counter(), time.process_time()
-    res = enhance_burst(
-        to_tensor(frames), F, method=method, generator=torch.Generator().manual_seed(0), **options
-    )
+    with map_local_options(overrides):
+        res = enhance_burst(
+            to_tensor(frames), F, method=method, generator=torch.Generator().manual_seed(0), **options
+        )
     info = {
         "wall_s": round(time.perf_counter() - t0, 3),
         "cpu_s": round(time.process_time() - c0, 3),
@@ -221,7 +225,7 @@ def method_label(method: str | None) -> str:
     if method is not None and method.startswith("path:"):
         return f"srtorch_{method[len('path:'):]}"
     if method is not None and method.startswith("candidates:"):
-        return "srtorch_candidates"
+        return "srtorch_candidates" + ("@" + method.partition("@")[2] if "@" in method else "")
     return "srtorch" if method is None else f"srtorch_{method}"
 
 
@@ -432,7 +436,8 @@ def real_mode(a: argparse.Namespace, methods, options) -> dict:
             print(
                 f"{b} x{F}: "
                 + ", ".join(f"{k} {v['psnr_db']:.2f} (s {v['sigma_lr']})" for k, v in s.items())
-                + f" | srtorch - shift_add {case['margins_srtorch']['vs_shift_add_db']:+.2f} dB",
+                + (f" | srtorch - shift_add {case['margins_srtorch']['vs_shift_add_db']:+.2f} dB"
+                   if "margins_srtorch" in case else ""),
                 flush=True,
             )
     out["summary"] = real_summary(out["cases"], labels)
@@ -937,7 +942,8 @@ def main(argv=None) -> int:
     ap.add_argument(
         "--method", nargs="+", default=[],
         help="named solvers run beside the default (enhance_burst method=); path:NAME runs the default "
-        "solver on a forced path (enhance_burst path=NAME, e.g. path:map); candidates:A,B,... the path "
+        "solver on a forced path (enhance_burst path=NAME, e.g. path:map; path:map_local@fallback=0.3 with "
+        "those MAP_LOCAL_OPTIONS for this run, also after candidates:); candidates:A,B,... the path "
         "choice among those candidates; opts:KEY=JSON,... the default solver with these enhance_burst "
         "options (e.g. opts:edge=2,reweight=1)"
     )
@@ -974,6 +980,10 @@ def main(argv=None) -> int:
         help="homographies of the forward model and the peers: srtorch register_burst on the whole burst "
         "(default) or OpenCV ECC (independent of srtorch)",
     )
+    ap.add_argument(
+        "--skip-default", action="store_true",
+        help="real bursts: run only the --method entries, not the default srtorch (saves its cost)",
+    )
     ap.add_argument("--markdown", metavar="JSON", help="print the markdown tables of a result file and exit")
     a = ap.parse_args(argv)
     if a.markdown:
@@ -989,7 +999,9 @@ def main(argv=None) -> int:
 
     torch.set_num_threads(THREADS)
     cv2.setNumThreads(THREADS)
-    methods: list[str | None] = [None, *a.method]
+    methods: list[str | None] = [*a.method] if a.skip_default else [None, *a.method]
+    if not methods:
+        sys.exit("--skip-default needs --method")
     t0, c0 = time.perf_counter(), time.process_time()
     if a.validate:
         res, name = validate_mode(a, methods, options), "real_bursts_validate"

@@ -110,7 +110,10 @@ DEFAULT_CANDIDATES: tuple[str, ...] = ("map", "handheld", "map_blend", "handheld
 #: On the tuning set (session 7, ``benchmarks/results/choose.md``) 2 rounds gave +0.02 / +0.17 dB
 #: (whole / object) on the Kodak moving bursts but −1.72 dB on MDSP alpaca (text equal), so none by
 #: default; ``snap=0.25`` lost 0.09 / 0.69 dB on Kodak.
-MAP_LOCAL_OPTIONS: dict[str, Any] = {"robust_rounds": 0, "robust_options": {}, "snap": None}
+#: ``fallback`` / ``fallback_shift``: :func:`~srtorch.registration.align_local`'s fall-back to the
+#: homography in the tiles whose local offset does not clearly predict better (``None``: off).
+MAP_LOCAL_OPTIONS: dict[str, Any] = {"robust_rounds": 0, "robust_options": {}, "snap": None,
+                                     "fallback": None, "fallback_shift": 0.15}  # fmt: skip
 #: solver options of the ``map_edge`` path (added to the default solver's, :func:`srtorch.solvers.cg.sr_cg`):
 #: the edge-preserving prior as the session-7 prior study chose it on its dev split (``edge=2``, one IRLS
 #: re-weighting; ``benchmarks/results/independent.md``). The candidate is dropped where the solve has no
@@ -371,7 +374,11 @@ def choose_path(
         if p in ("map", "map_edge"):
             X[p] = X[p] if p in X else solve_map(None, p)
         elif p == "map_local":
-            X[p] = solve_map_flow(yb, flow_ref_src[kk].to(dt), Wb * conf_al[kk].to(dt), F, sigma, ref, opts,
+            fl_ml, conf_ml = flow_ref_src, conf_al
+            if MAP_LOCAL_OPTIONS.get("fallback") is not None:  # map_local's own flow (the yardstick's stays)
+                al_ml = align_local(y, ref, H_ref_src=Hc.to(dt), **_map_local_align_options())
+                fl_ml, conf_ml = al_ml.flow_ref_src(), al_ml.confidence_map()
+            X[p] = solve_map_flow(yb, fl_ml[kk].to(dt), Wb * conf_ml[kk].to(dt), F, sigma, ref, opts,
                                   H_ref_src=Hb, **_map_local_solve_options()).x  # fmt: skip
         elif p in ("handheld", "handheld_local"):
             X[p] = X[p] if p in X else merge(flow_src_ref if p == "handheld_local" else None)
@@ -653,8 +660,8 @@ def path_stage(
     if chosen.endswith("_local"):
         from srtorch.registration.local import align_local
 
-        snap = MAP_LOCAL_OPTIONS.get("snap") if chosen == "map_local" else None
-        st.alignment = align_local(frames, reference, H_ref_src=H_ref_src.to(frames.dtype), snap=snap)
+        ml = _map_local_align_options() if chosen == "map_local" else {}
+        st.alignment = align_local(frames, reference, H_ref_src=H_ref_src.to(frames.dtype), **ml)
         st.flow = st.alignment.flow_src_ref
     if chosen.startswith("map_") and chosen != "map_local":
         from srtorch.solvers.wronski2019 import merge_Wronski2019
@@ -688,6 +695,12 @@ def _map_local_solve_options() -> dict[str, Any]:
     """The :func:`solve_map_flow` keywords of :data:`MAP_LOCAL_OPTIONS`."""
     return {"robust_rounds": int(MAP_LOCAL_OPTIONS.get("robust_rounds", 0)),
             "robust_options": dict(MAP_LOCAL_OPTIONS.get("robust_options") or {})}  # fmt: skip
+
+
+def _map_local_align_options() -> dict[str, Any]:
+    """The :func:`~srtorch.registration.align_local` keywords of :data:`MAP_LOCAL_OPTIONS`."""
+    return {"snap": MAP_LOCAL_OPTIONS.get("snap"), "fallback": MAP_LOCAL_OPTIONS.get("fallback"),
+            "fallback_shift": float(MAP_LOCAL_OPTIONS.get("fallback_shift", 0.15))}  # fmt: skip
 
 
 def finish_path(
