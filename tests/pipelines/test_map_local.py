@@ -93,3 +93,34 @@ def test_pipeline_map_local_on_a_static_burst_is_map():
     assert abs(_psnr(loc.image, hr) - _psnr(m.image, hr)) < 0.5
     assert _psnr(loc.image, m.image) > 35
     assert MAP_LOCAL_OPTIONS["robust_rounds"] >= 0
+
+
+class TestFallback:
+    """``MAP_LOCAL_OPTIONS["fallback"]``: map_local's flow is the homography where the tiles do not clearly
+    predict better (:func:`srtorch.registration.align_local` ``fallback=``)."""
+
+    def test_static_burst_flow_is_the_homography(self, monkeypatch):
+        from srtorch.pipelines.choose import path_stage
+
+        y, H, _ = _static(size=96, n=5)
+        monkeypatch.setitem(MAP_LOCAL_OPTIONS, "fallback", 0.5)
+        st = path_stage(y, H, 2, 0, path="map_local", psf=0.7, weights=None, confidence=None, sr_options=OPTS,
+                        robust=False, robust_options=None, options=None, timings={})  # fmt: skip
+        al = st.alignment
+        assert al.tile_local is not None and not bool(al.tile_local.any())
+        true = homography_flow(torch.linalg.inv(H), y.shape[-2:])
+        torch.testing.assert_close(al.flow_src_ref, true, atol=1e-4, rtol=0)
+        monkeypatch.setitem(MAP_LOCAL_OPTIONS, "fallback", None)
+        st = path_stage(y, H, 2, 0, path="map_local", psf=0.7, weights=None, confidence=None, sr_options=OPTS,
+                        robust=False, robust_options=None, options=None, timings={})  # fmt: skip
+        assert st.alignment.tile_local is None
+
+    def test_moving_object_keeps_the_flow_in_the_choice(self, monkeypatch):
+        from srtorch.pipelines.choose import choose_path
+        from tests.pipelines.test_choose import SMALL, _moving
+
+        frames, H = _moving()
+        monkeypatch.setitem(MAP_LOCAL_OPTIONS, "fallback", 0.5)
+        ch = choose_path(frames, H, 2, psf=0.0, sr_options=OPTS, candidates=("map", "map_local"), **SMALL)
+        assert ch.motion == "flow" and ch.path == "map_local"
+        assert ch.psnr["map_local"] > ch.psnr["map"] + 2.0
