@@ -112,8 +112,12 @@ DEFAULT_CANDIDATES: tuple[str, ...] = ("map", "handheld", "map_blend", "handheld
 #: default; ``snap=0.25`` lost 0.09 / 0.69 dB on Kodak.
 #: ``fallback`` / ``fallback_shift``: :func:`~srtorch.registration.align_local`'s fall-back to the
 #: homography in the tiles whose local offset does not clearly predict better (``None``: off).
-MAP_LOCAL_OPTIONS: dict[str, Any] = {"robust_rounds": 0, "robust_options": {}, "snap": None,
-                                     "fallback": None, "fallback_shift": 0.15}  # fmt: skip
+#: ``rigid_as_map``: where that fall-back leaves no tile of any frame on its local offset, the path runs
+#: as ``map`` (the same motion, with the robust stage ``map_local`` does not run).
+MAP_LOCAL_OPTIONS: dict[str, Any] = {
+    "robust_rounds": 0, "robust_options": {}, "snap": None,
+    "fallback": None, "fallback_shift": 0.15, "rigid_as_map": False,
+}  # fmt: skip
 #: solver options of the ``map_edge`` path (added to the default solver's, :func:`srtorch.solvers.cg.sr_cg`):
 #: the edge-preserving prior as the session-7 prior study chose it on its dev split (``edge=2``, one IRLS
 #: re-weighting; ``benchmarks/results/independent.md``). The candidate is dropped where the solve has no
@@ -375,11 +379,15 @@ def choose_path(
             X[p] = X[p] if p in X else solve_map(None, p)
         elif p == "map_local":
             fl_ml, conf_ml = flow_ref_src, conf_al
+            al_ml = None
             if MAP_LOCAL_OPTIONS.get("fallback") is not None:  # map_local's own flow (the yardstick's stays)
                 al_ml = align_local(y, ref, H_ref_src=Hc.to(dt), **_map_local_align_options())
                 fl_ml, conf_ml = al_ml.flow_ref_src(), al_ml.confidence_map()
-            X[p] = solve_map_flow(yb, fl_ml[kk].to(dt), Wb * conf_ml[kk].to(dt), F, sigma, ref, opts,
-                                  H_ref_src=Hb, **_map_local_solve_options()).x  # fmt: skip
+            if al_ml is not None and _no_local_motion(al_ml):  # the pipeline would run map: so does this
+                X[p] = X["map"] if "map" in X else solve_map(None, "map")
+            else:
+                X[p] = solve_map_flow(yb, fl_ml[kk].to(dt), Wb * conf_ml[kk].to(dt), F, sigma, ref, opts,
+                                      H_ref_src=Hb, **_map_local_solve_options()).x  # fmt: skip
         elif p in ("handheld", "handheld_local"):
             X[p] = X[p] if p in X else merge(flow_src_ref if p == "handheld_local" else None)
         else:
@@ -581,6 +589,7 @@ class PathStage:
     flow: torch.Tensor | None = None  # (N, 2, h, w) local flow of the ``*_local`` paths
     skipped: str | None = None
     sr_options: dict[str, Any] = field(default_factory=dict)  # solver options the path adds (``map_edge``)
+    note: str | None = None  # e.g. map_local run as map (its flow fell back to the homographies everywhere)
 
     def to_dict(self) -> dict[str, Any]:
         d: dict[str, Any] = {"path": self.path}
@@ -590,6 +599,8 @@ class PathStage:
             d["solver_options"] = dict(self.sr_options)
         if self.skipped is not None:
             d["skipped"] = self.skipped
+        if self.note is not None:
+            d["note"] = self.note
         return d
 
 
@@ -663,6 +674,10 @@ def path_stage(
         ml = _map_local_align_options() if chosen == "map_local" else {}
         st.alignment = align_local(frames, reference, H_ref_src=H_ref_src.to(frames.dtype), **ml)
         st.flow = st.alignment.flow_src_ref
+        if chosen == "map_local" and _no_local_motion(st.alignment):  # the homographies' model: map's path
+            timings["path_prepare"] = time.perf_counter() - tp
+            why = "every tile fell back to the homography: the map path (same motion, its robust stage) ran"
+            return PathStage("map", choice=ch, note=f"map_local: {why}")
     if chosen.startswith("map_") and chosen != "map_local":
         from srtorch.solvers.wronski2019 import merge_Wronski2019
 
@@ -695,6 +710,14 @@ def _map_local_solve_options() -> dict[str, Any]:
     """The :func:`solve_map_flow` keywords of :data:`MAP_LOCAL_OPTIONS`."""
     return {"robust_rounds": int(MAP_LOCAL_OPTIONS.get("robust_rounds", 0)),
             "robust_options": dict(MAP_LOCAL_OPTIONS.get("robust_options") or {})}  # fmt: skip
+
+
+def _no_local_motion(al: Any) -> bool:
+    """Whether ``map_local`` should run as ``map``: with ``MAP_LOCAL_OPTIONS["rigid_as_map"]``, the fallback
+    (``MAP_LOCAL_OPTIONS["fallback"]``) left no tile of any frame on its local offset, so the flow is the
+    homographies' and the map path (the same motion model, with its robust stage) is the path to run."""
+    kept = al.tile_local
+    return bool(MAP_LOCAL_OPTIONS.get("rigid_as_map")) and kept is not None and not bool(kept.any())
 
 
 def _map_local_align_options() -> dict[str, Any]:

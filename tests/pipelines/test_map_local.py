@@ -110,10 +110,15 @@ class TestFallback:
         assert al.tile_local is not None and not bool(al.tile_local.any())
         true = homography_flow(torch.linalg.inv(H), y.shape[-2:])
         torch.testing.assert_close(al.flow_src_ref, true, atol=1e-4, rtol=0)
-        monkeypatch.setitem(MAP_LOCAL_OPTIONS, "fallback", None)
+        assert st.path == "map_local"
+        monkeypatch.setitem(MAP_LOCAL_OPTIONS, "rigid_as_map", True)  # no local motion left: the map path
         st = path_stage(y, H, 2, 0, path="map_local", psf=0.7, weights=None, confidence=None, sr_options=OPTS,
                         robust=False, robust_options=None, options=None, timings={})  # fmt: skip
-        assert st.alignment.tile_local is None
+        assert st.path == "map" and "fell back" in st.to_dict()["note"]
+        monkeypatch.setitem(MAP_LOCAL_OPTIONS, "fallback", None)  # no fallback: the rule never applies
+        st = path_stage(y, H, 2, 0, path="map_local", psf=0.7, weights=None, confidence=None, sr_options=OPTS,
+                        robust=False, robust_options=None, options=None, timings={})  # fmt: skip
+        assert st.alignment.tile_local is None and st.path == "map_local"
 
     def test_moving_object_keeps_the_flow_in_the_choice(self, monkeypatch):
         from srtorch.pipelines.choose import choose_path
@@ -121,6 +126,19 @@ class TestFallback:
 
         frames, H = _moving()
         monkeypatch.setitem(MAP_LOCAL_OPTIONS, "fallback", 0.5)
+        monkeypatch.setitem(MAP_LOCAL_OPTIONS, "rigid_as_map", True)
         ch = choose_path(frames, H, 2, psf=0.0, sr_options=OPTS, candidates=("map", "map_local"), **SMALL)
         assert ch.motion == "flow" and ch.path == "map_local"
         assert ch.psnr["map_local"] > ch.psnr["map"] + 2.0
+
+    def test_static_burst_choice_candidate_is_map(self, monkeypatch):
+        from srtorch.pipelines.choose import choose_path
+
+        y, H, _ = _static(size=96, n=5)
+        monkeypatch.setitem(MAP_LOCAL_OPTIONS, "fallback", 0.5)
+        monkeypatch.setitem(MAP_LOCAL_OPTIONS, "rigid_as_map", True)
+        small = {"crop": 32, "n_crops": 2, "n_heldout": 2}
+        ch = choose_path(y, H, 2, psf=0.7, sr_options=OPTS, candidates=("map", "map_local"), **small)
+        assert ch.path == "map"
+        if ch.motion == "flow":  # the flow candidate was kept: rigid crops make it the map estimate
+            assert ch.errors["map_local"] == ch.errors["map"]
