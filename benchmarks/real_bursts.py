@@ -671,7 +671,7 @@ def synthetic_mode(a: argparse.Namespace, methods, options) -> dict:
                 f"psf {psf:.2f} noise {noise:.4f} "
                 f"jpeg {jpeg}: "
                 + ", ".join(f"{k} {v:.2f}" for k, v in p.items())
-                + f" | gain over bicubic {p['srtorch'] - p['bicubic']:+.2f} dB",
+                + (f" | gain over bicubic {p['srtorch'] - p['bicubic']:+.2f} dB" if "srtorch" in p else ""),
                 flush=True,
             )
     summ = {}
