@@ -111,12 +111,20 @@ DEFAULT_CANDIDATES: tuple[str, ...] = ("map", "handheld", "map_blend", "handheld
 #: (whole / object) on the Kodak moving bursts but −1.72 dB on MDSP alpaca (text equal), so none by
 #: default; ``snap=0.25`` lost 0.09 / 0.69 dB on Kodak.
 #: ``fallback`` / ``fallback_shift``: :func:`~srtorch.registration.align_local`'s fall-back to the
-#: homography in the tiles whose local offset does not clearly predict better (``None``: off).
+#: homography in the tiles whose local offset does not lower the tile's SSE by more than that relative
+#: drop (or is shorter than ``fallback_shift`` LR px; ``None``: off). Session 8 (helper flowfb,
+#: ``benchmarks/results/handheld.md``): chosen on the real tuning bursts MDSP alpaca / eia_lr
+#: (``real_bursts`` x2, ``map_local`` − ``map``: no fallback +0.97 / −2.08 dB, 0.3 +0.86 / −0.39,
+#: **0.5 +0.84 / +1.25**, 0.7 +0.79 / +1.26) and Kodak-24 moving bursts 1-4 (whole / object: no
+#: fallback 31.49 / 30.60, 0.5 31.53 / 30.54); ``fallback_shift`` 0 / 0.15 / 0.3 changed nothing there.
 #: ``rigid_as_map``: where that fall-back leaves no tile of any frame on its local offset, the path runs
-#: as ``map`` (the same motion, with the robust stage ``map_local`` does not run).
+#: as ``map`` (the same motion, with the robust stage ``map_local`` does not run): on HDR+ (400x300, x2)
+#: every tile falls back and ``map_local`` alone was still 0.23 dB below ``map`` (36.35 vs 36.58); on
+#: the rigid synthetic set (``real_bursts --synthetic --quick``) it was −0.04 / 0.00 dB (equal / diverse
+#: exposure) with the fallback alone and +0.00 / +0.03 with the rule.
 MAP_LOCAL_OPTIONS: dict[str, Any] = {
     "robust_rounds": 0, "robust_options": {}, "snap": None,
-    "fallback": None, "fallback_shift": 0.15, "rigid_as_map": False,
+    "fallback": 0.5, "fallback_shift": 0.15, "rigid_as_map": True,
 }  # fmt: skip
 #: solver options of the ``map_edge`` path (added to the default solver's, :func:`srtorch.solvers.cg.sr_cg`):
 #: the edge-preserving prior as the session-7 prior study chose it on its dev split (``edge=2``, one IRLS

@@ -83,10 +83,15 @@ class TestSolveMapFlow:
             solve_map_flow(y[None], fl[None], None, 2, 0.7, 0, OPTS, robust_rounds=1, robust_options={"k": 1})
 
 
-def test_pipeline_map_local_on_a_static_burst_is_map():
+def test_pipeline_map_local_on_a_static_burst_is_map(monkeypatch):
     # the local flow of a static burst is its homographies: map_local reconstructs what map does
     y, H, hr = _static(size=112, n=5)
     m = enhance_burst(y, 2, homographies=H, path="map")
+    # by default every tile falls back to the homographies and the map path runs
+    dflt = enhance_burst(y, 2, homographies=H, path="map_local")
+    assert dflt.path_choice["path"] == "map" and "fell back" in dflt.path_choice["note"]
+    assert torch.equal(dflt.image, m.image)
+    monkeypatch.setitem(MAP_LOCAL_OPTIONS, "rigid_as_map", False)  # the flow solve itself
     loc = enhance_burst(y, 2, homographies=H, path="map_local")
     assert loc.path_choice["path"] == "map_local" and loc.image.shape == m.image.shape == hr.shape
     assert loc.image.dtype == y.dtype
@@ -104,6 +109,7 @@ class TestFallback:
 
         y, H, _ = _static(size=96, n=5)
         monkeypatch.setitem(MAP_LOCAL_OPTIONS, "fallback", 0.5)
+        monkeypatch.setitem(MAP_LOCAL_OPTIONS, "rigid_as_map", False)
         st = path_stage(y, H, 2, 0, path="map_local", psf=0.7, weights=None, confidence=None, sr_options=OPTS,
                         robust=False, robust_options=None, options=None, timings={})  # fmt: skip
         al = st.alignment
