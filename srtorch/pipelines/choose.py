@@ -91,8 +91,8 @@ PATHS: tuple[str, ...] = (
 #: 28.71 dB inside the object (always ``map``: 30.89 / 27.88) against 30.94 / 28.24 with the homography
 #: ones. ``map_from_handheld`` is left out: CG converges to the same minimiser from the merge
 #: (30.884 vs 30.886 dB, held-out errors within 0.01 dB), so it costs a solve and changes nothing.
-#: ``map_local`` (session 7, measured with 2 robust rounds, :data:`MAP_LOCAL_OPTIONS`) is left out too,
-#: although it wins the synthetic bursts: on the Kodak tuning bursts the choice with it picks it on 3 of
+#: ``map_local`` (session 7, measured with 2 robust rounds and the flow everywhere) was left out then,
+#: although it won the synthetic bursts: on the Kodak tuning bursts the choice with it picks it on 3 of
 #: 4 (31.48 / 29.78 dB whole / object, against 31.26 / 28.42 without it), on CBSD68 moving-object
 #: bursts 27.90 / 25.52 vs 27.34 / 24.47, on the parallax bursts it is picked on 7 of 8; but on the
 #: real tuning burst MDSP alpaca the crops rank it first on 2 of 3 held-out runs where the benchmark puts
@@ -102,7 +102,15 @@ PATHS: tuple[str, ...] = (
 #: HDR+ (+0.10), but text loses 0.74 dB (29.14 → 28.40; picked on 2 of 3 runs, where the crops put it
 #: +0.04 / +0.24 dB ahead of map and the benchmark 1.7 / 0.6 dB behind) and Book / disk 0.05 / 0.04
 #: (``benchmarks/results/real_bursts.md``, session 7, ``edgechoice_real_quick.json``).
-DEFAULT_CANDIDATES: tuple[str, ...] = ("map", "handheld", "map_blend", "handheld_local", "map_blend_local")
+#: ``map_local`` is in since session 8 (helper flowfb), with the fall-back flow and ``rigid_as_map`` of
+#: :data:`MAP_LOCAL_OPTIONS` (``benchmarks/results/handheld.md``, session 8): the choice with it equals the
+#: choice without it on every real burst of ``real_bursts --quick`` x2 (Book 24.59, alpaca 21.94, disk 26.10,
+#: eia_lr 25.01, text 29.14, HDR+ 36.58 dB; ``real_bursts_s8_flowfb_choice_final.json``) and gains on the
+#: synthetic sets: CBSD68 moving-object bursts 27.34 / 24.47 → 27.83 / 25.22 dB (whole / object; picked on
+#: 4 of 8), parallax 26.75 / 27.28 / 28.18 → 27.58 / 27.82 / 29.50 (whole / far / near; picked on 7 of 8).
+DEFAULT_CANDIDATES: tuple[str, ...] = (
+    "map", "handheld", "map_blend", "handheld_local", "map_blend_local", "map_local",
+)  # fmt: skip
 #: options of the ``map_local`` path (:func:`solve_map_flow` through the local flow): ``robust_rounds``
 #: re-weighting rounds on the flow's residuals, ``robust_options`` their ramp
 #: (:func:`~srtorch.pipelines.robust.residual_weights`), ``snap`` the motion-boundary refinement of
