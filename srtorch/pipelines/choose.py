@@ -96,8 +96,8 @@ PATHS: tuple[str, ...] = (
 #: 28.71 dB inside the object (always ``map``: 30.89 / 27.88) against 30.94 / 28.24 with the homography
 #: ones. ``map_from_handheld`` is left out: CG converges to the same minimiser from the merge
 #: (30.884 vs 30.886 dB, held-out errors within 0.01 dB), so it costs a solve and changes nothing.
-#: ``map_local`` (session 7, measured with 2 robust rounds, :data:`MAP_LOCAL_OPTIONS`) is left out too,
-#: although it wins the synthetic bursts: on the Kodak tuning bursts the choice with it picks it on 3 of
+#: ``map_local`` (session 7, measured with 2 robust rounds and the flow everywhere) was left out then,
+#: although it won the synthetic bursts: on the Kodak tuning bursts the choice with it picks it on 3 of
 #: 4 (31.48 / 29.78 dB whole / object, against 31.26 / 28.42 without it), on CBSD68 moving-object
 #: bursts 27.90 / 25.52 vs 27.34 / 24.47, on the parallax bursts it is picked on 7 of 8; but on the
 #: real tuning burst MDSP alpaca the crops rank it first on 2 of 3 held-out runs where the benchmark puts
@@ -111,7 +111,15 @@ PATHS: tuple[str, ...] = (
 #: not −0.86), and with ``score="frame_db"`` the choice keeps map on text (alpaca 22.86 > bicubic 22.80,
 #: eia_lr 26.17), but the exposure-diverse synthetic set loses 0.13 dB (302008 −1.57): still out
 #: (``choose.md``, session 8).
-DEFAULT_CANDIDATES: tuple[str, ...] = ("map", "handheld", "map_blend", "handheld_local", "map_blend_local")
+#: ``map_local`` is in since session 8 (helper flowfb), with the fall-back flow and ``rigid_as_map`` of
+#: :data:`MAP_LOCAL_OPTIONS` (``benchmarks/results/handheld.md``, session 8): the choice with it equals the
+#: choice without it on every real burst of ``real_bursts --quick`` x2 (Book 24.59, alpaca 21.94, disk 26.10,
+#: eia_lr 25.01, text 29.14, HDR+ 36.58 dB; ``real_bursts_s8_flowfb_choice_final.json``) and gains on the
+#: synthetic sets: CBSD68 moving-object bursts 27.34 / 24.47 → 27.83 / 25.22 dB (whole / object; picked on
+#: 4 of 8), parallax 26.75 / 27.28 / 28.18 → 27.58 / 27.82 / 29.50 (whole / far / near; picked on 7 of 8).
+DEFAULT_CANDIDATES: tuple[str, ...] = (
+    "map", "handheld", "map_blend", "handheld_local", "map_blend_local", "map_local",
+)  # fmt: skip
 #: options of the ``map_local`` path (:func:`solve_map_flow` through the local flow): ``robust_rounds``
 #: re-weighting rounds on the flow's residuals, ``robust_options`` their ramp
 #: (:func:`~srtorch.pipelines.robust.residual_weights`), ``snap`` the motion-boundary refinement of
@@ -119,7 +127,22 @@ DEFAULT_CANDIDATES: tuple[str, ...] = ("map", "handheld", "map_blend", "handheld
 #: On the tuning set (session 7, ``benchmarks/results/choose.md``) 2 rounds gave +0.02 / +0.17 dB
 #: (whole / object) on the Kodak moving bursts but −1.72 dB on MDSP alpaca (text equal), so none by
 #: default; ``snap=0.25`` lost 0.09 / 0.69 dB on Kodak.
-MAP_LOCAL_OPTIONS: dict[str, Any] = {"robust_rounds": 0, "robust_options": {}, "snap": None}
+#: ``fallback`` / ``fallback_shift``: :func:`~srtorch.registration.align_local`'s fall-back to the
+#: homography in the tiles whose local offset does not lower the tile's SSE by more than that relative
+#: drop (or is shorter than ``fallback_shift`` LR px; ``None``: off). Session 8 (helper flowfb,
+#: ``benchmarks/results/handheld.md``): chosen on the real tuning bursts MDSP alpaca / eia_lr
+#: (``real_bursts`` x2, ``map_local`` − ``map``: no fallback +0.97 / −2.08 dB, 0.3 +0.86 / −0.39,
+#: **0.5 +0.84 / +1.25**, 0.7 +0.79 / +1.26) and Kodak-24 moving bursts 1-4 (whole / object: no
+#: fallback 31.49 / 30.60, 0.5 31.53 / 30.54); ``fallback_shift`` 0 / 0.15 / 0.3 changed nothing there.
+#: ``rigid_as_map``: where that fall-back leaves no tile of any frame on its local offset, the path runs
+#: as ``map`` (the same motion, with the robust stage ``map_local`` does not run): on HDR+ (400x300, x2)
+#: every tile falls back and ``map_local`` alone was still 0.23 dB below ``map`` (36.35 vs 36.58); on
+#: the rigid synthetic set (``real_bursts --synthetic --quick``) it was −0.04 / 0.00 dB (equal / diverse
+#: exposure) with the fallback alone and +0.00 / +0.03 with the rule.
+MAP_LOCAL_OPTIONS: dict[str, Any] = {
+    "robust_rounds": 0, "robust_options": {}, "snap": None,
+    "fallback": 0.5, "fallback_shift": 0.15, "rigid_as_map": True,
+}  # fmt: skip
 #: solver options of the ``map_edge`` path (added to the default solver's, :func:`srtorch.solvers.cg.sr_cg`):
 #: the edge-preserving prior as the session-7 prior study chose it on its dev split (``edge=2``, one IRLS
 #: re-weighting; ``benchmarks/results/independent.md``). The candidate is dropped where the solve has no
@@ -403,8 +426,16 @@ def choose_path(
         if p in ("map", "map_edge"):
             X[p] = X[p] if p in X else solve_map(None, p)
         elif p == "map_local":
-            X[p] = solve_map_flow(yb, flow_ref_src[kk].to(dt), Wb * conf_al[kk].to(dt), F, sigma, ref, opts,
-                                  H_ref_src=Hb, **_map_local_solve_options()).x  # fmt: skip
+            fl_ml, conf_ml = flow_ref_src, conf_al
+            al_ml = None
+            if MAP_LOCAL_OPTIONS.get("fallback") is not None:  # map_local's own flow (the yardstick's stays)
+                al_ml = align_local(y, ref, H_ref_src=Hc.to(dt), **_map_local_align_options())
+                fl_ml, conf_ml = al_ml.flow_ref_src(), al_ml.confidence_map()
+            if al_ml is not None and _no_local_motion(al_ml):  # the pipeline would run map: so does this
+                X[p] = X["map"] if "map" in X else solve_map(None, "map")
+            else:
+                X[p] = solve_map_flow(yb, fl_ml[kk].to(dt), Wb * conf_ml[kk].to(dt), F, sigma, ref, opts,
+                                      H_ref_src=Hb, **_map_local_solve_options()).x  # fmt: skip
         elif p in ("handheld", "handheld_local"):
             X[p] = X[p] if p in X else merge(flow_src_ref if p == "handheld_local" else None)
         else:
@@ -621,6 +652,7 @@ class PathStage:
     flow: torch.Tensor | None = None  # (N, 2, h, w) local flow of the ``*_local`` paths
     skipped: str | None = None
     sr_options: dict[str, Any] = field(default_factory=dict)  # solver options the path adds (``map_edge``)
+    note: str | None = None  # e.g. map_local run as map (its flow fell back to the homographies everywhere)
 
     def to_dict(self) -> dict[str, Any]:
         d: dict[str, Any] = {"path": self.path}
@@ -630,6 +662,8 @@ class PathStage:
             d["solver_options"] = dict(self.sr_options)
         if self.skipped is not None:
             d["skipped"] = self.skipped
+        if self.note is not None:
+            d["note"] = self.note
         return d
 
 
@@ -701,9 +735,13 @@ def path_stage(
     if chosen.endswith("_local"):
         from srtorch.registration.local import align_local
 
-        snap = MAP_LOCAL_OPTIONS.get("snap") if chosen == "map_local" else None
-        st.alignment = align_local(frames, reference, H_ref_src=H_ref_src.to(frames.dtype), snap=snap)
+        ml = _map_local_align_options() if chosen == "map_local" else {}
+        st.alignment = align_local(frames, reference, H_ref_src=H_ref_src.to(frames.dtype), **ml)
         st.flow = st.alignment.flow_src_ref
+        if chosen == "map_local" and _no_local_motion(st.alignment):  # the homographies' model: map's path
+            timings["path_prepare"] = time.perf_counter() - tp
+            why = "every tile fell back to the homography: the map path (same motion, its robust stage) ran"
+            return PathStage("map", choice=ch, note=f"map_local: {why}")
     if chosen.startswith("map_") and chosen != "map_local":
         from srtorch.solvers.wronski2019 import merge_Wronski2019
 
@@ -736,6 +774,20 @@ def _map_local_solve_options() -> dict[str, Any]:
     """The :func:`solve_map_flow` keywords of :data:`MAP_LOCAL_OPTIONS`."""
     return {"robust_rounds": int(MAP_LOCAL_OPTIONS.get("robust_rounds", 0)),
             "robust_options": dict(MAP_LOCAL_OPTIONS.get("robust_options") or {})}  # fmt: skip
+
+
+def _no_local_motion(al: Any) -> bool:
+    """Whether ``map_local`` should run as ``map``: with ``MAP_LOCAL_OPTIONS["rigid_as_map"]``, the fallback
+    (``MAP_LOCAL_OPTIONS["fallback"]``) left no tile of any frame on its local offset, so the flow is the
+    homographies' and the map path (the same motion model, with its robust stage) is the path to run."""
+    kept = al.tile_local
+    return bool(MAP_LOCAL_OPTIONS.get("rigid_as_map")) and kept is not None and not bool(kept.any())
+
+
+def _map_local_align_options() -> dict[str, Any]:
+    """The :func:`~srtorch.registration.align_local` keywords of :data:`MAP_LOCAL_OPTIONS`."""
+    return {"snap": MAP_LOCAL_OPTIONS.get("snap"), "fallback": MAP_LOCAL_OPTIONS.get("fallback"),
+            "fallback_shift": float(MAP_LOCAL_OPTIONS.get("fallback_shift", 0.15))}  # fmt: skip
 
 
 def finish_path(

@@ -83,13 +83,68 @@ class TestSolveMapFlow:
             solve_map_flow(y[None], fl[None], None, 2, 0.7, 0, OPTS, robust_rounds=1, robust_options={"k": 1})
 
 
-def test_pipeline_map_local_on_a_static_burst_is_map():
+def test_pipeline_map_local_on_a_static_burst_is_map(monkeypatch):
     # the local flow of a static burst is its homographies: map_local reconstructs what map does
     y, H, hr = _static(size=112, n=5)
     m = enhance_burst(y, 2, homographies=H, path="map")
+    # by default every tile falls back to the homographies and the map path runs
+    dflt = enhance_burst(y, 2, homographies=H, path="map_local")
+    assert dflt.path_choice["path"] == "map" and "fell back" in dflt.path_choice["note"]
+    assert torch.equal(dflt.image, m.image)
+    monkeypatch.setitem(MAP_LOCAL_OPTIONS, "rigid_as_map", False)  # the flow solve itself
     loc = enhance_burst(y, 2, homographies=H, path="map_local")
     assert loc.path_choice["path"] == "map_local" and loc.image.shape == m.image.shape == hr.shape
     assert loc.image.dtype == y.dtype
     assert abs(_psnr(loc.image, hr) - _psnr(m.image, hr)) < 0.5
     assert _psnr(loc.image, m.image) > 35
     assert MAP_LOCAL_OPTIONS["robust_rounds"] >= 0
+
+
+class TestFallback:
+    """``MAP_LOCAL_OPTIONS["fallback"]``: map_local's flow is the homography where the tiles do not clearly
+    predict better (:func:`srtorch.registration.align_local` ``fallback=``)."""
+
+    def test_static_burst_flow_is_the_homography(self, monkeypatch):
+        from srtorch.pipelines.choose import path_stage
+
+        y, H, _ = _static(size=96, n=5)
+        monkeypatch.setitem(MAP_LOCAL_OPTIONS, "fallback", 0.5)
+        monkeypatch.setitem(MAP_LOCAL_OPTIONS, "rigid_as_map", False)
+        st = path_stage(y, H, 2, 0, path="map_local", psf=0.7, weights=None, confidence=None, sr_options=OPTS,
+                        robust=False, robust_options=None, options=None, timings={})  # fmt: skip
+        al = st.alignment
+        assert al.tile_local is not None and not bool(al.tile_local.any())
+        true = homography_flow(torch.linalg.inv(H), y.shape[-2:])
+        torch.testing.assert_close(al.flow_src_ref, true, atol=1e-4, rtol=0)
+        assert st.path == "map_local"
+        monkeypatch.setitem(MAP_LOCAL_OPTIONS, "rigid_as_map", True)  # no local motion left: the map path
+        st = path_stage(y, H, 2, 0, path="map_local", psf=0.7, weights=None, confidence=None, sr_options=OPTS,
+                        robust=False, robust_options=None, options=None, timings={})  # fmt: skip
+        assert st.path == "map" and "fell back" in st.to_dict()["note"]
+        monkeypatch.setitem(MAP_LOCAL_OPTIONS, "fallback", None)  # no fallback: the rule never applies
+        st = path_stage(y, H, 2, 0, path="map_local", psf=0.7, weights=None, confidence=None, sr_options=OPTS,
+                        robust=False, robust_options=None, options=None, timings={})  # fmt: skip
+        assert st.alignment.tile_local is None and st.path == "map_local"
+
+    def test_moving_object_keeps_the_flow_in_the_choice(self, monkeypatch):
+        from srtorch.pipelines.choose import choose_path
+        from tests.pipelines.test_choose import SMALL, _moving
+
+        frames, H = _moving()
+        monkeypatch.setitem(MAP_LOCAL_OPTIONS, "fallback", 0.5)
+        monkeypatch.setitem(MAP_LOCAL_OPTIONS, "rigid_as_map", True)
+        ch = choose_path(frames, H, 2, psf=0.0, sr_options=OPTS, candidates=("map", "map_local"), **SMALL)
+        assert ch.motion == "flow" and ch.path == "map_local"
+        assert ch.psnr["map_local"] > ch.psnr["map"] + 2.0
+
+    def test_static_burst_choice_candidate_is_map(self, monkeypatch):
+        from srtorch.pipelines.choose import choose_path
+
+        y, H, _ = _static(size=96, n=5)
+        monkeypatch.setitem(MAP_LOCAL_OPTIONS, "fallback", 0.5)
+        monkeypatch.setitem(MAP_LOCAL_OPTIONS, "rigid_as_map", True)
+        small = {"crop": 32, "n_crops": 2, "n_heldout": 2}
+        ch = choose_path(y, H, 2, psf=0.7, sr_options=OPTS, candidates=("map", "map_local"), **small)
+        assert ch.path == "map"
+        if ch.motion == "flow":  # the flow candidate was kept: rigid crops make it the map estimate
+            assert ch.errors["map_local"] == ch.errors["map"]
