@@ -206,7 +206,14 @@ ABLATIONS = (
 #: ablation name patterns beside :data:`ABLATIONS` (session 7): the edge-preserving prior at the default's σ
 #: and H (``sr_cg`` ``edge``, ``reweight``; λ × f, λ floored at l, n iterations), and the whole default
 #: pipeline with ``edge`` / ``reweight`` in ``DEFAULT_SOLVER_OPTIONS``
-ABLATION_PATTERNS = ("edge<e>[_rw<k>][_lamx<f>][_lo<l>][_it<n>]", "full_edge<e>[_rw<k>]")
+ABLATION_PATTERNS = (
+    "edge<e>[_rw<k>][_lamx<f>][_lo<l>][_it<n>]",
+    "full_edge<e>[_rw<k>]",
+    "noisew_<off|cap<m>|floor<f>>",
+)
+#: (session 8) ``noisew_off``: the whole default pipeline with ``MAPPED_NOISE_WEIGHTS = None`` (certainty
+#: only: the default before session 8); ``noisew_cap<m>`` / ``noisew_floor<f>``: the IMF noise weights
+#: capped at ``m`` / with the slope floored at ``f`` instead of the default's
 #: ``cal_<name>`` ablations: the default pipeline (σ calibrated) with these calibration options
 CAL_VARIANTS: dict[str, dict] = {
     "joint3": {"lam_grid": (1 / 3, 1.0, 3.0), "lam_scale": 1.0},
@@ -314,6 +321,28 @@ def _default_options(opts: dict):
         burst_sr.DEFAULT_SOLVER_OPTIONS.update(saved)
 
 
+@contextlib.contextmanager
+def _noise_weights(spec: str):
+    """``stages.MAPPED_NOISE_WEIGHTS`` set by ``noisew_off`` / ``noisew_cap<m>`` / ``noisew_floor<f>`` for the
+    duration, restored afterwards (the calibration, the path choice and the final solve all read it)."""
+    from srtorch.pipelines import stages
+
+    saved = stages.MAPPED_NOISE_WEIGHTS
+    v = spec[len("noisew_") :]
+    if v == "off":
+        stages.MAPPED_NOISE_WEIGHTS = None
+    elif v.startswith("cap"):
+        stages.MAPPED_NOISE_WEIGHTS = {**(saved or {}), "max_weight": float(v[3:])}
+    elif v.startswith("floor"):
+        stages.MAPPED_NOISE_WEIGHTS = {**(saved or {}), "floor": float(v[5:])}
+    else:
+        raise ValueError(f"unknown ablation {spec!r}: noisew_off, noisew_cap<m>, noisew_floor<f>")
+    try:
+        yield
+    finally:
+        stages.MAPPED_NOISE_WEIGHTS = saved
+
+
 def _irradiance_oracle(frames, H, F: int, gains, sigma: float, lam_intensity: float) -> torch.Tensor:
     """The pipeline's irradiance path (:func:`srtorch.pipelines.burst_hdr.reference_range_sr`, default
     solver, robust stage, ``lam`` = max(the intensity noise law, ``IRRADIANCE_LAM``)) with the true
@@ -365,6 +394,13 @@ def ablate(args) -> dict:
                 img = _irradiance_oracle(frames, H, args.scale, gains, sigma, res.lam)
                 row[name] = {"gain_db": psnr(_to_np(img), gt) - bic, "cpu_s": time.process_time() - c1}
                 continue
+            if name.startswith("noisew_"):  # the whole default pipeline with other IMF noise weights
+                c1 = time.process_time()
+                with _noise_weights(name):
+                    r2 = enhance_burst(frames, args.scale, generator=torch.Generator().manual_seed(0))
+                row[name] = {"gain_db": psnr(_to_np(r2.image), gt) - bic, "cpu_s": time.process_time() - c1,
+                             "psf_sigma": r2.psf_sigma, "lam": r2.lam}  # fmt: skip
+                continue
             if name.startswith("full_"):  # the whole default pipeline with these default solver options
                 c1 = time.process_time()
                 with _default_options(_edge_options(name[5:])):
@@ -380,13 +416,24 @@ def ablate(args) -> dict:
         rows.append(row)
         print(
             f"{p.name} s{sigma:.3f}->{res.psf_sigma:.3f} n{noise:.4f} lam {res.lam:.2e} "
-            + " ".join(f"{n} {row[n]['gain_db']:+.2f}" for n in ("default", *args.ablate)),
+            + " ".join(
+                f"{n} {row[n]['gain_db']:+.2f}"
+                + (f" (s {row[n]['psf_sigma']:.3f})" if n.startswith(("noisew_", "full_", "cal_")) else "")
+                for n in ("default", *args.ablate)
+            ),
             flush=True,
         )
     summary = {n: {"gain_db_mean": float(np.mean([r[n]["gain_db"] for r in rows])),
                    "delta_db_mean": float(np.mean([r[n]["gain_db"] - r["default"]["gain_db"] for r in rows])),
                    "cpu_s_mean": float(np.mean([r[n]["cpu_s"] for r in rows]))}
                for n in ("default", *args.ablate)}  # fmt: skip
+    for n in ("default", *args.ablate):  # σ errors where the run calibrated its own σ
+        sig = [r["sigma_auto"] if n == "default" else r[n].get("psf_sigma") for r in rows]
+        if n == "default" or n.startswith(("noisew_", "full_", "cal_")):
+            e = np.array([s - r["sigma_true"] for s, r in zip(sig, rows)], dtype=float)
+            summary[n].update(sigma_error_mean=float(e.mean()), sigma_abs_error_mean=float(np.abs(e).mean()),
+                              sigma_abs_error_max=float(np.abs(e).max()),
+                              within_0_15=int((np.abs(e) <= 0.15).sum()))  # fmt: skip
     print(summary)
     return {"set": args.set, "scale": args.scale, "frames": args.frames, "seed": args.seed,
             "photometric": args.photometric, "indices": list(pick), "rows": rows,

@@ -66,6 +66,7 @@ from srtorch.photometric.weighting import (
     certainty_hat_Debevec1997,
     certainty_hat_Gevrekci2009,
     certainty_uniform,
+    mapping_noise_weights,
 )
 
 __all__ = [
@@ -108,6 +109,7 @@ __all__ = [
     "luminance",
     "make_strictly_increasing",
     "mann_response",
+    "mapping_noise_weights",
     "parse_emor_file",
     "predict_frame",
     "response_log_variance",

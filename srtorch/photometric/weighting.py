@@ -8,6 +8,9 @@
 * :func:`certainty_crf_derivative`: the sensitivity of the response,
   ``c(z) = dz / d log E = g(z) / g'(z)`` with ``g = f^-1`` (Mann's certainty 1.24,
   Mitsunaga & Nayar's weight 1.20), scaled to peak 1 per channel.
+* :func:`mapping_noise_weights`: the inverse noise variance of intensities pushed through a
+  mapping table (an IMF into the reference's range), relative to unmapped ones: ``1 / g'(z)²``
+  (not a certainty on [0, 1]: it exceeds 1 where the mapping compresses).
 
 Convention:
     Intensities ``z`` are the camera's encoded values on [0, 1] (the dissertation's
@@ -17,6 +20,7 @@ Convention:
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 
 import torch
@@ -31,6 +35,7 @@ __all__ = [
     "certainty_hat_Debevec1997",
     "certainty_hat_Gevrekci2009",
     "certainty_uniform",
+    "mapping_noise_weights",
 ]
 
 #: name -> certainty function ``w(z)`` on [0, 1] (``"crf"`` needs a response; see :func:`certainty`).
@@ -163,3 +168,67 @@ def certainty(
 
         check_choice(kind, [*CERTAINTY_FUNCTIONS, "crf", "crf2", "debevec_crf"], "certainty function")
     return CERTAINTY_FUNCTIONS[kind](z)
+
+
+def mapping_noise_weights(
+    z: torch.Tensor, lut: torch.Tensor, *, floor: float = 0.5, smooth: int = 9, max_weight: float = math.inf
+) -> torch.Tensor:
+    """Inverse noise variance of ``g(z)`` relative to that of ``z``: ``w = 1 / max(g'(z), floor)²``.
+
+    A frame mapped into the reference's tonal range by an intensity mapping function ``g`` (IMF,
+    :mod:`srtorch.photometric.imf`) carries its own noise and quantisation step times the slope: a
+    dark frame mapped up by ``g' = 1.9`` (a quarter of the exposure through a gamma-2.2 response) is
+    ``1.9²`` times noisier than the reference, a bright frame compressed by ``g' = 0.5`` four times
+    cleaner. Weighting each mapped pixel by ``1 / g'(z)²`` (first-order error propagation, for a
+    camera whose noise on ``z`` is the same in every frame) makes the weighted least squares the
+    maximum-likelihood fit in the reference's noise units (the CRF-derivative certainties of HDR
+    merging, Mann 2000 / Mitsunaga-Nayar 1999, here on the IMF).
+
+    ``g'`` is the table's central difference box-smoothed over ``smooth`` knots (estimated IMFs are
+    staircases), evaluated at ``z``; ``floor`` bounds the weight where the table is flat (``g' -> 0``
+    where the reference saturates: the weight would be unbounded), and ``max_weight`` caps it
+    (``1``: frames are down-weighted where noisier than the reference, never trusted above it).
+
+    Args:
+        z: observed intensities on [0, 1], channels at axis -3 (``(C, h, w)`` or ``(N, C, h, w)``).
+        lut: ``(C, K)`` or ``(N, C, K)`` mapping tables at ``k / (K - 1)``
+            (:func:`~srtorch.photometric.lut.apply_lut`).
+        floor: smallest slope counted (``> 0``).
+        smooth: odd box width in knots (``1``: none).
+        max_weight: cap of the weight (``> 0``; ``inf``: none beyond ``1 / floor²``).
+
+    Returns:
+        Weights, the shape and dtype of ``z``, in ``(0, min(max_weight, 1 / floor²)]``.
+
+    Example:
+        >>> lut = (torch.linspace(0, 1, 256) * 2).clamp(max=1)[None]     # a frame at half the exposure
+        >>> round(float(mapping_noise_weights(torch.tensor([[[0.2]]]), lut)), 3)   # twice the noise
+        0.25
+        >>> lut = torch.linspace(0, 1, 256)[None] / 2                      # twice the exposure
+        >>> round(float(mapping_noise_weights(torch.tensor([[[0.2]]]), lut)), 3)   # half the noise
+        4.0
+        >>> round(float(mapping_noise_weights(torch.tensor([[[0.2]]]), lut, max_weight=1.0)), 3)
+        1.0
+    """
+    import torch.nn.functional as Fn
+
+    from srtorch.photometric.lut import apply_lut
+
+    check_tensor(z, "z")
+    check_tensor(lut, "lut")
+    if not floor > 0:
+        raise ValueError(f"floor must be > 0, got {floor}")
+    if isinstance(smooth, bool) or int(smooth) != smooth or smooth < 1 or int(smooth) % 2 == 0:
+        raise ValueError(f"smooth must be an odd integer >= 1, got {smooth!r}")
+    if not max_weight > 0:
+        raise ValueError(f"max_weight must be > 0, got {max_weight}")
+    t = lut.to(device=z.device, dtype=z.dtype)
+    L = t.shape[-1]
+    slope = torch.gradient(t, dim=-1)[0] * (L - 1)
+    k = int(smooth)
+    if k > 1:
+        box = torch.ones(1, 1, k, dtype=slope.dtype, device=slope.device) / k
+        flat = slope.reshape(-1, 1, L)
+        slope = Fn.conv1d(Fn.pad(flat, (k // 2, k // 2), mode="replicate"), box).reshape(slope.shape)
+    w = apply_lut(z, slope.clamp_min(0)).clamp_min(float(floor)).square().reciprocal()
+    return w.clamp(max=max_weight) if math.isfinite(max_weight) else w

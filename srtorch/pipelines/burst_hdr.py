@@ -154,9 +154,7 @@ def mapping_noise_certainty(
         >>> [round(v, 4) for v in W.flatten().tolist()]
         [1.0, 0.25]
     """
-    import torch.nn.functional as Fn
-
-    from srtorch.photometric.lut import apply_lut
+    from srtorch.photometric.weighting import mapping_noise_weights
 
     luts = getattr(imf, "luts", imf)
     if not isinstance(luts, torch.Tensor) or luts.dim() != 3:
@@ -166,16 +164,8 @@ def mapping_noise_certainty(
         raise BurstError(f"need IMF tables for {s['N']} frames x {s['C']} channels, got {tuple(luts.shape)}")
     if not floor > 0 or int(smooth) < 1 or int(smooth) % 2 == 0:
         raise ValueError(f"need floor > 0 and an odd smooth >= 1, got {floor}, {smooth}")
-    luts = luts.to(device=frames.device, dtype=frames.dtype)
-    N, C, L = luts.shape
-    slope = torch.gradient(luts, dim=-1)[0] * (L - 1)
-    k = int(smooth)
-    if k > 1:
-        box = torch.ones(1, 1, k, dtype=slope.dtype, device=slope.device) / k
-        slope = Fn.conv1d(Fn.pad(slope.reshape(N * C, 1, L), (k // 2, k // 2), mode="replicate"), box)
-        slope = slope.reshape(N, C, L)
-    gp = apply_lut(frames, slope.clamp_min(0)).clamp_min(float(floor))
-    return weights.to(frames.dtype) / gp.pow(2)
+    w = mapping_noise_weights(frames, luts, floor=float(floor), smooth=int(smooth))
+    return weights.to(frames.dtype) * w
 
 
 def saturation_ring_certainty(

@@ -60,6 +60,7 @@ from srtorch.pipelines.stages import (  # the stages live in .stages; re-exporte
     DEFAULT_CALIBRATION_OPTIONS,
     DEFAULT_ROBUST_OPTIONS,
     DEFAULT_SOLVER_OPTIONS,
+    MAPPED_NOISE_WEIGHTS,
     MIN_CALIBRATION_FRAMES,
     PHOTOMETRIC_MODES,
     WEIGHT_KINDS,
@@ -71,6 +72,7 @@ from srtorch.pipelines.stages import (  # the stages live in .stages; re-exporte
     auto_lam,
     calibration_skip_reason,
     certainty_weights,
+    data_weights,
     detect_exposure_differences,
     estimate_noise_sigma,
     estimate_photometric,
@@ -93,6 +95,7 @@ __all__ = [
     "AUTO_LAM",
     "CALIBRATION_KEYS",
     "DEFAULT_CALIBRATION_OPTIONS",
+    "MAPPED_NOISE_WEIGHTS",
     "MIN_CALIBRATION_FRAMES",
     "FALLBACK_PSF_SIGMA",
     "EnhanceResult",
@@ -104,6 +107,7 @@ __all__ = [
     "calibrate_psf",
     "calibration_skip_reason",
     "certainty_weights",
+    "data_weights",
     "detect_exposure_differences",
     "enhance_burst",
     "estimate_noise_sigma",
@@ -341,7 +345,7 @@ def calibrate_psf(
         raise TypeError(f"unknown calibration option(s) {bad}; valid: {', '.join(CALIBRATION_KEYS)}")
     opts = {**DEFAULT_CALIBRATION_OPTIONS, **options}
     mapped = frames if model is None else model.apply(frames)
-    W = certainty_weights(frames, weights)
+    W = data_weights(frames, weights, model)
     lam_num, _ = resolve_lam("auto" if lam is None else lam, frames[reference])
     scale_l = float(opts.pop("lam_scale"))
     if not (math.isfinite(scale_l) and scale_l > 0):
@@ -955,7 +959,7 @@ def _map_local(stage, fv, Hv, F, ref, pm, weights, psf, method, sr_options) -> I
     from srtorch.pipelines.choose import solve_path
 
     opts, lam, sigma = solver_lam(method, sr_options, fv[ref])
-    W = certainty_weights(fv, weights)
+    W = data_weights(fv, weights, pm)
     res = solve_path(stage, pm.apply(fv), W, Hv.to(fv.dtype), F, psf, ref, opts)
     return IntensitySR(sr=res, model=pm, weights=W, lam=lam, noise_sigma=sigma)
 
@@ -973,8 +977,8 @@ def _path_stage(fv, Hv, F, ref, pm, weights, psf, method, sr_options, robust, ro
     from srtorch.pipelines.choose import path_stage
 
     opts, _, _ = solver_lam(method, sr_options, fv[ref])
-    W = certainty_weights(fv, weights)
-    conf = W.mean(1, keepdim=True) if pm.model != "none" else None
+    W = data_weights(fv, weights, pm)
+    conf = certainty_weights(fv, weights).mean(1, keepdim=True) if pm.model != "none" else None
     return path_stage(
         pm.apply(fv), Hv.to(fv.dtype), F, ref, path=path, psf=psf, weights=W, confidence=conf,
         sr_options=opts, robust=robust and fv.shape[0] > 1, robust_options=robust_options,

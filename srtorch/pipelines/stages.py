@@ -3,7 +3,8 @@
 Geometric registration (:func:`register_frames`), exposure detection
 (:func:`detect_exposure_differences`), the photometric model of every frame
 (:func:`estimate_photometric`, :class:`PhotometricModel`), the certainty weights
-(:func:`certainty_weights`), the noise estimate and the ``lam="auto"`` law
+(:func:`certainty_weights`; times the mapped frames' relative inverse noise variance,
+:func:`data_weights`), the noise estimate and the ``lam="auto"`` law
 (:func:`estimate_noise_sigma`, :func:`auto_lam`, :func:`resolve_lam`, :func:`solver_lam`), and the
 intensity-domain SR stage (:func:`intensity_domain_sr`), with the defaults the front doors pass them
 (:data:`DEFAULT_SOLVER_OPTIONS`, :data:`DEFAULT_ROBUST_OPTIONS`, :data:`AUTO_LAM`,
@@ -42,6 +43,7 @@ __all__ = [
     "DEFAULT_CALIBRATION_OPTIONS",
     "DEFAULT_ROBUST_OPTIONS",
     "DEFAULT_SOLVER_OPTIONS",
+    "MAPPED_NOISE_WEIGHTS",
     "MIN_CALIBRATION_FRAMES",
     "PHOTOMETRIC_MODES",
     "WEIGHT_KINDS",
@@ -52,6 +54,7 @@ __all__ = [
     "auto_lam",
     "calibration_skip_reason",
     "certainty_weights",
+    "data_weights",
     "detect_exposure_differences",
     "estimate_noise_sigma",
     "estimate_photometric",
@@ -123,6 +126,16 @@ CALIBRATION_KEYS = ("sigmas", "lam_factors", "lam_grid", "lam_keep", "lam_scale"
 #: ``psf="auto"`` calibrates bursts of at least this many usable frames (one held out, two or more
 #: left to reconstruct from)
 MIN_CALIBRATION_FRAMES = 3
+#: exposure-diverse bursts: the data weights of a frame mapped into the reference's tonal range are its
+#: certainty times ``1 / max(g'(z), floor)²`` (:func:`srtorch.photometric.weighting.mapping_noise_weights`,
+#: these are its options; :meth:`PhotometricModel.noise_weights`): a dark frame mapped up by an IMF slope
+#: ``g'`` carries ``g'²`` times the reference's noise variance, the variance the prior weight
+#: (``lam="auto"``) and the PSF calibration's held-out error are in units of. ``floor`` 0.5 / ``smooth`` 9:
+#: the session-4 choice of :func:`srtorch.pipelines.burst_hdr.mapping_noise_certainty` on held-out crops
+#: (a brighter frame counts at most 4x the reference). ``None``: certainty only (before session 8).
+#: Equal-exposure bursts (``model="none"``) are untouched. Measured in
+#: ``benchmarks/results/independent.md`` (session 8).
+MAPPED_NOISE_WEIGHTS: dict[str, Any] | None = {"floor": 0.5, "smooth": 9}
 
 
 def calibration_skip_reason(frames: torch.Tensor, options: dict[str, Any] | None = None) -> str | None:
@@ -176,6 +189,36 @@ class PhotometricModel:
         from srtorch.photometric.imf import apply_imf
 
         return apply_imf(frames, self.luts.to(frames.dtype))
+
+    def noise_weights(
+        self, frames: torch.Tensor, options: dict[str, Any] | None = None
+    ) -> torch.Tensor | None:
+        """Relative inverse noise variance ``1 / g_i'(z)²`` of the mapped frames ``(N, C, h, w)``, or None.
+
+        ``None`` for ``model="none"`` (every frame in the reference's range already) and where
+        ``options`` (default :data:`MAPPED_NOISE_WEIGHTS`) is ``None``; the IMF's local slope
+        (:func:`srtorch.photometric.weighting.mapping_noise_weights` with ``options``) or the affine
+        gain ``1 / max(alpha, floor)²`` (capped alike) otherwise. The reference's weight is 1.
+
+        Example:
+            >>> a = torch.tensor([[1.0], [2.0], [0.1]])                  # gains of frames 0 (reference), 1, 2
+            >>> pm = PhotometricModel("affine", alpha=a, beta=torch.zeros(3, 1))
+            >>> pm.noise_weights(torch.full((3, 1, 1, 1), 0.3)).flatten().tolist()
+            [1.0, 0.25, 4.0]
+        """
+        opts = MAPPED_NOISE_WEIGHTS if options is None else options
+        if self.model == "none" or opts is None:
+            return None
+        from srtorch.photometric.weighting import mapping_noise_weights
+
+        if self.model == "affine":
+            a = self.alpha.to(frames.dtype).abs().clamp_min(opts.get("floor", 0.5))
+            w = a.square().reciprocal()[..., None, None].expand_as(frames)
+            w = w.clamp(max=opts.get("max_weight", math.inf)).clone()
+        else:
+            w = mapping_noise_weights(frames, self.luts, **opts)
+        w[self.reference] = 1.0
+        return w
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-ready summary (IMFs sampled at 17 levels)."""
@@ -402,6 +445,25 @@ def certainty_weights(frames: torch.Tensor, kind: str = "hat") -> torch.Tensor:
     return certainty(frames, "hat" if kind == "hat" else "debevec")
 
 
+def data_weights(
+    frames: torch.Tensor, kind: str = "hat", model: PhotometricModel | None = None
+) -> torch.Tensor:
+    """The data term's weights of the intensity-domain SR: :func:`certainty_weights` of the observed
+    intensities times the mapped frames' relative inverse noise variance
+    (:meth:`PhotometricModel.noise_weights`, :data:`MAPPED_NOISE_WEIGHTS`). ``kind="unit"`` and
+    ``model`` ``None`` or ``"none"`` (equal exposures): the certainty alone.
+
+    Example:
+        >>> lut = torch.stack([torch.linspace(0, 1, 256), (2 * torch.linspace(0, 1, 256)).clamp(max=1)])
+        >>> pm = PhotometricModel("imf", luts=lut[:, None], reference=0)
+        >>> [round(v, 3) for v in data_weights(torch.full((2, 1, 1, 1), 0.25), "hat", pm).flatten().tolist()]
+        [1.0, 0.25]
+    """
+    W = certainty_weights(frames, kind)
+    nw = None if model is None or kind == "unit" else model.noise_weights(frames)
+    return W if nw is None else W * nw
+
+
 def estimate_noise_sigma(frame: torch.Tensor) -> float:
     """Noise standard deviation of one frame ``(C, h, w)``: Immerkær's estimate, RMS over channels.
 
@@ -616,7 +678,7 @@ def intensity_domain_sr(
         else estimate_photometric(frames, H_ref_src, reference, photometric)
     )
     mapped = pm.apply(frames)
-    W = certainty_weights(frames, weights) if isinstance(weights, str) else weights.to(frames.dtype)
+    W = data_weights(frames, weights, pm) if isinstance(weights, str) else weights.to(frames.dtype)
     Hs = H_ref_src.to(frames.dtype)
     res, rw, rinfo = sr_stage(
         mapped,
