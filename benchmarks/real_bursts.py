@@ -42,6 +42,7 @@ Writes ``benchmarks/results/<out>.json`` (default ``real_bursts`` / ``real_burst
 from __future__ import annotations
 
 import argparse
+import contextlib
 import glob
 import json
 import os
@@ -181,10 +182,14 @@ def run_srtorch(
     elif method is not None and method.startswith("opts:"):  # the default solver with these options
         options = {**options, **method_options(method)}
         method = None
+    noisew = None
+    if method is not None and method.startswith("noisew:"):  # the default with other IMF noise weights
+        noisew, method = method[len("noisew:") :], None
     t0, c0 = time.perf_counter(), time.process_time()
-    res = enhance_burst(
-        to_tensor(frames), F, method=method, generator=torch.Generator().manual_seed(0), **options
-    )
+    with noise_weights(noisew):
+        res = enhance_burst(
+            to_tensor(frames), F, method=method, generator=torch.Generator().manual_seed(0), **options
+        )
     info = {
         "wall_s": round(time.perf_counter() - t0, 3),
         "cpu_s": round(time.process_time() - c0, 3),
@@ -199,6 +204,26 @@ def run_srtorch(
         if v is not None:
             info[k] = v if isinstance(v, (int, float, str, dict, list)) else str(v)
     return from_tensor(res.image), {**info, "_result": res}
+
+
+@contextlib.contextmanager
+def noise_weights(spec: str | None):
+    """``srtorch.pipelines.stages.MAPPED_NOISE_WEIGHTS`` for the duration: ``None`` keeps the default,
+    ``"off"`` sets ``None`` (certainty only, the default before session 8), ``"cap<m>"`` caps the weight
+    at ``m``; restored afterwards."""
+    from srtorch.pipelines import stages
+
+    saved = stages.MAPPED_NOISE_WEIGHTS
+    if spec == "off":
+        stages.MAPPED_NOISE_WEIGHTS = None
+    elif spec is not None and spec.startswith("cap"):
+        stages.MAPPED_NOISE_WEIGHTS = {**(saved or {}), "max_weight": float(spec[3:])}
+    elif spec is not None:
+        raise ValueError(f"noisew:{spec}: use noisew:off or noisew:cap<m>")
+    try:
+        yield
+    finally:
+        stages.MAPPED_NOISE_WEIGHTS = saved
 
 
 def method_options(method: str) -> dict:
@@ -222,6 +247,8 @@ def method_label(method: str | None) -> str:
         return f"srtorch_{method[len('path:'):]}"
     if method is not None and method.startswith("candidates:"):
         return "srtorch_candidates"
+    if method is not None and method.startswith("noisew:"):
+        return f"srtorch_noisew_{method[len('noisew:'):]}"
     return "srtorch" if method is None else f"srtorch_{method}"
 
 
@@ -643,8 +670,16 @@ def synthetic_mode(a: argparse.Namespace, methods, options) -> dict:
                 "srtorch_runs": {},
             }
             H_est = None
+            first = None
             for m in methods:
+                if m is not None and m.startswith("noisew:") and first is not None and first[1] == "none":
+                    # the IMF noise weights act only on bursts mapped photometrically: the same run
+                    case["psnr_db"][method_label(m)] = case["psnr_db"][first[0]]
+                    case["srtorch_runs"][method_label(m)] = {"same_as": first[0], "photometric": "none"}
+                    continue
                 hr, info = run_srtorch(b.frames, F, m, options)
+                if first is None:
+                    first = (method_label(m), info.get("photometric"))
                 res = info.pop("_result")
                 if H_est is None:
                     H_est = [h if np.isfinite(h).all() else None for h in res.H_ref_src.double().numpy()]
@@ -939,7 +974,9 @@ def main(argv=None) -> int:
         help="named solvers run beside the default (enhance_burst method=); path:NAME runs the default "
         "solver on a forced path (enhance_burst path=NAME, e.g. path:map); candidates:A,B,... the path "
         "choice among those candidates; opts:KEY=JSON,... the default solver with these enhance_burst "
-        "options (e.g. opts:edge=2,reweight=1)"
+        "options (e.g. opts:edge=2,reweight=1); noisew:off / noisew:cap<m> the default with the IMF noise "
+        "weights off / capped (stages.MAPPED_NOISE_WEIGHTS; --synthetic: not rerun where the default "
+        "found no exposure difference, the code path is then the same)"
     )
     ap.add_argument(
         "--extra-options",

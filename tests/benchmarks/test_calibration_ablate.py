@@ -43,3 +43,26 @@ def test_edge_prior_ablations_parse():
     assert kw == {**base, "edge": 1.5, "lam": pytest.approx(5e-3), "max_iter": 4}
     with pytest.raises(ValueError, match="unknown edge ablation part"):
         _ablation_kwargs("edge2_zz", **ARGS)
+
+
+def test_noise_weight_ablations_set_and_restore_the_default():
+    from benchmarks.calibration import _noise_weights
+    from benchmarks.real_bursts import method_label, noise_weights
+    from srtorch.pipelines import stages
+
+    default = stages.MAPPED_NOISE_WEIGHTS
+    with _noise_weights("noisew_off"):
+        assert stages.MAPPED_NOISE_WEIGHTS is None
+    with _noise_weights("noisew_cap1"):
+        assert stages.MAPPED_NOISE_WEIGHTS == {**default, "max_weight": 1.0}
+    with _noise_weights("noisew_floor0.25"):
+        assert stages.MAPPED_NOISE_WEIGHTS == {**default, "floor": 0.25}
+    with noise_weights("off"):
+        assert stages.MAPPED_NOISE_WEIGHTS is None
+    with noise_weights(None):
+        assert stages.MAPPED_NOISE_WEIGHTS is default
+    assert stages.MAPPED_NOISE_WEIGHTS is default
+    assert method_label("noisew:off") == "srtorch_noisew_off"
+    with pytest.raises(ValueError, match="unknown ablation"), _noise_weights("noisew_x"):
+        pass
+    assert stages.MAPPED_NOISE_WEIGHTS is default
