@@ -209,11 +209,12 @@ ABLATIONS = (
 ABLATION_PATTERNS = (
     "edge<e>[_rw<k>][_lamx<f>][_lo<l>][_it<n>]",
     "full_edge<e>[_rw<k>]",
-    "noisew_<off|cap<m>|floor<f>>",
+    "noisew_<off|cap<m>|floor<f>>[_atsigma]",
 )
 #: (session 8) ``noisew_off``: the whole default pipeline with ``MAPPED_NOISE_WEIGHTS = None`` (certainty
 #: only: the default before session 8); ``noisew_cap<m>`` / ``noisew_floor<f>``: the IMF noise weights
-#: capped at ``m`` / with the slope floored at ``f`` instead of the default's
+#: capped at ``m`` / with the slope floored at ``f`` instead of the default's; ``..._atsigma``: the same at
+#: the σ and homographies the default found (the final solve's weights alone)
 #: ``cal_<name>`` ablations: the default pipeline (σ calibrated) with these calibration options
 CAL_VARIANTS: dict[str, dict] = {
     "joint3": {"lam_grid": (1 / 3, 1.0, 3.0), "lam_scale": 1.0},
@@ -395,9 +396,11 @@ def ablate(args) -> dict:
                 row[name] = {"gain_db": psnr(_to_np(img), gt) - bic, "cpu_s": time.process_time() - c1}
                 continue
             if name.startswith("noisew_"):  # the whole default pipeline with other IMF noise weights
-                c1 = time.process_time()
-                with _noise_weights(name):
-                    r2 = enhance_burst(frames, args.scale, generator=torch.Generator().manual_seed(0))
+                c1 = time.process_time()  # (..._atsigma: at the default's σ and H, the final solve alone)
+                at = name.endswith("_atsigma")
+                kw = {"homographies": res.H_ref_src, "psf": res.psf_sigma} if at else {}
+                with _noise_weights(name.removesuffix("_atsigma")):
+                    r2 = enhance_burst(frames, args.scale, generator=torch.Generator().manual_seed(0), **kw)
                 row[name] = {"gain_db": psnr(_to_np(r2.image), gt) - bic, "cpu_s": time.process_time() - c1,
                              "psf_sigma": r2.psf_sigma, "lam": r2.lam}  # fmt: skip
                 continue

@@ -127,15 +127,18 @@ CALIBRATION_KEYS = ("sigmas", "lam_factors", "lam_grid", "lam_keep", "lam_scale"
 #: left to reconstruct from)
 MIN_CALIBRATION_FRAMES = 3
 #: exposure-diverse bursts: the data weights of a frame mapped into the reference's tonal range are its
-#: certainty times ``1 / max(g'(z), floor)²`` (:func:`srtorch.photometric.weighting.mapping_noise_weights`,
-#: these are its options; :meth:`PhotometricModel.noise_weights`): a dark frame mapped up by an IMF slope
-#: ``g'`` carries ``g'²`` times the reference's noise variance, the variance the prior weight
-#: (``lam="auto"``) and the PSF calibration's held-out error are in units of. ``floor`` 0.5 / ``smooth`` 9:
-#: the session-4 choice of :func:`srtorch.pipelines.burst_hdr.mapping_noise_certainty` on held-out crops
-#: (a brighter frame counts at most 4x the reference). ``None``: certainty only (before session 8).
-#: Equal-exposure bursts (``model="none"``) are untouched. Measured in
-#: ``benchmarks/results/independent.md`` (session 8).
-MAPPED_NOISE_WEIGHTS: dict[str, Any] | None = {"floor": 0.5, "smooth": 9}
+#: certainty times ``min(1 / max(g'(z), floor)², max_weight)``
+#: (:func:`srtorch.photometric.weighting.mapping_noise_weights`, these are its options;
+#: :meth:`PhotometricModel.noise_weights`): a dark frame mapped up by an IMF slope ``g'`` carries ``g'²``
+#: times the reference's noise variance, the variance the prior weight (``lam="auto"``) and the PSF
+#: calibration's held-out error are in units of. ``max_weight=1``: a frame is down-weighted where it is
+#: noisier than the reference, never trusted above it (a brighter frame's lower noise does not cover its
+#: clipping or the blur-before-response mismatch: up to 4x, ``floor`` 0.5 alone, σ came out 0 on one
+#: burst, −0.7 dB). ``None``: certainty only (before session 8). Equal-exposure bursts
+#: (``model="none"``) are untouched. Exposure-diverse independent-generator bursts, intensity path, gain
+#: over bicubic, off -> on: cbsd68 photos 0-5 +1.23 -> +1.49, photos 6-11 +1.74 -> +1.87, Kodak 1-6
+#: +1.65 -> +1.87 dB (``benchmarks/results/independent.md``, session 8).
+MAPPED_NOISE_WEIGHTS: dict[str, Any] | None = {"floor": 0.5, "smooth": 9, "max_weight": 1.0}
 
 
 def calibration_skip_reason(frames: torch.Tensor, options: dict[str, Any] | None = None) -> str | None:
@@ -203,8 +206,8 @@ class PhotometricModel:
         Example:
             >>> a = torch.tensor([[1.0], [2.0], [0.1]])                  # gains of frames 0 (reference), 1, 2
             >>> pm = PhotometricModel("affine", alpha=a, beta=torch.zeros(3, 1))
-            >>> pm.noise_weights(torch.full((3, 1, 1, 1), 0.3)).flatten().tolist()
-            [1.0, 0.25, 4.0]
+            >>> pm.noise_weights(torch.full((3, 1, 1, 1), 0.3)).flatten().tolist()   # capped at 1
+            [1.0, 0.25, 1.0]
         """
         opts = MAPPED_NOISE_WEIGHTS if options is None else options
         if self.model == "none" or opts is None:

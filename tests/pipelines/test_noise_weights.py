@@ -2,7 +2,7 @@
 
 A frame mapped into the reference's tonal range by an IMF of slope ``g'`` carries ``g'²`` times the
 reference's noise variance; its data weight (and its held-out error in the PSF calibration) is its
-certainty times ``1 / max(g'(z), 0.5)²``. Equal-exposure bursts are untouched.
+certainty times ``min(1 / max(g'(z), 0.5)², 1)``. Equal-exposure bursts are untouched.
 """
 
 from __future__ import annotations
@@ -56,7 +56,7 @@ def test_dark_frames_weighted_by_inverse_slope_squared(diverse):
         top = min(0.9, t ** (1 / 2.2) - 0.05)  # inside the hat and the table's unclipped, smoothed slope
         mid = (z[i] > 0.08) & (z[i] < top)
         ratio = (W[i][mid] / C[i][mid]).double()
-        expect = min(t ** (2 / 2.2), 4.0)  # slope (1/t)^(1/2.2): > 1 noisier; < 1 cleaner, floored at 0.5
+        expect = min(t ** (2 / 2.2), 1.0)  # slope (1/t)^(1/2.2) > 1: noisier; brighter frames: capped at 1
         assert ratio.numel() > 20 and torch.allclose(ratio, torch.full_like(ratio, expect), rtol=2e-3), i
 
 
