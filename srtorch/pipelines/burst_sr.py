@@ -141,7 +141,8 @@ class EnhanceResult:
         model: the :class:`PhotometricModel` (intensity domain), else ``None``.
         crf: the camera response (``hdr=True``), else ``None``.
         exposure_times: exposure times used (``hdr=True`` or EXIF), else ``None``.
-        weights: ``(N_used, C|1, h, w)`` final data weights (certainty x robust).
+        weights: ``(N_used, C|1, h, w)`` final data weights (certainty x robust; exposure-diverse: x the IMF
+            noise weights, :func:`data_weights`).
         robust_weights: ``(N_used, 1, h, w)`` robust weights (``robust=True``), else ``None``.
         method: the solver.
         history: the solver's cost history (last robust round).
@@ -924,7 +925,9 @@ def _intensity_branch(
     if stage is not None and stage.merged is not None:  # map_blend*: the merge where only the reference is
         from srtorch.pipelines.choose import finish_path
 
-        res.x = finish_path(stage, res.x, ex.weights, reg.Hv.to(reg.fv.dtype), reg.F, j.psf, reg.ref)
+        support = certainty_weights(reg.fv, j.weights)  # certainty x robust: no IMF noise weights
+        support = support if ex.robust_weights is None else support * ex.robust_weights
+        res.x = finish_path(stage, res.x, support, reg.Hv.to(reg.fv.dtype), reg.F, j.psf, reg.ref)
     reg.timings["sr"] = time.perf_counter() - t2
     timings = reg.finish()
     kept = reg.reject(ex.dropped)
@@ -977,8 +980,12 @@ def _path_stage(fv, Hv, F, ref, pm, weights, psf, method, sr_options, robust, ro
     from srtorch.pipelines.choose import path_stage
 
     opts, _, _ = solver_lam(method, sr_options, fv[ref])
-    W = data_weights(fv, weights, pm)
-    conf = certainty_weights(fv, weights).mean(1, keepdim=True) if pm.model != "none" else None
+    # the certainty alone here (not the IMF noise weights): the support fraction of the map_blend
+    # candidates counts frames that contribute as fully as the reference, and a dark frame's lower
+    # weight is no missing support (with the noise weights the blend let the merge in where every
+    # frame saw the scene: one benchmark burst switched to map_blend and lost 0.9 dB, session 8)
+    W = certainty_weights(fv, weights)
+    conf = W.mean(1, keepdim=True) if pm.model != "none" else None
     return path_stage(
         pm.apply(fv), Hv.to(fv.dtype), F, ref, path=path, psf=psf, weights=W, confidence=conf,
         sr_options=opts, robust=robust and fv.shape[0] > 1, robust_options=robust_options,
