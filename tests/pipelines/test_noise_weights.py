@@ -109,3 +109,17 @@ def test_equal_exposure_bursts_untouched(monkeypatch):
     b = enhance_burst(sb.frames[0], 2, **kw)
     assert a.photometric == "none"
     assert torch.equal(a.image, b.image) and a.psf_sigma == b.psf_sigma
+
+
+def test_path_choice_and_blend_support_keep_the_certainty(diverse, monkeypatch):
+    """The noise weights act in the calibration and the final solve only: the path choice (and the
+    ``map_blend`` support fraction) count frames by certainty x robust weights, so at a given σ the
+    choice is the same with and without them, while the final solve differs."""
+    z, H = diverse.frames, diverse.H_ref_src.float()
+    a = enhance_burst(z, 2, homographies=H, psf=0.6)
+    monkeypatch.setattr(stages, "MAPPED_NOISE_WEIGHTS", None)
+    b = enhance_burst(z, 2, homographies=H, psf=0.6)
+    assert a.photometric == "imf"
+    assert a.path_choice["path"] == b.path_choice["path"] and a.path_choice["mse"] == b.path_choice["mse"]
+    assert not torch.equal(a.image, b.image)
+    assert float((a.weights - b.weights).abs().max()) > 0.1  # the final solve's weights carry them
