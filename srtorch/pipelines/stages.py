@@ -137,7 +137,8 @@ MIN_CALIBRATION_FRAMES = 3
 #: burst, −0.7 dB). ``None``: certainty only (before session 8). Equal-exposure bursts
 #: (``model="none"``) are untouched. Exposure-diverse independent-generator bursts, intensity path, gain
 #: over bicubic, off -> on: cbsd68 photos 0-5 +1.23 -> +1.49, photos 6-11 +1.74 -> +1.87, Kodak 1-6
-#: +1.65 -> +1.87 dB (``benchmarks/results/independent.md``, session 8).
+#: +1.65 -> +1.87, the ``real_bursts --synthetic`` set +1.41 -> +1.66 dB (``benchmarks/results/
+#: independent.md``, session 8). The path choice and its ``map_blend`` support keep the certainty alone.
 MAPPED_NOISE_WEIGHTS: dict[str, Any] | None = {"floor": 0.5, "smooth": 9, "max_weight": 1.0}
 
 
