@@ -60,6 +60,7 @@ from srtorch.pipelines.stages import (  # the stages live in .stages; re-exporte
     DEFAULT_CALIBRATION_OPTIONS,
     DEFAULT_ROBUST_OPTIONS,
     DEFAULT_SOLVER_OPTIONS,
+    MAPPED_NOISE_WEIGHTS,
     MIN_CALIBRATION_FRAMES,
     PHOTOMETRIC_MODES,
     WEIGHT_KINDS,
@@ -71,6 +72,7 @@ from srtorch.pipelines.stages import (  # the stages live in .stages; re-exporte
     auto_lam,
     calibration_skip_reason,
     certainty_weights,
+    data_weights,
     detect_exposure_differences,
     estimate_noise_sigma,
     estimate_photometric,
@@ -93,6 +95,7 @@ __all__ = [
     "AUTO_LAM",
     "CALIBRATION_KEYS",
     "DEFAULT_CALIBRATION_OPTIONS",
+    "MAPPED_NOISE_WEIGHTS",
     "MIN_CALIBRATION_FRAMES",
     "FALLBACK_PSF_SIGMA",
     "EnhanceResult",
@@ -104,6 +107,7 @@ __all__ = [
     "calibrate_psf",
     "calibration_skip_reason",
     "certainty_weights",
+    "data_weights",
     "detect_exposure_differences",
     "enhance_burst",
     "estimate_noise_sigma",
@@ -137,7 +141,8 @@ class EnhanceResult:
         model: the :class:`PhotometricModel` (intensity domain), else ``None``.
         crf: the camera response (``hdr=True``), else ``None``.
         exposure_times: exposure times used (``hdr=True`` or EXIF), else ``None``.
-        weights: ``(N_used, C|1, h, w)`` final data weights (certainty x robust).
+        weights: ``(N_used, C|1, h, w)`` final data weights (certainty x robust; exposure-diverse: x the IMF
+            noise weights, :func:`data_weights`).
         robust_weights: ``(N_used, 1, h, w)`` robust weights (``robust=True``), else ``None``.
         method: the solver.
         history: the solver's cost history (last robust round).
@@ -341,7 +346,7 @@ def calibrate_psf(
         raise TypeError(f"unknown calibration option(s) {bad}; valid: {', '.join(CALIBRATION_KEYS)}")
     opts = {**DEFAULT_CALIBRATION_OPTIONS, **options}
     mapped = frames if model is None else model.apply(frames)
-    W = certainty_weights(frames, weights)
+    W = data_weights(frames, weights, model)
     lam_num, _ = resolve_lam("auto" if lam is None else lam, frames[reference])
     scale_l = float(opts.pop("lam_scale"))
     if not (math.isfinite(scale_l) and scale_l > 0):
@@ -920,7 +925,9 @@ def _intensity_branch(
     if stage is not None and stage.merged is not None:  # map_blend*: the merge where only the reference is
         from srtorch.pipelines.choose import finish_path
 
-        res.x = finish_path(stage, res.x, ex.weights, reg.Hv.to(reg.fv.dtype), reg.F, j.psf, reg.ref)
+        support = certainty_weights(reg.fv, j.weights)  # certainty x robust: no IMF noise weights
+        support = support if ex.robust_weights is None else support * ex.robust_weights
+        res.x = finish_path(stage, res.x, support, reg.Hv.to(reg.fv.dtype), reg.F, j.psf, reg.ref)
     reg.timings["sr"] = time.perf_counter() - t2
     timings = reg.finish()
     kept = reg.reject(ex.dropped)
@@ -955,7 +962,7 @@ def _map_local(stage, fv, Hv, F, ref, pm, weights, psf, method, sr_options) -> I
     from srtorch.pipelines.choose import solve_path
 
     opts, lam, sigma = solver_lam(method, sr_options, fv[ref])
-    W = certainty_weights(fv, weights)
+    W = data_weights(fv, weights, pm)
     res = solve_path(stage, pm.apply(fv), W, Hv.to(fv.dtype), F, psf, ref, opts)
     return IntensitySR(sr=res, model=pm, weights=W, lam=lam, noise_sigma=sigma)
 
@@ -973,6 +980,10 @@ def _path_stage(fv, Hv, F, ref, pm, weights, psf, method, sr_options, robust, ro
     from srtorch.pipelines.choose import path_stage
 
     opts, _, _ = solver_lam(method, sr_options, fv[ref])
+    # the certainty alone here (not the IMF noise weights): the support fraction of the map_blend
+    # candidates counts frames that contribute as fully as the reference, and a dark frame's lower
+    # weight is no missing support (with the noise weights the blend let the merge in where every
+    # frame saw the scene: one benchmark burst switched to map_blend and lost 0.9 dB, session 8)
     W = certainty_weights(fv, weights)
     conf = W.mean(1, keepdim=True) if pm.model != "none" else None
     return path_stage(
