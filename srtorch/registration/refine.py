@@ -25,7 +25,14 @@ from kornia.filters import gaussian_blur2d, spatial_gradient
 from srtorch.core.checks import check_choice, check_shape
 from srtorch.core.geometry import sample_bilinear
 
-__all__ = ["RefineResult", "auto_levels", "holdout_losses", "level_points", "refine_homography"]
+__all__ = [
+    "RefineResult",
+    "auto_levels",
+    "holdout_losses",
+    "level_points",
+    "prime_reference_cache",
+    "refine_homography",
+]
 
 
 @dataclass
@@ -445,28 +452,49 @@ def _valid_pyramid(x: torch.Tensor, ok: torch.Tensor, levels: int) -> list[tuple
     return pyr
 
 
+def _prepare(x, mask, levels, clip, presmooth, dt):
+    """The ``(x, ok)`` pyramid of one frame (``ok`` in ``dt``): valid inside ``clip`` and ``mask``."""
+    rad = int(round(3 * presmooth)) if presmooth > 0 else 0
+    ok = ((x > clip[0]) & (x < clip[1])).to(dt)  # smoothed values next to clipped pixels mix in false content
+    if mask is not None:
+        ok = ok * mask.reshape(x.shape[-2:]).to(dt)
+    if rad > 0:
+        ok, x = _erode(ok, 2 * rad + 1), _blur(x, presmooth)
+    return _valid_pyramid(x, ok, levels)
+
+
+def _cache_key(ref, levels, clip, presmooth, mask_ref):
+    return (levels, tuple(clip), float(presmooth), tuple(ref.shape), mask_ref is None)
+
+
+def prime_reference_cache(
+    ref: torch.Tensor, levels: int, clip: tuple[float, float], reference_cache: dict, presmooth: float = 0.0
+) -> dict:
+    """Fill ``reference_cache`` with the reference's stacks for ``(levels, clip, presmooth)`` (no mask).
+
+    The same entry :func:`refine_homography` / :func:`~srtorch.registration.select.select_motion_model`
+    would build on their first call; primed beforehand, the cache is only read, so calls running
+    concurrently (one thread per frame pair) can share it. Returns ``reference_cache``.
+    """
+    key = _cache_key(ref, levels, clip, presmooth, None)
+    if reference_cache.get("key") != key:
+        stacks = [_ref_stack(r, ro) for r, ro in _prepare(ref, None, levels, clip, presmooth, ref.dtype)]
+        reference_cache.clear()
+        reference_cache.update(key=key, stacks=stacks)
+    return reference_cache
+
+
 def _pyramids(ref, src, levels, clip, presmooth, mask_src, mask_ref, reference_cache):
     """The reference's stacks (:func:`_ref_stack`, cached) and the source's ``(x, ok)`` pyramid."""
-    dt = src.dtype
-    rad = int(round(3 * presmooth)) if presmooth > 0 else 0
-
-    def prepare(x, mask):  # smoothed values next to clipped pixels mix in false content: erode
-        ok = ((x > clip[0]) & (x < clip[1])).to(dt)
-        if mask is not None:
-            ok = ok * mask.reshape(x.shape[-2:]).to(dt)
-        if rad > 0:
-            ok, x = _erode(ok, 2 * rad + 1), _blur(x, presmooth)
-        return _valid_pyramid(x, ok, levels)
-
-    key = (levels, tuple(clip), float(presmooth), tuple(ref.shape), mask_ref is None)
+    key = _cache_key(ref, levels, clip, presmooth, mask_ref)
     if reference_cache is not None and mask_ref is None and reference_cache.get("key") == key:
         ref_pyr = reference_cache["stacks"]
     else:
-        ref_pyr = [_ref_stack(r, ro) for r, ro in prepare(ref, mask_ref)]
+        ref_pyr = [_ref_stack(r, ro) for r, ro in _prepare(ref, mask_ref, levels, clip, presmooth, src.dtype)]
         if reference_cache is not None and mask_ref is None:
             reference_cache.clear()
             reference_cache.update(key=key, stacks=ref_pyr)
-    return ref_pyr, prepare(src, mask_src)
+    return ref_pyr, _prepare(src, mask_src, levels, clip, presmooth, src.dtype)
 
 
 def _src_level(src_pyr, lev: int, clip_margin: int):

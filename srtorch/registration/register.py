@@ -259,6 +259,43 @@ def register_pair(
         >>> out.ok, [round(v, 2) for v in out.H_ref_src[:2, 2].tolist()]
         (True, [-2.0, -1.0])
     """
+    done, dense = _pair_parts(**locals())
+    return done if done is not None else _dense_stage(**dense)
+
+
+def _pair_parts(
+    ref,
+    src,
+    *,
+    H_init,
+    matcher,
+    detector,
+    top_n,
+    window,
+    search,
+    ncc_threshold,
+    ransac_threshold,
+    ransac_iterations,
+    min_inliers,
+    min_inlier_ratio,
+    refine,
+    refine_levels,
+    refine_iterations,
+    refine_degree,
+    clip,
+    acceptance,
+    keypoints_ref,
+    keypoints_src,
+    feature_max_size,
+    refine_max_points,
+    reference_cache,
+    generator,
+    check_inputs,
+    model,
+    min_score,
+) -> tuple[PairRegistration | None, dict | None]:
+    """:func:`register_pair` up to the dense stage: ``(result, None)`` when it is done (no refinement),
+    else ``(None, keyword arguments of`` :func:`_dense_stage` ``)``; the generator is used here only."""
     check_choice(matcher, MATCHERS, "matcher")
     check_choice(model, MODEL_CHOICES, "model")
     del check_inputs  # accepted for compatibility; the inputs are always checked
@@ -289,8 +326,54 @@ def register_pair(
     )
     if not refine:
         if why is not None:
-            return PairRegistration(nan, False, f"failed: {why}", n_m, n_in, features=why)
-        return PairRegistration(H, True, "ok", n_m, n_in)
+            return PairRegistration(nan, False, f"failed: {why}", n_m, n_in, features=why), None
+        return PairRegistration(H, True, "ok", n_m, n_in), None
+    return None, dict(
+        rc=rc,
+        sc=sc,
+        rg=rg,
+        sg=sg,
+        H=H,
+        H_init=H_init,
+        n_m=n_m,
+        n_in=n_in,
+        why=why,
+        clip=clip,
+        model=model,
+        refine_levels=refine_levels,
+        refine_iterations=refine_iterations,
+        refine_degree=refine_degree,
+        refine_max_points=refine_max_points,
+        min_score=min_score,
+        reference_cache=reference_cache,
+        acceptance=acceptance,
+        feature_max_size=feature_max_size,
+    )
+
+
+def _dense_stage(
+    rc,
+    sc,
+    rg,
+    sg,
+    H,
+    H_init,
+    n_m,
+    n_in,
+    why,
+    *,
+    clip,
+    model,
+    refine_levels,
+    refine_iterations,
+    refine_degree,
+    refine_max_points,
+    min_score,
+    reference_cache,
+    acceptance,
+    feature_max_size,
+) -> PairRegistration:
+    """:func:`register_pair` after the feature stage: model selection, dense refinement, sanity rules."""
     if clip is None:
         clip = auto_clip(rc, sc)
     starts = [] if H is None else [H]
@@ -314,16 +397,23 @@ def register_pair(
     if not sel.ok:
         extra = "" if why is None else f"; features: {why}"
         return PairRegistration(
-            nan, False, sel.status + extra, n_m, n_in, False, sel.model, sel.score, sel.holdout, feat
-        )
+            nan_homography(sg.device), False, sel.status + extra, n_m, n_in, False, sel.model, sel.score,
+            sel.holdout, feat,
+        )  # fmt: skip
     bad = check_homography(sel.H_ref_src, tuple(sg.shape[-2:]), **(acceptance or {}))
     if bad is not None:
         return PairRegistration(
-            nan, False, f"failed: {bad}", n_m, n_in, False, sel.model, sel.score, sel.holdout, feat
-        )
+            nan_homography(sg.device), False, f"failed: {bad}", n_m, n_in, False, sel.model, sel.score,
+            sel.holdout, feat,
+        )  # fmt: skip
     return PairRegistration(
         sel.H_ref_src, True, "ok", n_m, n_in, True, sel.model, sel.score, sel.holdout, feat
     )
+
+
+def nan_homography(device=None) -> torch.Tensor:
+    """``(3, 3)`` float64 NaN: the homography of a frame that did not register."""
+    return torch.full((3, 3), float("nan"), dtype=torch.float64, device=device)
 
 
 CLIP = (0.02, 0.98)
@@ -500,6 +590,7 @@ def register_burst(
     chain: bool | None = None,
     refine_to_reference: bool = True,
     generator: torch.Generator | None = None,
+    workers: int | None = None,
     **pair_options,
 ) -> BurstRegistration:
     """Register every frame of a burst to one reference frame.
@@ -526,6 +617,13 @@ def register_burst(
         chain: register neighbours to neighbours and chain (``None`` = decide from the exposures).
         refine_to_reference: refine each chained estimate directly against the reference.
         generator: seeds RANSAC.
+        workers: frame pairs registered at once when every frame is matched to the reference
+            directly (no chaining): each pair's dense stage in its own thread, with torch at one
+            thread per operation meanwhile (the result is then that of ``workers=1`` under
+            ``torch.set_num_threads(1)``, bit for bit). ``None``: ``torch.get_num_threads()`` on
+            the CPU, 1 on other devices; 1: one pair after the other, all threads per operation.
+            The 8 x 1 MP ``benchmarks/handheld_speed.py`` burst at 2 threads: 1.6x faster
+            (``benchmarks/results/handheld.md``, session 8).
         **pair_options: passed to :func:`register_pair` (``matcher``, ``search``, ...).
 
     Returns:
@@ -553,6 +651,7 @@ def register_burst(
                 chain=chain,
                 refine_to_reference=refine_to_reference,
                 generator=generator,
+                workers=workers,
                 **pair_options,
             )
             for f in frames
@@ -622,6 +721,11 @@ def register_burst(
     opts.pop("reference_cache", None)
     opts.pop("check_inputs", None)
     ref_cache: dict = {}
+    n_workers = _pair_workers(frames, workers, chain, do_refine, len(sequence))
+    if n_workers > 1:  # every pair against the reference: their dense stages run concurrently
+        done = _register_pairs_concurrently(
+            frames, reference, [order[p] for p, _ in sequence], kps, generator, opts, n_workers
+        )
     for p, direction in sequence:
         i = order[p]
         a = reference
@@ -632,16 +736,19 @@ def register_burst(
             a = order[q]
         anchor[i] = a
         chained = refine_to_reference and a != reference
-        res = register_pair(
-            frames[a : a + 1],
-            frames[i : i + 1],
-            keypoints_ref=kps[a],
-            keypoints_src=kps[i],
-            generator=generator,
-            refine=do_refine and not chained,
-            reference_cache=ref_cache if a == reference else None,
-            **opts,
-        )
+        if n_workers > 1:
+            res = done[i]
+        else:
+            res = register_pair(
+                frames[a : a + 1],
+                frames[i : i + 1],
+                keypoints_ref=kps[a],
+                keypoints_src=kps[i],
+                generator=generator,
+                refine=do_refine and not chained,
+                reference_cache=ref_cache if a == reference else None,
+                **opts,
+            )
         n_inl[i] = res.n_inliers
         if (
             do_refine and chained
@@ -691,3 +798,70 @@ def register_burst(
         status[i] = "ok"
     models = [m if bool(valid[j]) else "" for j, m in enumerate(models)]
     return BurstRegistration(H_all, valid, status, n_inl, reference, anchor, models, score)
+
+
+def _pair_workers(frames: torch.Tensor, workers: int | None, chain: bool, refine: bool, pairs: int) -> int:
+    """How many frame pairs :func:`register_burst` registers at once (1: one after the other)."""
+    if workers is None:
+        workers = torch.get_num_threads() if frames.device.type == "cpu" else 1
+    if not (isinstance(workers, int) and not isinstance(workers, bool) and workers >= 1):
+        raise ValueError(f"workers must be an integer >= 1 or None, got {workers!r}")
+    if chain or not refine:  # chained pairs depend on their neighbours' results; no dense stage to share
+        return 1
+    return min(workers, pairs)
+
+
+def _register_pairs_concurrently(
+    frames: torch.Tensor,
+    reference: int,
+    idx: list[int],
+    kps: list,
+    generator: torch.Generator | None,
+    opts: dict,
+    workers: int,
+) -> dict[int, PairRegistration]:
+    """:func:`register_pair` of every frame in ``idx`` against the reference, ``workers`` at a time.
+
+    The feature stages (NCC, RANSAC: the generator's draws) run in this thread in ``idx`` order, as
+    one after the other would; each pair's dense stage (model selection and refinement, about 80 %
+    of the work: thousands of small operations that two threads per operation hardly speed up) then
+    goes to a pool of ``workers`` threads, with torch at one thread per operation meanwhile (restored
+    after). Every operation thus runs single-threaded, so the result is the one of ``workers=1``
+    under ``torch.set_num_threads(1)``, bit for bit, whatever the thread count. The reference's
+    pyramid is built once per clip range, before any pair that needs it reads it.
+    """
+    import inspect
+    import threading
+    from concurrent.futures import ThreadPoolExecutor
+
+    from srtorch.registration.refine import auto_levels, prime_reference_cache
+
+    sig = inspect.signature(register_pair)
+    levels = opts.get("refine_levels")
+    levels = auto_levels(tuple(frames.shape[-2:])) if levels is None else levels
+    caches: dict = {}
+    lock = threading.Lock()
+
+    def dense(kw: dict) -> PairRegistration:
+        clip = kw["clip"] if kw["clip"] is not None else auto_clip(kw["rc"], kw["sc"])
+        with lock:  # the reference's stacks of this clip range, built once, then only read
+            cache = caches.get(tuple(clip))
+            if cache is None:
+                cache = caches[tuple(clip)] = prime_reference_cache(kw["rc"], levels, tuple(clip), {})
+        return _dense_stage(**{**kw, "clip": clip, "reference_cache": cache})
+
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    try:
+        with ThreadPoolExecutor(max_workers=workers) as pool:
+            jobs: dict = {}
+            for i in idx:
+                args = sig.bind(frames[reference : reference + 1], frames[i : i + 1],
+                                keypoints_ref=kps[reference], keypoints_src=kps[i], generator=generator,
+                                **opts)  # fmt: skip
+                args.apply_defaults()
+                res, kw = _pair_parts(**args.arguments)
+                jobs[i] = res if kw is None else pool.submit(dense, kw)
+            return {i: j if isinstance(j, PairRegistration) else j.result() for i, j in jobs.items()}
+    finally:
+        torch.set_num_threads(threads)

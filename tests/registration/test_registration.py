@@ -287,6 +287,62 @@ class TestRegisterBurst:
         assert out.H_ref_src.shape == (2, 2, 3, 3) and out.valid.shape == (2, 2)
         assert out.reference == [0, 0]
 
+    @staticmethod
+    def _mixed_burst(rng):
+        """RGB frames: translations, a rotation, an unrelated frame (fails), clipped highlights."""
+        ref = torch.cat([_scene(rng), _scene(rng), _scene(rng)], dim=1)
+        ref[..., 10:30, 20:50] = 1.0  # clipped: the clip mask matters
+        Hs = [_homography(0.0, 0.0), _homography(0.6, -0.3), _homography(-0.4, 0.8, deg=0.5),
+              _homography(1.2, 0.2)]  # fmt: skip
+        frames = [_frame(ref, H) for H in Hs] + [torch.rand(1, 3, 112, 128, generator=rng)]
+        return torch.cat(frames) + 0.005 * torch.randn(5, 3, 112, 128, generator=rng)
+
+    def test_concurrent_pairs_equal_one_after_another(self, rng):
+        """workers > 1: the same result, bit for bit, as workers=1 at one thread per operation."""
+        burst = self._mixed_burst(rng)
+        threads = torch.get_num_threads()
+        try:
+            torch.set_num_threads(1)
+            one = register_burst(burst, reference=0, workers=1, generator=torch.Generator().manual_seed(5))
+            torch.set_num_threads(2)
+            for w in (2, 3, None):
+                g = torch.Generator().manual_seed(5)
+                out = register_burst(burst, reference=0, workers=w, generator=g)
+                assert torch.get_num_threads() == 2  # restored
+                assert torch.equal(out.H_ref_src.nan_to_num(7.0), one.H_ref_src.nan_to_num(7.0))
+                assert out.status == one.status and out.model == one.model
+                assert torch.equal(out.valid, one.valid) and torch.equal(out.n_inliers, one.n_inliers)
+                assert torch.equal(out.score.nan_to_num(7.0), one.score.nan_to_num(7.0))
+        finally:
+            torch.set_num_threads(threads)
+        assert one.valid.tolist() == [True, True, True, True, False]
+        assert float(corner_error(one.H_ref_src[1:4], torch.stack(
+            [_homography(0.6, -0.3), _homography(-0.4, 0.8, deg=0.5), _homography(1.2, 0.2)]), (112, 128)
+        ).max()) < 0.05  # fmt: skip
+
+    def test_concurrent_pairs_error_restores_threads(self, rng, monkeypatch):
+        import srtorch.registration.register as reg
+
+        def boom(**kw):
+            raise RuntimeError("dense stage failed")
+
+        burst = self._mixed_burst(rng)[:3]
+        monkeypatch.setattr(reg, "_dense_stage", boom)
+        threads = torch.get_num_threads()
+        with pytest.raises(RuntimeError, match="dense stage failed"):
+            register_burst(burst, reference=0, workers=2)
+        assert torch.get_num_threads() == threads
+
+    def test_workers_option(self, rng):
+        with pytest.raises(ValueError, match="workers"):
+            register_burst(torch.rand(3, 1, 32, 32), workers=0)
+        from srtorch.registration.register import _pair_workers
+
+        x = torch.zeros(4, 1, 8, 8)
+        assert _pair_workers(x, 4, False, True, 3) == 3  # at most one per pair
+        assert _pair_workers(x, 4, True, True, 3) == 1  # chained: one after the other
+        assert _pair_workers(x, 4, False, False, 3) == 1  # no dense stage
+
     def test_exception(self):
         with pytest.raises(BurstError, match="at least 2"):
             register_burst(torch.rand(1, 1, 32, 32))
