@@ -14,7 +14,6 @@ from __future__ import annotations
 import math
 
 import torch
-import torch.nn.functional as F
 
 __all__ = ["noise_sigma_Immerkaer1996"]
 
@@ -33,7 +32,19 @@ def noise_sigma_Immerkaer1996(y: torch.Tensor) -> torch.Tensor:
     h, w = y.shape[-2:]
     if h < 3 or w < 3:
         raise ValueError(f"noise estimation needs images of at least 3x3, got {h}x{w}")
-    M = torch.tensor([[1.0, -2.0, 1.0], [-2.0, 4.0, -2.0], [1.0, -2.0, 1.0]], dtype=y.dtype, device=y.device)
     lead = y.shape[:-2]
-    z = F.conv2d(y.reshape(-1, 1, h, w), M.view(1, 1, 3, 3)).abs().flatten(1).sum(1)
+    x = y.reshape(-1, h, w)
+    # the 3x3 mask as nine shifted, scaled adds in row-major order: the weights are powers of two
+    # (exact products), so this is F.conv2d's result bit for bit on the CPU (oneDNN accumulates the
+    # taps in that order), without its one-off set-up cost per new image shape (0.57 CPU s in the
+    # 8 x 1 MP hand-held merge, where it ran first; 0.08 s per call after)
+    acc = None
+    for i in range(3):
+        for j in range(3):
+            t = x[:, i : h - 2 + i, j : w - 2 + j]
+            acc = t.mul(_MASK[i][j]) if acc is None else acc.add_(t, alpha=_MASK[i][j])
+    z = acc.abs().flatten(1).sum(1)
     return (math.sqrt(math.pi / 2) / (6 * (h - 2) * (w - 2)) * z).view(lead)
+
+
+_MASK = ((1.0, -2.0, 1.0), (-2.0, 4.0, -2.0), (1.0, -2.0, 1.0))

@@ -296,3 +296,27 @@ def test_a_number_as_the_prior_weight():
     torch.testing.assert_close(a.quadratic().normal(x), b.quadratic().normal(x))
     torch.testing.assert_close(a.gradient(x), b.gradient(x))
     assert a.quadratic().normal(x).dtype == torch.float64
+
+
+@pytest.mark.parametrize("dtype", [torch.float32, torch.float64])
+def test_noise_sigma_equals_the_conv2d_mask(dtype):
+    """Nine shifted adds (row-major) give F.conv2d's Immerkaer response bit for bit on the CPU."""
+    import math
+
+    import torch.nn.functional as F
+
+    from srtorch.objectives.noise import noise_sigma_Immerkaer1996
+
+    g = torch.Generator().manual_seed(4)
+    M = torch.tensor([[1.0, -2.0, 1.0], [-2.0, 4.0, -2.0], [1.0, -2.0, 1.0]], dtype=dtype)
+    for shape in [(3, 97, 131), (2, 2, 5, 7), (1, 3, 3)]:
+        y = torch.rand(*shape, generator=g, dtype=dtype)
+        h, w = shape[-2:]
+        z = F.conv2d(y.reshape(-1, 1, h, w), M.view(1, 1, 3, 3)).abs().flatten(1).sum(1)
+        expected = (math.sqrt(math.pi / 2) / (6 * (h - 2) * (w - 2)) * z).view(shape[:-2])
+        out = noise_sigma_Immerkaer1996(y)
+        assert out.dtype == dtype and out.shape == shape[:-2]
+        assert torch.equal(out, expected)
+    y = torch.rand(1, 16, 16, generator=g, dtype=dtype, requires_grad=True)
+    noise_sigma_Immerkaer1996(y).sum().backward()
+    assert y.grad is not None and bool(torch.isfinite(y.grad).all())
