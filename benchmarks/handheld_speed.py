@@ -67,7 +67,7 @@ def make_frames(n: int, mp: float, seed: int = 0) -> tuple[torch.Tensor, torch.T
     return frames, H
 
 
-def run_case(n: int, mp: float, threads: int, given_h: bool, tile_pixels: int) -> dict:
+def run_case(n: int, mp: float, threads: int, given_h: bool, tile_pixels: int | None) -> dict:
     from srtorch.registration import align_local, register_burst
     from srtorch.solvers.wronski2019 import merge_Wronski2019
 
@@ -125,7 +125,8 @@ def main() -> None:
     ap.add_argument(
         "--given-h", action="store_true", help="skip register_burst: the generator's homographies"
     )
-    ap.add_argument("--tile-pixels", type=int, default=1 << 21, help="merge band size (output pixels)")
+    ap.add_argument("--tile-pixels", type=int, default=None,
+                    help="merge band size (output pixels; default: the merge's own)")  # fmt: skip
     ap.add_argument("--one", default="", help=argparse.SUPPRESS)
     ap.add_argument("--name", default="handheld_speed_s6")
     a = ap.parse_args()
@@ -137,8 +138,9 @@ def main() -> None:
     for th in a.threads:
         for case in a.cases:
             n, mp = case.split("x")
-            cmd = [sys.executable, "-m", "benchmarks.handheld_speed", "--one", f"{n},{mp},{th}",
-                   "--tile-pixels", str(a.tile_pixels)] + (["--given-h"] if a.given_h else [])  # fmt: skip
+            cmd = [sys.executable, "-m", "benchmarks.handheld_speed", "--one", f"{n},{mp},{th}"]
+            cmd += (["--given-h"] if a.given_h else []) + ([] if a.tile_pixels is None else
+                                                           ["--tile-pixels", str(a.tile_pixels)])  # fmt: skip
             env = {**os.environ, "OMP_NUM_THREADS": str(th)}
             r = subprocess.run(cmd, capture_output=True, text=True, env=env)
             if r.returncode != 0:

@@ -77,6 +77,7 @@ from srtorch.core.checks import BurstError, ShapeError, check_finite, check_shap
 from srtorch.core.geometry import homography_flow, pixel_grid_to_normalized, sample_bilinear
 
 __all__ = [
+    "BAND_PIXELS_CPU",
     "DEFAULT_KERNEL",
     "DEFAULT_FILL_WEIGHT",
     "DEFAULT_FILL_WEIGHT_RAW",
@@ -110,6 +111,10 @@ DEFAULT_FILL_WEIGHT = 0.2
 #: the same for mosaics: none (the half-resolution fill is blurrier than the sparse colour
 #: lattices' own samples; any weight lowered the kodak24 raw figures: 0.01 -> -0.1 dB)
 DEFAULT_FILL_WEIGHT_RAW = 0.0
+#: output pixels per band of the merge on the CPU: 8 x 1 MP x2 at 1 thread, 2.2-2.4 CPU s against
+#: 2.8-3.1 s with 2^21-pixel bands (2^17 about the same, 2^14 2.6-2.8 s; benchmarks/results/handheld.md,
+#: session 8): each band's few dozen per-pixel temporaries (1 MiB each) stay in the cache
+BAND_PIXELS_CPU = 1 << 18
 #: robustness parameters (the paper's t, s1, s2, M_th)
 DEFAULT_ROBUSTNESS: dict[str, float] = {"t": 0.3, "s": 2.0, "s_motion": 1.0, "m_th": 0.8}
 
@@ -421,7 +426,7 @@ def merge_Wronski2019(
     robustness: dict[str, float] | None = None,
     fill_weight: float | None = None,
     fill_rejected: bool = True,
-    tile_pixels: int = 1 << 21,
+    tile_pixels: int | None = None,
 ) -> HandheldResult:
     """Merge a burst into one HR image by steered kernel regression (Wronski et al. 2019).
 
@@ -460,7 +465,10 @@ def merge_Wronski2019(
             (``1 − mean_k w_k``): the fill stands in for rejected samples (a moving object, where
             the lone reference samples interpolate worse than bicubic) and stays out of a static
             burst's result; ``False``: the constant ``fill_weight`` everywhere (sessions 5-7).
-        tile_pixels: output pixels per band.
+        tile_pixels: output pixels per band (any size gives the same result up to float rounding:
+            a pixel may fall in a kernel's scalar tail in one layout and a SIMD lane in another);
+            ``None``: :data:`BAND_PIXELS_CPU` on the CPU (bands whose per-pixel temporaries stay
+            in cache), ``1 << 21`` on other devices (fewer kernel launches).
 
     Returns:
         :class:`HandheldResult` (``image`` ``(C, H, W)``, 3 channels for a mosaic).
@@ -602,7 +610,9 @@ def merge_Wronski2019(
         raise ValueError(f"fill_weight must be >= 0, got {fill_weight}")
     eps = max(float(fill_weight), 1e-6)
     fill = F_.interpolate(ref_s[None], size=(Ho, Wo), mode="bicubic", align_corners=False)[0]
-    rows = max(1, min(Ho, tile_pixels // max(Wo, 1)))
+    if tile_pixels is None:
+        tile_pixels = BAND_PIXELS_CPU if dev.type == "cpu" else 1 << 21
+    rows = max(1, min(Ho, int(tile_pixels) // max(Wo, 1)))
     tracked = [t for t in (frames, flow, confidence) if t is not None]
     inplace = not (torch.is_grad_enabled() and any(t.requires_grad for t in tracked))
     if inplace:  # the output overwrites the fill band by band (each band reads its fill first)

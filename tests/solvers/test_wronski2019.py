@@ -226,6 +226,22 @@ class TestMerge:
             torch.testing.assert_close(part.image, full.image, rtol=1e-6, atol=1e-6)
             torch.testing.assert_close(part.weight, full.weight, rtol=1e-6, atol=1e-6)
 
+    def test_band_size_invariant_with_flow(self):
+        # the default bands (BAND_PIXELS_CPU on the CPU) and any other size: the same pixels up to float
+        # rounding. Not bit for bit in general: the band's upsampled maps may differ from the whole
+        # image's by an ulp (torch's kernel; 1000 x 1000 frames match exactly), and on this rough flow
+        # an ulp can move a sample across a frame edge or a floor(): a weight of ~1e-5 in or out
+        g = torch.Generator().manual_seed(12)
+        frames = _texture(40, 52, g)[None].repeat(4, 1, 1, 1) + 0.01 * torch.randn(4, 3, 40, 52, generator=g)
+        flow = 0.6 * torch.randn(4, 2, 1, 1, generator=g) + 0.2 * torch.rand(4, 2, 40, 52, generator=g)
+        flow[0] = 0
+        full = merge_Wronski2019(frames, 2, flow=flow, tile_pixels=1 << 30)
+        for tp in (None, 1, 104 * 7, 3000):
+            part = merge_Wronski2019(frames, 2, flow=flow, tile_pixels=tp)
+            torch.testing.assert_close(part.image, full.image, rtol=0, atol=1e-5)
+            torch.testing.assert_close(part.weight, full.weight, rtol=0, atol=1e-4)
+        assert torch.equal(merge_Wronski2019(frames, 2, flow=flow).image, full.image)  # one band here
+
     def test_autograd_path_equals_inplace_path(self):
         g = torch.Generator().manual_seed(10)
         frames = torch.rand(3, 3, 12, 10, generator=g)
