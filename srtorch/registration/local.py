@@ -406,7 +406,9 @@ def align_local(
         ki = torch.tensor([p[1] for p in chunk], device=dev)
         alt = grey[bi, ki]  # (M, h, w)
         Hc = None if Hs is None else Hs[bi, ki]
-        u, r, dense = _align_chunk(ref[bi], alt, Hc, T, factors, radii, int(lk_iters), prior, Tc, snap)
+        # one burst's chunk: its reference once, broadcast over the frames (not a copy per frame)
+        rc = ref[bi[:1]] if len({p[0] for p in chunk}) == 1 else ref[bi]
+        u, r, dense = _align_chunk(rc, alt, Hc, T, factors, radii, int(lk_iters), prior, Tc, snap)
         offs[bi, ki] = u
         resid[bi, ki] = r
         if dense is not None:
@@ -467,6 +469,9 @@ def _align_chunk(
 ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor | None]:
     """Residual offsets ``(M, 2, ty, tx)`` and residuals ``(M, ty, tx)`` of ``M`` frame pairs.
 
+    ``ref`` is ``(M, h, w)``, or ``(1, h, w)`` when every pair has the same reference (broadcast:
+    its pyramid, gradients and noise level are computed once).
+
     Every level works on whole images: the frame is resampled once by the current field
     (tile offsets interpolated between centres), each candidate shift is a shifted view of
     it, and the per-tile costs are tile sums of ``S x S`` block sums; Lucas-Kanade sums use
@@ -493,8 +498,8 @@ def _align_chunk(
         S = T // 2
         hl, wl = ref_py[lev].shape[-2:]
         (ty, hp), (tx, wp) = _tile_count(hl, T, S), _tile_count(wl, T, S)
-        R = F.pad(ref_py[lev], (0, wp - wl, 0, hp - hl), mode="replicate")[:, 0]
-        A = F.pad(alt_py[lev], (0, wp - wl, 0, hp - hl), mode="replicate")[:, 0]
+        R = _pad(ref_py[lev], (0, wp - wl, 0, hp - hl))[:, 0]
+        A = _pad(alt_py[lev], (0, wp - wl, 0, hp - hl))[:, 0]
         if U is None:
             U = torch.zeros(M, 2, ty, tx, dtype=dt, device=dev)
         else:
@@ -533,7 +538,7 @@ def _align_chunk(
     # Lucas-Kanade at the finest level, on the original frame (homography composed, one interpolation)
     T, S = Tfin, Tfin // 2
     (ty, hp), (tx, wp) = _tile_count(h, T, S), _tile_count(w, T, S)
-    R = F.pad(ref[:, None], (0, wp - w, 0, hp - h), mode="replicate")[:, 0]
+    R = _pad(ref[:, None], (0, wp - w, 0, hp - h))[:, 0]
     pts = _pixel_grid((hp, wp), dt, dev)
     src = alt[:, None] if Hinv is not None else alt_w[:, None]
     if Hinv is not None:
@@ -628,6 +633,11 @@ def _align_chunk(
         best_f = torch.where(take[:, None], fc, best_f)
         best_c = torch.where(take, cc + thr, best_c)
     return U, res, best_f[:, :, :h, :w]
+
+
+def _pad(x: torch.Tensor, pads: tuple[int, int, int, int]) -> torch.Tensor:
+    """Replicate padding (``F.pad``), or ``x`` itself when nothing is added (no copy)."""
+    return x if not any(pads) else F.pad(x, pads, mode="replicate")
 
 
 def _tile_count(n: int, T: int, S: int) -> tuple[int, int]:
