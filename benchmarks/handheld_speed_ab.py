@@ -23,6 +23,7 @@ import contextlib
 import importlib.util
 import math
 import os
+import sys
 import time
 
 import torch
@@ -55,6 +56,7 @@ def _old_noise():
 def _load(path: str):
     spec = importlib.util.spec_from_file_location("old_local", path)
     mod = importlib.util.module_from_spec(spec)
+    sys.modules["old_local"] = mod  # dataclasses look their module up
     spec.loader.exec_module(mod)
     return mod.align_local
 

@@ -621,9 +621,9 @@ def register_burst(
             directly (no chaining): each pair's dense stage in its own thread, with torch at one
             thread per operation meanwhile (the result is then that of ``workers=1`` under
             ``torch.set_num_threads(1)``, bit for bit). ``None``: ``torch.get_num_threads()`` on
-            the CPU, 1 on other devices; 1: one pair after the other, all threads per operation.
-            The 8 x 1 MP ``benchmarks/handheld_speed.py`` burst at 2 threads: 1.6x faster
-            (``benchmarks/results/handheld.md``, session 8).
+            the CPU, 1 on other devices; 1: one pair after the other, all threads per operation
+            (the dense stage's small operations gain little from a second thread: 1.2x at 2
+            threads, session 7; timings in ``benchmarks/results/handheld.md``, session 8).
         **pair_options: passed to :func:`register_pair` (``matcher``, ``search``, ...).
 
     Returns:
