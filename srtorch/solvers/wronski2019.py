@@ -624,7 +624,9 @@ def merge_Wronski2019(
     flow_l = flow.flatten(0, 1)[None]  # (1, 2N, h, w) on the sample grid
     lo_x, hi_x = 1 - pad, w + pad - 1 - offs[-1]  # base sample clamp (every offset stays in the padding)
     lo_y, hi_y = 1 - pad, h + pad - 1 - offs[-1]
-    for r0 in range(0, Ho, rows):
+
+    def band(r0: int) -> None:
+        """Output rows ``r0 ... r0 + rows - 1`` (reading and writing only those rows of ``fill``)."""
         yq = yq_all[r0 : r0 + rows]
         hb = yq.shape[0]
         P = hb * Wo
@@ -697,6 +699,22 @@ def merge_Wronski2019(
         else:
             out_img.append((num / den).view(Cout, hb, Wo))
             out_w.append((den - fill_w).view(Cw, hb, Wo))
+
+    starts = list(range(0, Ho, rows))
+    workers = min(torch.get_num_threads(), len(starts)) if dev.type == "cpu" and inplace else 1
+    if workers > 1:  # bands concurrently, one thread each and per operation (no per-op thread barriers)
+        from concurrent.futures import ThreadPoolExecutor
+
+        threads = torch.get_num_threads()
+        torch.set_num_threads(1)
+        try:
+            with ThreadPoolExecutor(max_workers=workers) as pool:
+                list(pool.map(band, starts))
+        finally:
+            torch.set_num_threads(threads)
+    else:
+        for r0 in starts:
+            band(r0)
     if not inplace:
         image, weight = torch.cat(out_img, 1), torch.cat(out_w, 1)
     return HandheldResult(

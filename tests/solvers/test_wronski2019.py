@@ -242,6 +242,23 @@ class TestMerge:
             torch.testing.assert_close(part.weight, full.weight, rtol=0, atol=1e-4)
         assert torch.equal(merge_Wronski2019(frames, 2, flow=flow).image, full.image)  # one band here
 
+    def test_concurrent_bands_equal_one_thread(self):
+        # at several threads the bands run concurrently, one thread each: the 1-thread result, bit for bit
+        g = torch.Generator().manual_seed(13)
+        frames = _texture(40, 52, g)[None].repeat(4, 1, 1, 1) + 0.01 * torch.randn(4, 3, 40, 52, generator=g)
+        flow = 0.6 * torch.randn(4, 2, 1, 1, generator=g) + 0.2 * torch.rand(4, 2, 40, 52, generator=g)
+        flow[0] = 0
+        threads = torch.get_num_threads()
+        try:
+            torch.set_num_threads(1)
+            one = merge_Wronski2019(frames, 2, flow=flow, tile_pixels=104 * 9)
+            torch.set_num_threads(3)
+            many = merge_Wronski2019(frames, 2, flow=flow, tile_pixels=104 * 9)
+            assert torch.get_num_threads() == 3  # restored
+        finally:
+            torch.set_num_threads(threads)
+        assert torch.equal(one.image, many.image) and torch.equal(one.weight, many.weight)
+
     def test_autograd_path_equals_inplace_path(self):
         g = torch.Generator().manual_seed(10)
         frames = torch.rand(3, 3, 12, 10, generator=g)
