@@ -308,7 +308,9 @@ def align_local(
             cost (8 x 1 MP: 8.6 vs 4.2 CPU s, contended). ``0.25`` was chosen on CBSD68
             photos 0-3 (moving-region EPE 0.507 -> 0.422 px).
         max_pixels: frames are processed in chunks of at most this many pixels (at least one
-            frame per chunk); peak memory is a few dozen bytes per pixel of a chunk.
+            frame per chunk); peak memory is a few dozen bytes per pixel of a chunk. On the CPU
+            at several threads (``torch.get_num_threads()``) the chunks are single frames aligned
+            concurrently, one thread each and per operation (the 1-thread result, bit for bit).
 
     Returns:
         :class:`LocalAlignment`.
@@ -400,7 +402,11 @@ def align_local(
     offs = torch.zeros(B, N, 2, ty, tx, dtype=cdt, device=dev)  # residual offsets to the homography
     resid = torch.zeros(B, N, ty, tx, dtype=cdt, device=dev)
     res_dense = None
-    for start in range(0, len(pairs), per):
+    workers = min(torch.get_num_threads(), len(pairs)) if dev.type == "cpu" else 1
+    if workers > 1:  # one frame per chunk, chunks concurrently (one thread each and per operation)
+        per = 1
+
+    def run(start: int):
         chunk = pairs[start : start + per]
         bi = torch.tensor([p[0] for p in chunk], device=dev)
         ki = torch.tensor([p[1] for p in chunk], device=dev)
@@ -408,7 +414,22 @@ def align_local(
         Hc = None if Hs is None else Hs[bi, ki]
         # one burst's chunk: its reference once, broadcast over the frames (not a copy per frame)
         rc = ref[bi[:1]] if len({p[0] for p in chunk}) == 1 else ref[bi]
-        u, r, dense = _align_chunk(rc, alt, Hc, T, factors, radii, int(lk_iters), prior, Tc, snap)
+        return bi, ki, _align_chunk(rc, alt, Hc, T, factors, radii, int(lk_iters), prior, Tc, snap)
+
+    starts = range(0, len(pairs), per)
+    if workers > 1:
+        from concurrent.futures import ThreadPoolExecutor
+
+        threads = torch.get_num_threads()
+        torch.set_num_threads(1)
+        try:
+            with ThreadPoolExecutor(max_workers=workers) as pool:
+                done = list(pool.map(run, starts))
+        finally:
+            torch.set_num_threads(threads)
+    else:
+        done = (run(start) for start in starts)
+    for bi, ki, (u, r, dense) in done:
         offs[bi, ki] = u
         resid[bi, ki] = r
         if dense is not None:

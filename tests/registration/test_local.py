@@ -130,6 +130,27 @@ class TestAlignLocal:
         chunked = align_local(frames, 0, max_pixels=1)  # one frame per chunk
         torch.testing.assert_close(chunked.flow_src_ref, whole.flow_src_ref, rtol=0, atol=1e-5)
 
+    @pytest.mark.parametrize("snap", [None, 0.25])
+    def test_concurrent_frames_equal_one_thread(self, rng, snap):
+        # at several threads on the CPU the frames are aligned concurrently, one thread each: the
+        # 1-thread result bit for bit (with a homography start, several bursts, snap)
+        x = torch.cat([_texture(rng), _texture(rng), _texture(rng)], dim=1)
+        frames = torch.cat([x, _shifted(x, (1.5, 0.3)), _shifted(x, (0.2, -2.0)), _shifted(x, (-1, 1))])
+        burst = torch.stack([frames, frames.flip(0)])
+        H = torch.eye(3).repeat(2, 4, 1, 1)
+        H[:, 1, 0, 2], H[:, 2, 1, 1] = 1.4, 1.001
+        threads = torch.get_num_threads()
+        try:
+            torch.set_num_threads(1)
+            one = align_local(burst, 0, H_ref_src=H, snap=snap)
+            torch.set_num_threads(3)
+            many = align_local(burst, 0, H_ref_src=H, snap=snap)
+            assert torch.get_num_threads() == 3  # restored
+        finally:
+            torch.set_num_threads(threads)
+        for name in ("flow_src_ref", "tile_offsets", "tile_confidence", "tile_residual"):
+            assert torch.equal(getattr(one, name), getattr(many, name)), name
+
     def test_dtype_follows_input(self, rng):
         x = _texture(rng, dtype=torch.float64)
         al = align_local(torch.cat([x, _shifted(x, (1.0, 1.0))]), 0)
