@@ -4,16 +4,18 @@ One process, alternating repeats of the 8 x 1 MP x2 case of :mod:`benchmarks.han
 (its frames, its three stages), per stage CPU (``time.process_time``) and wall time:
 
   * ``A`` (before): ``register_burst(workers=1)`` (the pairs one after the other), ``align_local``
-    from ``--old-local`` (main's ``srtorch/registration/local.py``, written out by
-    ``git show main:srtorch/registration/local.py``; skipped when not given: then this branch's),
-    the merge with ``tile_pixels=1 << 21`` and main's ``noise_sigma_Immerkaer1996`` (``F.conv2d``);
+    from ``--old-local`` and ``merge_Wronski2019`` from ``--old-merge`` (main's
+    ``srtorch/registration/local.py`` and ``srtorch/solvers/wronski2019.py``, written out by
+    ``git show main:...``; this branch's when not given) with ``tile_pixels=1 << 21`` and main's
+    ``noise_sigma_Immerkaer1996`` (``F.conv2d``);
   * ``B`` (after): this branch's defaults.
 
 The process is warm after the first repeat: one-off set-up costs (oneDNN's per-shape
 convolution set-up in the merge's noise estimate, ~0.6 CPU s) show only in the first ``A``;
 ``benchmarks/handheld_speed.py`` (a fresh process per case) includes them.
 
-Run:  python -m benchmarks.handheld_speed_ab --threads 1 --repeats 3 --old-local /tmp/old_local.py
+Run:  python -m benchmarks.handheld_speed_ab --threads 1 --repeats 3 --old-local /tmp/old_local.py \
+          --old-merge /tmp/old_wronski.py
 """
 
 from __future__ import annotations
@@ -43,29 +45,30 @@ def _old_noise_sigma(y: torch.Tensor) -> torch.Tensor:
 
 @contextlib.contextmanager
 def _old_noise():
-    import srtorch.objectives.noise as nz
+    import srtorch.solvers.pocs as pocs  # the merge's noise estimate comes through srtorch.solvers.pocs
 
-    new = nz.noise_sigma_Immerkaer1996
-    nz.noise_sigma_Immerkaer1996 = _old_noise_sigma
+    new = pocs.noise_sigma_Immerkaer1996
+    pocs.noise_sigma_Immerkaer1996 = _old_noise_sigma
     try:
         yield
     finally:
-        nz.noise_sigma_Immerkaer1996 = new
+        pocs.noise_sigma_Immerkaer1996 = new
 
 
-def _load(path: str):
-    spec = importlib.util.spec_from_file_location("old_local", path)
+def _load(path: str, name: str, attr: str):
+    spec = importlib.util.spec_from_file_location(name, path)
     mod = importlib.util.module_from_spec(spec)
-    sys.modules["old_local"] = mod  # dataclasses look their module up
+    sys.modules[name] = mod  # dataclasses look their module up
     spec.loader.exec_module(mod)
-    return mod.align_local
+    return getattr(mod, attr)
 
 
-def run(variant: str, frames: torch.Tensor, old_align) -> dict:
+def run(variant: str, frames: torch.Tensor, old_align, old_merge) -> dict:
     from srtorch.registration import align_local, register_burst
     from srtorch.solvers.wronski2019 import merge_Wronski2019
 
     a = variant == "A"
+    merge = old_merge if a and old_merge is not None else merge_Wronski2019
     t0, c0 = time.perf_counter(), time.process_time()
     reg = register_burst(
         frames, reference=0, generator=torch.Generator().manual_seed(0), workers=1 if a else None
@@ -77,7 +80,7 @@ def run(variant: str, frames: torch.Tensor, old_align) -> dict:
     del al
     t2, c2 = time.perf_counter(), time.process_time()
     with _old_noise() if a else contextlib.nullcontext():
-        out = merge_Wronski2019(frames, 2, flow=flow, tile_pixels=(1 << 21) if a else None)
+        out = merge(frames, 2, flow=flow, tile_pixels=(1 << 21) if a else None)
     t3, c3 = time.perf_counter(), time.process_time()
     return {"variant": variant, "H": H, "flow": flow, "image": out.image,
             "cpu_registration": c1 - c0, "cpu_align": c2 - c1, "cpu_merge": c3 - c2, "cpu_total": c3 - c0,
@@ -91,15 +94,17 @@ def main() -> None:
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--mp", type=float, default=1.0)
     ap.add_argument("--old-local", default="", help="main's srtorch/registration/local.py (git show)")
+    ap.add_argument("--old-merge", default="", help="main's srtorch/solvers/wronski2019.py (git show)")
     ap.add_argument("--name", default="")
     a = ap.parse_args()
     torch.set_num_threads(a.threads)
     frames, H_true = make_frames(8, a.mp)
-    old_align = _load(a.old_local) if a.old_local else None
+    old_align = _load(a.old_local, "old_local", "align_local") if a.old_local else None
+    old_merge = _load(a.old_merge, "old_wronski", "merge_Wronski2019") if a.old_merge else None
     rows, first_a = [], {}
     for rep in range(a.repeats):
         for v in ("A", "B") if rep % 2 == 0 else ("B", "A"):  # rep 0 runs A first
-            r = run(v, frames, old_align)
+            r = run(v, frames, old_align, old_merge)
             H = r.pop("H")
             r["registration_max_err_px"] = float((H[:, :2, 2] - H_true[:, :2, 2]).abs().max())
             for k in ("flow", "image"):
@@ -114,7 +119,8 @@ def main() -> None:
         rs = [r for r in rows if r["variant"] == v]
         summary[v] = {k: [round(r[k], 3) for r in rs] for k in rs[0] if k.startswith(("cpu_", "wall_"))}
     out = {"rows": rows, "summary": summary, "args": vars(a), "meta": run_metadata(),
-           "old_align_local": bool(old_align), "load_avg_end": os.getloadavg()}  # fmt: skip
+           "old_align_local": bool(old_align), "old_merge": bool(old_merge),
+           "load_avg_end": os.getloadavg()}  # fmt: skip
     if a.name:
         save_json(a.name, out)
     print(summary)
