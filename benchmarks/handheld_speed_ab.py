@@ -8,7 +8,9 @@ One process, alternating repeats of the 8 x 1 MP x2 case of :mod:`benchmarks.han
     ``srtorch/registration/local.py`` and ``srtorch/solvers/wronski2019.py``, written out by
     ``git show main:...``; this branch's when not given) with ``tile_pixels=1 << 21`` and main's
     ``noise_sigma_Immerkaer1996`` (``F.conv2d``);
-  * ``B`` (after): this branch's defaults.
+  * ``B`` (after): this branch's defaults;
+  * ``C``: ``B`` with ``workers=1`` in ``align_local`` and the merge (their operations on all threads,
+    the frames / bands one after the other; only the registration's pairs concurrent).
 
 The process is warm after the first repeat: one-off set-up costs (oneDNN's per-shape
 convolution set-up in the merge's noise estimate, ~0.6 CPU s) show only in the first ``A``;
@@ -69,18 +71,19 @@ def run(variant: str, frames: torch.Tensor, old_align, old_merge) -> dict:
 
     a = variant == "A"
     merge = old_merge if a and old_merge is not None else merge_Wronski2019
+    kw = {"workers": 1} if variant == "C" else {}
     t0, c0 = time.perf_counter(), time.process_time()
     reg = register_burst(
         frames, reference=0, generator=torch.Generator().manual_seed(0), workers=1 if a else None
     )
     H = reg.H_ref_src.float()
     t1, c1 = time.perf_counter(), time.process_time()
-    al = (old_align if a and old_align is not None else align_local)(frames, 0, H_ref_src=H)
+    al = (old_align if a and old_align is not None else align_local)(frames, 0, H_ref_src=H, **kw)
     flow = al.flow_src_ref
     del al
     t2, c2 = time.perf_counter(), time.process_time()
     with _old_noise() if a else contextlib.nullcontext():
-        out = merge(frames, 2, flow=flow, tile_pixels=(1 << 21) if a else None)
+        out = merge(frames, 2, flow=flow, tile_pixels=(1 << 21) if a else None, **kw)
     t3, c3 = time.perf_counter(), time.process_time()
     return {"variant": variant, "H": H, "flow": flow, "image": out.image,
             "cpu_registration": c1 - c0, "cpu_align": c2 - c1, "cpu_merge": c3 - c2, "cpu_total": c3 - c0,
@@ -95,6 +98,7 @@ def main() -> None:
     ap.add_argument("--mp", type=float, default=1.0)
     ap.add_argument("--old-local", default="", help="main's srtorch/registration/local.py (git show)")
     ap.add_argument("--old-merge", default="", help="main's srtorch/solvers/wronski2019.py (git show)")
+    ap.add_argument("--variants", nargs="*", default=["A", "B"], help="of A (main), B (branch), C")
     ap.add_argument("--name", default="")
     a = ap.parse_args()
     torch.set_num_threads(a.threads)
@@ -103,7 +107,7 @@ def main() -> None:
     old_merge = _load(a.old_merge, "old_wronski", "merge_Wronski2019") if a.old_merge else None
     rows, first_a = [], {}
     for rep in range(a.repeats):
-        for v in ("A", "B") if rep % 2 == 0 else ("B", "A"):  # rep 0 runs A first
+        for v in a.variants if rep % 2 == 0 else a.variants[::-1]:  # rep 0 runs the first variant first
             r = run(v, frames, old_align, old_merge)
             H = r.pop("H")
             r["registration_max_err_px"] = float((H[:, :2, 2] - H_true[:, :2, 2]).abs().max())
@@ -115,7 +119,7 @@ def main() -> None:
             rows.append(r)
             print({k: round(v, 3) if isinstance(v, float) else v for k, v in r.items()}, flush=True)
     summary = {}
-    for v in ("A", "B"):
+    for v in a.variants:
         rs = [r for r in rows if r["variant"] == v]
         summary[v] = {k: [round(r[k], 3) for r in rs] for k in rs[0] if k.startswith(("cpu_", "wall_"))}
     out = {"rows": rows, "summary": summary, "args": vars(a), "meta": run_metadata(),

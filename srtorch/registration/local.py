@@ -259,6 +259,7 @@ def align_local(
     prior: float | tuple[float | None, float | None] | None = (0.125, 0.25),
     snap: float | None = None,
     max_pixels: int = 1 << 23,
+    workers: int | None = None,
 ) -> LocalAlignment:
     """Align every frame of a burst to the reference, tile by tile, coarse to fine.
 
@@ -311,6 +312,9 @@ def align_local(
             frame per chunk); peak memory is a few dozen bytes per pixel of a chunk. On the CPU
             at several threads (``torch.get_num_threads()``) the chunks are single frames aligned
             concurrently, one thread each and per operation (the 1-thread result, bit for bit).
+        workers: frames aligned at once on the CPU (see ``max_pixels``); ``None``:
+            ``torch.get_num_threads()`` (1 on other devices); 1: the chunks one after the other,
+            all threads per operation.
 
     Returns:
         :class:`LocalAlignment`.
@@ -402,7 +406,11 @@ def align_local(
     offs = torch.zeros(B, N, 2, ty, tx, dtype=cdt, device=dev)  # residual offsets to the homography
     resid = torch.zeros(B, N, ty, tx, dtype=cdt, device=dev)
     res_dense = None
-    workers = min(torch.get_num_threads(), len(pairs)) if dev.type == "cpu" else 1
+    if workers is None:
+        workers = torch.get_num_threads() if dev.type == "cpu" else 1
+    if not (isinstance(workers, int) and not isinstance(workers, bool) and workers >= 1):
+        raise ValueError(f"workers must be an integer >= 1 or None, got {workers!r}")
+    workers = min(workers, len(pairs))
     if workers > 1:  # one frame per chunk, chunks concurrently (one thread each and per operation)
         per = 1
 

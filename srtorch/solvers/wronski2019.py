@@ -427,6 +427,7 @@ def merge_Wronski2019(
     fill_weight: float | None = None,
     fill_rejected: bool = True,
     tile_pixels: int | None = None,
+    workers: int | None = None,
 ) -> HandheldResult:
     """Merge a burst into one HR image by steered kernel regression (Wronski et al. 2019).
 
@@ -469,6 +470,9 @@ def merge_Wronski2019(
             a pixel may fall in a kernel's scalar tail in one layout and a SIMD lane in another);
             ``None``: :data:`BAND_PIXELS_CPU` on the CPU (bands whose per-pixel temporaries stay
             in cache), ``1 << 21`` on other devices (fewer kernel launches).
+        workers: bands merged at once, one thread each and per operation (the 1-thread result,
+            bit for bit); ``None``: ``torch.get_num_threads()`` on the CPU without autograd, else 1;
+            1: the bands one after the other, all threads per operation.
 
     Returns:
         :class:`HandheldResult` (``image`` ``(C, H, W)``, 3 channels for a mosaic).
@@ -701,7 +705,11 @@ def merge_Wronski2019(
             out_w.append((den - fill_w).view(Cw, hb, Wo))
 
     starts = list(range(0, Ho, rows))
-    workers = min(torch.get_num_threads(), len(starts)) if dev.type == "cpu" and inplace else 1
+    if workers is None:
+        workers = torch.get_num_threads() if dev.type == "cpu" and inplace else 1
+    if not (isinstance(workers, int) and not isinstance(workers, bool) and workers >= 1):
+        raise ValueError(f"workers must be an integer >= 1 or None, got {workers!r}")
+    workers = min(workers, len(starts)) if inplace else 1
     if workers > 1:  # bands concurrently, one thread each and per operation (no per-op thread barriers)
         from concurrent.futures import ThreadPoolExecutor
 

@@ -151,6 +151,20 @@ class TestAlignLocal:
         for name in ("flow_src_ref", "tile_offsets", "tile_confidence", "tile_residual"):
             assert torch.equal(getattr(one, name), getattr(many, name)), name
 
+    def test_workers_option(self, rng):
+        x = _texture(rng)
+        frames = torch.cat([x, _shifted(x, (1.5, 0.3)), _shifted(x, (0.2, -2.0))])
+        threads = torch.get_num_threads()
+        try:
+            torch.set_num_threads(1)
+            one = align_local(frames, 0, workers=1)
+            two = align_local(frames, 0, workers=2)  # concurrent at one thread each: the same
+        finally:
+            torch.set_num_threads(threads)
+        assert torch.equal(one.flow_src_ref, two.flow_src_ref)
+        with pytest.raises(ValueError, match="workers"):
+            align_local(frames, 0, workers=0)
+
     def test_dtype_follows_input(self, rng):
         x = _texture(rng, dtype=torch.float64)
         al = align_local(torch.cat([x, _shifted(x, (1.0, 1.0))]), 0)

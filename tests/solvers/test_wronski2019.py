@@ -259,6 +259,22 @@ class TestMerge:
             torch.set_num_threads(threads)
         assert torch.equal(one.image, many.image) and torch.equal(one.weight, many.weight)
 
+    def test_workers_option(self):
+        g = torch.Generator().manual_seed(14)
+        frames = _texture(20, 26, g)[None].repeat(3, 1, 1, 1) + 0.01 * torch.randn(3, 3, 20, 26, generator=g)
+        H = _eye(3)
+        H[1:, 0, 2] = torch.tensor([0.5, -0.3])
+        threads = torch.get_num_threads()
+        try:
+            torch.set_num_threads(1)
+            one = merge_Wronski2019(frames, 2, H_ref_src=H, tile_pixels=200, workers=1)
+            two = merge_Wronski2019(frames, 2, H_ref_src=H, tile_pixels=200, workers=2)
+        finally:
+            torch.set_num_threads(threads)
+        assert torch.equal(one.image, two.image) and torch.equal(one.weight, two.weight)
+        with pytest.raises(ValueError, match="workers"):
+            merge_Wronski2019(frames, 2, H_ref_src=H, workers=0)
+
     def test_autograd_path_equals_inplace_path(self):
         g = torch.Generator().manual_seed(10)
         frames = torch.rand(3, 3, 12, 10, generator=g)
