@@ -8,9 +8,10 @@ One process, alternating repeats of the 8 x 1 MP x2 case of :mod:`benchmarks.han
     ``srtorch/registration/local.py`` and ``srtorch/solvers/wronski2019.py``, written out by
     ``git show main:...``; this branch's when not given) with ``tile_pixels=1 << 21`` and main's
     ``noise_sigma_Immerkaer1996`` (``F.conv2d``);
-  * ``B`` (after): this branch's defaults;
-  * ``C``: ``B`` with ``workers=1`` in ``align_local`` and the merge (their operations on all threads,
-    the frames / bands one after the other; only the registration's pairs concurrent).
+  * ``B`` (after): this branch's defaults (the registration's pairs concurrent; ``align_local`` and
+    the merge with ``workers=1``: their operations on all threads, frames / bands in turn);
+  * ``C``: ``B`` with ``workers=None`` in ``align_local`` and the merge (frames / bands concurrently,
+    one thread each).
 
 The process is warm after the first repeat: one-off set-up costs (oneDNN's per-shape
 convolution set-up in the merge's noise estimate, ~0.6 CPU s) show only in the first ``A``;
@@ -71,7 +72,7 @@ def run(variant: str, frames: torch.Tensor, old_align, old_merge) -> dict:
 
     a = variant == "A"
     merge = old_merge if a and old_merge is not None else merge_Wronski2019
-    kw = {"workers": 1} if variant == "C" else {}
+    kw = {"workers": None} if variant == "C" else {}
     t0, c0 = time.perf_counter(), time.process_time()
     reg = register_burst(
         frames, reference=0, generator=torch.Generator().manual_seed(0), workers=1 if a else None

@@ -259,7 +259,7 @@ def align_local(
     prior: float | tuple[float | None, float | None] | None = (0.125, 0.25),
     snap: float | None = None,
     max_pixels: int = 1 << 23,
-    workers: int | None = None,
+    workers: int | None = 1,
 ) -> LocalAlignment:
     """Align every frame of a burst to the reference, tile by tile, coarse to fine.
 
@@ -309,12 +309,13 @@ def align_local(
             cost (8 x 1 MP: 8.6 vs 4.2 CPU s, contended). ``0.25`` was chosen on CBSD68
             photos 0-3 (moving-region EPE 0.507 -> 0.422 px).
         max_pixels: frames are processed in chunks of at most this many pixels (at least one
-            frame per chunk); peak memory is a few dozen bytes per pixel of a chunk. On the CPU
-            at several threads (``torch.get_num_threads()``) the chunks are single frames aligned
-            concurrently, one thread each and per operation (the 1-thread result, bit for bit).
-        workers: frames aligned at once on the CPU (see ``max_pixels``); ``None``:
-            ``torch.get_num_threads()`` (1 on other devices); 1: the chunks one after the other,
-            all threads per operation.
+            frame per chunk); peak memory is a few dozen bytes per pixel of a chunk.
+        workers: frames aligned at once: with ``workers > 1`` (``None``: ``torch.get_num_threads()``
+            on the CPU, 1 elsewhere) the chunks are single frames aligned concurrently, one thread
+            each and per operation (the 1-thread result, bit for bit; no per-operation thread
+            barriers, which cost most under load); 1 (default): one chunk after the other, all
+            threads per operation (the faster of the two on a quiet machine is not measured yet:
+            ``benchmarks/results/handheld.md``, session 8).
 
     Returns:
         :class:`LocalAlignment`.

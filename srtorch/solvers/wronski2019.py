@@ -427,7 +427,7 @@ def merge_Wronski2019(
     fill_weight: float | None = None,
     fill_rejected: bool = True,
     tile_pixels: int | None = None,
-    workers: int | None = None,
+    workers: int | None = 1,
 ) -> HandheldResult:
     """Merge a burst into one HR image by steered kernel regression (Wronski et al. 2019).
 
@@ -467,12 +467,14 @@ def merge_Wronski2019(
             the lone reference samples interpolate worse than bicubic) and stays out of a static
             burst's result; ``False``: the constant ``fill_weight`` everywhere (sessions 5-7).
         tile_pixels: output pixels per band (any size gives the same result up to float rounding:
-            a pixel may fall in a kernel's scalar tail in one layout and a SIMD lane in another);
+            a band's upsampled maps can differ from the whole image's in the last bit);
             ``None``: :data:`BAND_PIXELS_CPU` on the CPU (bands whose per-pixel temporaries stay
             in cache), ``1 << 21`` on other devices (fewer kernel launches).
         workers: bands merged at once, one thread each and per operation (the 1-thread result,
-            bit for bit); ``None``: ``torch.get_num_threads()`` on the CPU without autograd, else 1;
-            1: the bands one after the other, all threads per operation.
+            bit for bit; without autograd only); ``None``: ``torch.get_num_threads()`` on the CPU,
+            1 elsewhere; 1 (default): the bands one after the other, all threads per operation
+            (which of the two is faster on a quiet machine is not measured yet:
+            ``benchmarks/results/handheld.md``, session 8).
 
     Returns:
         :class:`HandheldResult` (``image`` ``(C, H, W)``, 3 channels for a mosaic).

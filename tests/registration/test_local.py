@@ -132,7 +132,7 @@ class TestAlignLocal:
 
     @pytest.mark.parametrize("snap", [None, 0.25])
     def test_concurrent_frames_equal_one_thread(self, rng, snap):
-        # at several threads on the CPU the frames are aligned concurrently, one thread each: the
+        # workers=None at several threads on the CPU: frames aligned concurrently, one thread each: the
         # 1-thread result bit for bit (with a homography start, several bursts, snap)
         x = torch.cat([_texture(rng), _texture(rng), _texture(rng)], dim=1)
         frames = torch.cat([x, _shifted(x, (1.5, 0.3)), _shifted(x, (0.2, -2.0)), _shifted(x, (-1, 1))])
@@ -144,7 +144,7 @@ class TestAlignLocal:
             torch.set_num_threads(1)
             one = align_local(burst, 0, H_ref_src=H, snap=snap)
             torch.set_num_threads(3)
-            many = align_local(burst, 0, H_ref_src=H, snap=snap)
+            many = align_local(burst, 0, H_ref_src=H, snap=snap, workers=None)
             assert torch.get_num_threads() == 3  # restored
         finally:
             torch.set_num_threads(threads)

@@ -243,7 +243,7 @@ class TestMerge:
         assert torch.equal(merge_Wronski2019(frames, 2, flow=flow).image, full.image)  # one band here
 
     def test_concurrent_bands_equal_one_thread(self):
-        # at several threads the bands run concurrently, one thread each: the 1-thread result, bit for bit
+        # workers=None at several threads: the bands concurrently, one thread each: the 1-thread result
         g = torch.Generator().manual_seed(13)
         frames = _texture(40, 52, g)[None].repeat(4, 1, 1, 1) + 0.01 * torch.randn(4, 3, 40, 52, generator=g)
         flow = 0.6 * torch.randn(4, 2, 1, 1, generator=g) + 0.2 * torch.rand(4, 2, 40, 52, generator=g)
@@ -253,7 +253,7 @@ class TestMerge:
             torch.set_num_threads(1)
             one = merge_Wronski2019(frames, 2, flow=flow, tile_pixels=104 * 9)
             torch.set_num_threads(3)
-            many = merge_Wronski2019(frames, 2, flow=flow, tile_pixels=104 * 9)
+            many = merge_Wronski2019(frames, 2, flow=flow, tile_pixels=104 * 9, workers=None)
             assert torch.get_num_threads() == 3  # restored
         finally:
             torch.set_num_threads(threads)
