@@ -8,10 +8,10 @@ One process, alternating repeats of the 8 x 1 MP x2 case of :mod:`benchmarks.han
     ``srtorch/registration/local.py`` and ``srtorch/solvers/wronski2019.py``, written out by
     ``git show main:...``; this branch's when not given) with ``tile_pixels=1 << 21`` and main's
     ``noise_sigma_Immerkaer1996`` (``F.conv2d``);
-  * ``B`` (after): this branch's defaults (the registration's pairs concurrent; ``align_local`` and
-    the merge with ``workers=1``: their operations on all threads, frames / bands in turn);
-  * ``C``: ``B`` with ``workers=None`` in ``align_local`` and the merge (frames / bands concurrently,
-    one thread each).
+  * ``B``: this branch with ``workers=1`` in ``align_local`` and the merge (their operations on all
+    threads, frames / bands in turn; only the registration's pairs concurrent);
+  * ``C`` (after): this branch's defaults (``workers=None``: frames / bands concurrently too, one
+    thread each).
 
 The process is warm after the first repeat: one-off set-up costs (oneDNN's per-shape
 convolution set-up in the merge's noise estimate, ~0.6 CPU s) show only in the first ``A``;
@@ -72,7 +72,7 @@ def run(variant: str, frames: torch.Tensor, old_align, old_merge) -> dict:
 
     a = variant == "A"
     merge = old_merge if a and old_merge is not None else merge_Wronski2019
-    kw = {"workers": None} if variant == "C" else {}
+    kw = {"workers": 1} if variant == "B" else {}
     t0, c0 = time.perf_counter(), time.process_time()
     reg = register_burst(
         frames, reference=0, generator=torch.Generator().manual_seed(0), workers=1 if a else None
@@ -99,7 +99,7 @@ def main() -> None:
     ap.add_argument("--mp", type=float, default=1.0)
     ap.add_argument("--old-local", default="", help="main's srtorch/registration/local.py (git show)")
     ap.add_argument("--old-merge", default="", help="main's srtorch/solvers/wronski2019.py (git show)")
-    ap.add_argument("--variants", nargs="*", default=["A", "B"], help="of A (main), B (branch), C")
+    ap.add_argument("--variants", nargs="*", default=["A", "C"], help="of A (main), B, C (branch)")
     ap.add_argument("--name", default="")
     a = ap.parse_args()
     torch.set_num_threads(a.threads)

@@ -259,7 +259,7 @@ def align_local(
     prior: float | tuple[float | None, float | None] | None = (0.125, 0.25),
     snap: float | None = None,
     max_pixels: int = 1 << 23,
-    workers: int | None = 1,
+    workers: int | None = None,
 ) -> LocalAlignment:
     """Align every frame of a burst to the reference, tile by tile, coarse to fine.
 
@@ -310,12 +310,12 @@ def align_local(
             photos 0-3 (moving-region EPE 0.507 -> 0.422 px).
         max_pixels: frames are processed in chunks of at most this many pixels (at least one
             frame per chunk); peak memory is a few dozen bytes per pixel of a chunk.
-        workers: frames aligned at once: with ``workers > 1`` (``None``: ``torch.get_num_threads()``
-            on the CPU, 1 elsewhere) the chunks are single frames aligned concurrently, one thread
-            each and per operation (the 1-thread result, bit for bit; no per-operation thread
-            barriers, which cost most under load); 1 (default): one chunk after the other, all
-            threads per operation (the faster of the two on a quiet machine is not measured yet:
-            ``benchmarks/results/handheld.md``, session 8).
+        workers: frames aligned at once: with ``workers > 1`` (``None``, the default:
+            ``torch.get_num_threads()`` on the CPU, 1 elsewhere) the chunks are single frames
+            aligned concurrently, one thread each and per operation (the 1-thread result, bit for
+            bit; no per-operation thread barriers); 1: one chunk after the other, all threads per
+            operation. 8 x 1 MP at 2 threads: 0.92-1.00 s against 1.15-1.45 s
+            (``benchmarks/results/handheld.md``, session 8).
 
     Returns:
         :class:`LocalAlignment`.

@@ -427,7 +427,7 @@ def merge_Wronski2019(
     fill_weight: float | None = None,
     fill_rejected: bool = True,
     tile_pixels: int | None = None,
-    workers: int | None = 1,
+    workers: int | None = None,
 ) -> HandheldResult:
     """Merge a burst into one HR image by steered kernel regression (Wronski et al. 2019).
 
@@ -471,10 +471,10 @@ def merge_Wronski2019(
             ``None``: :data:`BAND_PIXELS_CPU` on the CPU (bands whose per-pixel temporaries stay
             in cache), ``1 << 21`` on other devices (fewer kernel launches).
         workers: bands merged at once, one thread each and per operation (the 1-thread result,
-            bit for bit; without autograd only); ``None``: ``torch.get_num_threads()`` on the CPU,
-            1 elsewhere; 1 (default): the bands one after the other, all threads per operation
-            (which of the two is faster on a quiet machine is not measured yet:
-            ``benchmarks/results/handheld.md``, session 8).
+            bit for bit; without autograd only); ``None`` (default): ``torch.get_num_threads()``
+            on the CPU, 1 elsewhere; 1: the bands one after the other, all threads per operation.
+            8 x 1 MP x2 at 2 threads: 1.20-1.27 s against 1.45-1.51 s
+            (``benchmarks/results/handheld.md``, session 8).
 
     Returns:
         :class:`HandheldResult` (``image`` ``(C, H, W)``, 3 channels for a mosaic).
