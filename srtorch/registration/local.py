@@ -264,6 +264,7 @@ def align_local(
     fallback: float | None = None,
     fallback_shift: float = 0.15,
     max_pixels: int = 1 << 23,
+    workers: int | None = None,
 ) -> LocalAlignment:
     """Align every frame of a burst to the reference, tile by tile, coarse to fine.
 
@@ -327,6 +328,12 @@ def align_local(
             to 0 when ``fallback`` is on.
         max_pixels: frames are processed in chunks of at most this many pixels (at least one
             frame per chunk); peak memory is a few dozen bytes per pixel of a chunk.
+        workers: frames aligned at once: with ``workers > 1`` (``None``, the default:
+            ``torch.get_num_threads()`` on the CPU, 1 elsewhere) the chunks are single frames
+            aligned concurrently, one thread each and per operation (the 1-thread result, bit for
+            bit; no per-operation thread barriers); 1: one chunk after the other, all threads per
+            operation. 8 x 1 MP at 2 threads: 0.92-1.00 s against 1.15-1.45 s
+            (``benchmarks/results/handheld.md``, session 8).
 
     Returns:
         :class:`LocalAlignment`.
@@ -424,15 +431,38 @@ def align_local(
     resid = torch.zeros(B, N, ty, tx, dtype=cdt, device=dev)
     kept = None if fb is None else torch.zeros(B, N, ty, tx, dtype=torch.bool, device=dev)
     res_dense = None
-    for start in range(0, len(pairs), per):
+    if workers is None:
+        workers = torch.get_num_threads() if dev.type == "cpu" else 1
+    if not (isinstance(workers, int) and not isinstance(workers, bool) and workers >= 1):
+        raise ValueError(f"workers must be an integer >= 1 or None, got {workers!r}")
+    workers = min(workers, len(pairs))
+    if workers > 1:  # one frame per chunk, chunks concurrently (one thread each and per operation)
+        per = 1
+
+    def run(start: int):
         chunk = pairs[start : start + per]
         bi = torch.tensor([p[0] for p in chunk], device=dev)
         ki = torch.tensor([p[1] for p in chunk], device=dev)
         alt = grey[bi, ki]  # (M, h, w)
         Hc = None if Hs is None else Hs[bi, ki]
-        u, r, dense, kp = _align_chunk(
-            ref[bi], alt, Hc, T, factors, radii, int(lk_iters), prior, Tc, snap, fb
-        )
+        # one burst's chunk: its reference once, broadcast over the frames (not a copy per frame)
+        rc = ref[bi[:1]] if len({p[0] for p in chunk}) == 1 else ref[bi]
+        return bi, ki, _align_chunk(rc, alt, Hc, T, factors, radii, int(lk_iters), prior, Tc, snap, fb)
+
+    starts = range(0, len(pairs), per)
+    if workers > 1:
+        from concurrent.futures import ThreadPoolExecutor
+
+        threads = torch.get_num_threads()
+        torch.set_num_threads(1)
+        try:
+            with ThreadPoolExecutor(max_workers=workers) as pool:
+                done = list(pool.map(run, starts))
+        finally:
+            torch.set_num_threads(threads)
+    else:
+        done = (run(start) for start in starts)
+    for bi, ki, (u, r, dense, kp) in done:
         offs[bi, ki] = u
         if kept is not None:
             kept[bi, ki] = kp
@@ -499,6 +529,9 @@ def _align_chunk(
     ``None``) and the tiles that kept their offset (``(M, ty, tx)`` bool with ``fallback``, else ``None``)
     of ``M`` frame pairs.
 
+    ``ref`` is ``(M, h, w)``, or ``(1, h, w)`` when every pair has the same reference (broadcast:
+    its pyramid, gradients and noise level are computed once).
+
     Every level works on whole images: the frame is resampled once by the current field
     (tile offsets interpolated between centres), each candidate shift is a shifted view of
     it, and the per-tile costs are tile sums of ``S x S`` block sums; Lucas-Kanade sums use
@@ -525,8 +558,8 @@ def _align_chunk(
         S = T // 2
         hl, wl = ref_py[lev].shape[-2:]
         (ty, hp), (tx, wp) = _tile_count(hl, T, S), _tile_count(wl, T, S)
-        R = F.pad(ref_py[lev], (0, wp - wl, 0, hp - hl), mode="replicate")[:, 0]
-        A = F.pad(alt_py[lev], (0, wp - wl, 0, hp - hl), mode="replicate")[:, 0]
+        R = _pad(ref_py[lev], (0, wp - wl, 0, hp - hl))[:, 0]
+        A = _pad(alt_py[lev], (0, wp - wl, 0, hp - hl))[:, 0]
         if U is None:
             U = torch.zeros(M, 2, ty, tx, dtype=dt, device=dev)
         else:
@@ -565,7 +598,7 @@ def _align_chunk(
     # Lucas-Kanade at the finest level, on the original frame (homography composed, one interpolation)
     T, S = Tfin, Tfin // 2
     (ty, hp), (tx, wp) = _tile_count(h, T, S), _tile_count(w, T, S)
-    R = F.pad(ref[:, None], (0, wp - w, 0, hp - h), mode="replicate")[:, 0]
+    R = _pad(ref[:, None], (0, wp - w, 0, hp - h))[:, 0]
     pts = _pixel_grid((hp, wp), dt, dev)
     src = alt[:, None] if Hinv is not None else alt_w[:, None]
     if Hinv is not None:
@@ -671,6 +704,11 @@ def _align_chunk(
         best_f = torch.where(take[:, None], fc, best_f)
         best_c = torch.where(take, cc + thr, best_c)
     return U, res, best_f[:, :, :h, :w], keep
+
+
+def _pad(x: torch.Tensor, pads: tuple[int, int, int, int]) -> torch.Tensor:
+    """Replicate padding (``F.pad``), or ``x`` itself when nothing is added (no copy)."""
+    return x if not any(pads) else F.pad(x, pads, mode="replicate")
 
 
 def _tile_count(n: int, T: int, S: int) -> tuple[int, int]:

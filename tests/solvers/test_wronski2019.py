@@ -226,6 +226,55 @@ class TestMerge:
             torch.testing.assert_close(part.image, full.image, rtol=1e-6, atol=1e-6)
             torch.testing.assert_close(part.weight, full.weight, rtol=1e-6, atol=1e-6)
 
+    def test_band_size_invariant_with_flow(self):
+        # the default bands (BAND_PIXELS_CPU on the CPU) and any other size: the same pixels up to float
+        # rounding. Not bit for bit in general: the band's upsampled maps may differ from the whole
+        # image's by an ulp (torch's kernel; 1000 x 1000 frames match exactly), and on this rough flow
+        # an ulp can move a sample across a frame edge or a floor(): a weight of ~1e-5 in or out
+        g = torch.Generator().manual_seed(12)
+        frames = _texture(40, 52, g)[None].repeat(4, 1, 1, 1) + 0.01 * torch.randn(4, 3, 40, 52, generator=g)
+        flow = 0.6 * torch.randn(4, 2, 1, 1, generator=g) + 0.2 * torch.rand(4, 2, 40, 52, generator=g)
+        flow[0] = 0
+        full = merge_Wronski2019(frames, 2, flow=flow, tile_pixels=1 << 30)
+        for tp in (None, 1, 104 * 7, 3000):
+            part = merge_Wronski2019(frames, 2, flow=flow, tile_pixels=tp)
+            torch.testing.assert_close(part.image, full.image, rtol=0, atol=1e-5)
+            torch.testing.assert_close(part.weight, full.weight, rtol=0, atol=1e-4)
+        assert torch.equal(merge_Wronski2019(frames, 2, flow=flow).image, full.image)  # one band here
+
+    def test_concurrent_bands_equal_one_thread(self):
+        # workers=None at several threads: the bands concurrently, one thread each: the 1-thread result
+        g = torch.Generator().manual_seed(13)
+        frames = _texture(40, 52, g)[None].repeat(4, 1, 1, 1) + 0.01 * torch.randn(4, 3, 40, 52, generator=g)
+        flow = 0.6 * torch.randn(4, 2, 1, 1, generator=g) + 0.2 * torch.rand(4, 2, 40, 52, generator=g)
+        flow[0] = 0
+        threads = torch.get_num_threads()
+        try:
+            torch.set_num_threads(1)
+            one = merge_Wronski2019(frames, 2, flow=flow, tile_pixels=104 * 9)
+            torch.set_num_threads(3)
+            many = merge_Wronski2019(frames, 2, flow=flow, tile_pixels=104 * 9, workers=None)
+            assert torch.get_num_threads() == 3  # restored
+        finally:
+            torch.set_num_threads(threads)
+        assert torch.equal(one.image, many.image) and torch.equal(one.weight, many.weight)
+
+    def test_workers_option(self):
+        g = torch.Generator().manual_seed(14)
+        frames = _texture(20, 26, g)[None].repeat(3, 1, 1, 1) + 0.01 * torch.randn(3, 3, 20, 26, generator=g)
+        H = _eye(3)
+        H[1:, 0, 2] = torch.tensor([0.5, -0.3])
+        threads = torch.get_num_threads()
+        try:
+            torch.set_num_threads(1)
+            one = merge_Wronski2019(frames, 2, H_ref_src=H, tile_pixels=200, workers=1)
+            two = merge_Wronski2019(frames, 2, H_ref_src=H, tile_pixels=200, workers=2)
+        finally:
+            torch.set_num_threads(threads)
+        assert torch.equal(one.image, two.image) and torch.equal(one.weight, two.weight)
+        with pytest.raises(ValueError, match="workers"):
+            merge_Wronski2019(frames, 2, H_ref_src=H, workers=0)
+
     def test_autograd_path_equals_inplace_path(self):
         g = torch.Generator().manual_seed(10)
         frames = torch.rand(3, 3, 12, 10, generator=g)
