@@ -117,8 +117,15 @@ PATHS: tuple[str, ...] = (
 #: eia_lr 25.01, text 29.14, HDR+ 36.58 dB; ``real_bursts_s8_flowfb_choice_final.json``) and gains on the
 #: synthetic sets: CBSD68 moving-object bursts 27.34 / 24.47 → 27.83 / 25.22 dB (whole / object; picked on
 #: 4 of 8), parallax 26.75 / 27.28 / 28.18 → 27.58 / 27.82 / 29.50 (whole / far / near; picked on 7 of 8).
+#: ``map_edge`` is in since session 8 (lead), with ``score="frame_db"`` (:data:`DEFAULT_CHOICE_OPTIONS`),
+#: after the IMF noise weights: against the same choice without both, ``real_bursts --quick`` x2 Book
+#: −0.05, alpaca 21.84 → **22.86** (bicubic 22.80: every real burst now beats bicubic and shift-and-add),
+#: disk −0.07, eia_lr +0.98, text ±0, HDR+ +0.09; x3 alpaca +0.62 (now above bicubic), Book −0.09,
+#: disk −0.31, text −0.21, eia_lr ±0; ``--synthetic`` equal exposure +2.44 → +2.73 dB over bicubic,
+#: exposure-diverse +1.66 → +1.63 (302008, the noisiest, −1.25; 8 of 12 gain or tie); CBSD68 moving
+#: +0.08 / +0.01 (whole / object), parallax ±0 (``benchmarks/results/choose.md``, session 8, lead).
 DEFAULT_CANDIDATES: tuple[str, ...] = (
-    "map", "handheld", "map_blend", "handheld_local", "map_blend_local", "map_local",
+    "map", "handheld", "map_blend", "handheld_local", "map_blend_local", "map_local", "map_edge",
 )  # fmt: skip
 #: options of the ``map_local`` path (:func:`solve_map_flow` through the local flow): ``robust_rounds``
 #: re-weighting rounds on the flow's residuals, ``robust_options`` their ramp
@@ -159,9 +166,11 @@ MAP_EDGE_OPTIONS: dict[str, Any] = {"edge": 2.0, "reweight": 1}
 #: it ranks ``map_edge`` right on the tuning bursts (MDSP text −0.24 / −0.01 / −0.01 dB vs map where
 #: pooled said +0.04 / +0.24 ahead; alpaca +0.33 / +0.27 / +0.19) but as the default it lost eia_lr
 #: 0.21 dB (25.01 → 24.80) and disk 0.08, and with ``map_edge`` the exposure-diverse synthetic set
-#: 0.13 dB (``benchmarks/results/choose.md``, session 8), so it is not the default
+#: 0.13 dB (``benchmarks/results/choose.md``, session 8). It is the default since session 8 (lead), with
+#: ``map_edge`` among :data:`DEFAULT_CANDIDATES`, once the IMF noise weights (helper expo) had removed most
+#: of the exposure-diverse σ over-estimate (see :data:`DEFAULT_CANDIDATES`)
 DEFAULT_CHOICE_OPTIONS: dict[str, Any] = {"crop": 64, "n_crops": 4, "n_heldout": 3, "margin": 0.0,
-                                          "score": "pooled"}  # fmt: skip
+                                          "score": "frame_db"}  # fmt: skip
 #: ``score`` of :func:`choose_path`
 SCORES: tuple[str, ...] = ("frame_db", "pooled")
 

@@ -58,10 +58,10 @@ class TestChoosePath:
         frames, H = _static()
         ch = choose_path(frames, H, 2, psf=0.7, sr_options=OPTS, **SMALL)
         assert isinstance(ch, PathChoice) and set(ch.candidates) <= set(DEFAULT_CANDIDATES)
-        assert ch.path in ("map", "map_blend", "map_blend_local")  # the deconvolving solver
+        assert ch.path in ("map", "map_blend", "map_blend_local", "map_edge")  # the deconvolving solver
         assert ch.psnr["map"] > ch.psnr["handheld"] + 1.0 and ch.predict_sigma["map"] > 0
         if ch.motion == "homography":  # the flow predicted no better than the true homographies
-            assert ch.candidates == ["map", "handheld", "map_blend"]
+            assert ch.candidates == ["map", "handheld", "map_blend", "map_edge"]
         ch = choose_path(frames, H, 2, psf=0.7, sr_options=OPTS, candidates=("map", "handheld"), **SMALL)
         assert ch.path == "map" and ch.motion == "homography"
 
@@ -89,7 +89,7 @@ class TestChoosePath:
               "n_heldout": 1}  # fmt: skip
         a = choose_path(frames, H, 2, score="frame_db", **kw)
         b = choose_path(frames, H, 2, score="pooled", **kw)
-        assert DEFAULT_CHOICE_OPTIONS["score"] == "pooled" and a.score == "frame_db" and b.score == "pooled"
+        assert DEFAULT_CHOICE_OPTIONS["score"] == "frame_db" and a.score == "frame_db" and b.score == "pooled"
         assert "frame_db" in a.to_dict()["criterion"]
         assert b.to_dict()["criterion"] == "leave-one-frame-out prediction MSE"
         for p in ("map", "handheld"):
@@ -161,9 +161,9 @@ class TestEnhanceBurstPath:
         rep = res.to_dict()
         json.dumps(rep)
         assert rep["path"]["path"] == pc["path"] and rep["path"]["reason"]
-        assert pc["criterion"] == "leave-one-frame-out prediction MSE"  # score="pooled", the default
-        fd = enhance_burst(frames, 2, homographies=H, path_options={**SMALL, "score": "frame_db"})
-        assert "frame_db" in fd.path_choice["criterion"]
+        assert "frame_db" in pc["criterion"]  # score="frame_db", the default
+        po = enhance_burst(frames, 2, homographies=H, path_options={**SMALL, "score": "pooled"})
+        assert po.path_choice["criterion"] == "leave-one-frame-out prediction MSE"
 
     def test_forced_paths(self):
         frames, H = _static(n=5, size=64)
