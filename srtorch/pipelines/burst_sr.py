@@ -496,9 +496,8 @@ def enhance_burst(
             :data:`~srtorch.pipelines.choose.DEFAULT_CANDIDATES`: ``"map"`` (the default solver),
             ``"handheld"`` (the kernel-regression merge), ``"map_blend"`` (the solver's estimate, the
             merge where the robust weights left only the reference) and their local-alignment
-            versions ``"handheld_local"`` / ``"map_blend_local"`` / ``"map_local"``, and ``"map_edge"``
-            (the default solver with the edge-preserving prior, ``choose.MAP_EDGE_OPTIONS``); or one of
-            ``PATHS`` forced. The path and
+            versions ``"handheld_local"`` / ``"map_blend_local"`` / ``"map_local"``, and ``"map_edge"`` (with
+            the edge-preserving prior, ``choose.MAP_EDGE_OPTIONS``); or one of ``PATHS`` forced. The path and
             the candidates' errors are in :attr:`EnhanceResult.path_choice`. Ignored with a ``method``.
         path_options: options of ``path="auto"`` (``candidates``, ``margin``, ``crop``,
             ``n_crops``, ``n_heldout``, ``score``, ``handheld_options``).
