@@ -124,7 +124,7 @@ class JobResult:
                     "warnings": list(self.warnings), "timing_s": dict(self.timings)})  # fmt: skip
         if self.kind == "raw":
             rep.update({"bits": self.settings.bits, "input_frames": len(self.paths),
-                        "path": "raw pipeline: process_raw_burst"})  # fmt: skip
+                        "pipeline": "raw pipeline: process_raw_burst"})  # fmt: skip
             return rep
         from srtorch.pipelines.burst_sr import DEFAULT_ROBUST_OPTIONS
 
@@ -135,7 +135,8 @@ class JobResult:
             {
                 "solver_options": res.sr_info.get("options", {}),
                 "robust_options": (dict(DEFAULT_ROBUST_OPTIONS) if default else {}) if robust else None,
-                "path": "single frame: super_resolve" if single else "pipeline: enhance_burst",
+                # the front door that ran; "path" stays the path choice of enhance_burst's report
+                "pipeline": "single frame: super_resolve" if single else "pipeline: enhance_burst",
                 "psf_sigma_lr": res.psf_sigma,
                 "psf_sigma_requested": self.settings.psf_sigma,
             }

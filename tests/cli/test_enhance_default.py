@@ -21,6 +21,7 @@ from srtorch.pipelines.burst_sr import (
     enhance_burst,
     resolve_lam,
 )
+from srtorch.pipelines.choose import PATHS
 from srtorch.solvers import make_operator, super_resolve
 
 Q = 0.5 / 65535 + 1e-7  # 16-bit PNG rounding
@@ -57,7 +58,10 @@ def _run(paths, hj, out, rep, *extra):
 def test_default_is_the_pipelines(burst, tmp_path):
     paths, hj, y, H = burst
     img, r = _run(paths, hj, tmp_path / "o.png", tmp_path / "r.json")
-    assert r["method"] == DEFAULT_SOLVER == "cg" and r["path"].startswith("pipeline")
+    assert r["method"] == DEFAULT_SOLVER == "cg" and r["pipeline"].startswith("pipeline")
+    # the path choice (which path and why) reaches the JSON report under "path"
+    assert isinstance(r["path"], dict) and r["path"]["path"] in PATHS
+    assert set(r["path"]) & {"reason", "skipped", "note"}  # and why
     assert r["solver_options"] == {**DEFAULT_SOLVER_OPTIONS, "interpolation": "bilinear"}
     assert r["robust"] is True and r["robust_options"] == DEFAULT_ROBUST_OPTIONS
     assert r["photometric"] == "none" and r["detection"]["photometric"] is False
@@ -107,7 +111,7 @@ def test_single_frame_uses_the_pipelines_solver(burst, tmp_path):
     args = ["enhance", paths[1], "--scale", "2", "-o", str(tmp_path / "o.png"), "--json", str(rep)]
     assert main([*args, "--bits", "16", "-q"]) == 0
     r = json.loads(rep.read_text())
-    assert r["method"] == "cg" and r["robust"] is False and r["path"].startswith("single")
+    assert r["method"] == "cg" and r["robust"] is False and r["pipeline"].startswith("single")
     assert r["solver_options"] == {**DEFAULT_SOLVER_OPTIONS, "interpolation": "bilinear"}
     assert r["lam"] == resolve_lam("auto", y[1])[0] and r["noise_sigma"] == resolve_lam("auto", y[1])[1]
     opts = {**DEFAULT_SOLVER_OPTIONS, "lam": r["lam"]}
@@ -122,7 +126,7 @@ def test_single_frame_named_method_reports_its_own_lam(burst, tmp_path):
     args = ["enhance", paths[1], "--scale", "2", "-o", str(tmp_path / "o.png"), "--json", str(rep)]
     assert main([*args, "--method", "map_tgv", "--iterations", "1", "-q"]) == 0
     r = json.loads(rep.read_text())
-    assert r["method"] == "map_tgv" and r["path"].startswith("single")
+    assert r["method"] == "map_tgv" and r["pipeline"].startswith("single")
     assert r["lam"] == 3e-4 and r["noise_sigma"] is None
 
 

@@ -158,7 +158,7 @@ def test_single_frame_is_the_same_everywhere(burst, tmp_path):
     assert torch.equal(img, read_image(tmp_path / "b" / "one" / "result.png"))
     assert torch.equal(img, _file(job, tmp_path / "py.png"))
     for r in (json.loads(rep.read_text()), json.loads((tmp_path / "b" / "one" / "report.json").read_text())):
-        assert r["warnings"] == [SINGLE_FRAME_WARNING] and r["path"].startswith("single frame")
+        assert r["warnings"] == [SINGLE_FRAME_WARNING] and r["pipeline"].startswith("single frame")
     # HDR and the handheld merge need a burst: refused the same way everywhere
     with pytest.raises(ValueError, match="at least 2 frames"):
         run_burst_job([one / "f0.png"], {"hdr": True, "exposures": [1.0]})
