@@ -60,6 +60,7 @@ import torch.nn.functional as F
 
 from srtorch.core.checks import ShapeError, check_finite, check_shape, check_tensor
 from srtorch.core.geometry import homography_flow, pixel_grid_to_normalized  # homography_flow: re-exported
+from srtorch.core.threads import map_pieces, resolve_workers
 
 __all__ = ["LocalAlignment", "align_local", "invert_flow", "homography_flow"]
 
@@ -431,11 +432,7 @@ def align_local(
     resid = torch.zeros(B, N, ty, tx, dtype=cdt, device=dev)
     kept = None if fb is None else torch.zeros(B, N, ty, tx, dtype=torch.bool, device=dev)
     res_dense = None
-    if workers is None:
-        workers = torch.get_num_threads() if dev.type == "cpu" else 1
-    if not (isinstance(workers, int) and not isinstance(workers, bool) and workers >= 1):
-        raise ValueError(f"workers must be an integer >= 1 or None, got {workers!r}")
-    workers = min(workers, len(pairs))
+    workers = min(resolve_workers(workers, dev), len(pairs))
     if workers > 1:  # one frame per chunk, chunks concurrently (one thread each and per operation)
         per = 1
 
@@ -449,20 +446,7 @@ def align_local(
         rc = ref[bi[:1]] if len({p[0] for p in chunk}) == 1 else ref[bi]
         return bi, ki, _align_chunk(rc, alt, Hc, T, factors, radii, int(lk_iters), prior, Tc, snap, fb)
 
-    starts = range(0, len(pairs), per)
-    if workers > 1:
-        from concurrent.futures import ThreadPoolExecutor
-
-        threads = torch.get_num_threads()
-        torch.set_num_threads(1)
-        try:
-            with ThreadPoolExecutor(max_workers=workers) as pool:
-                done = list(pool.map(run, starts))
-        finally:
-            torch.set_num_threads(threads)
-    else:
-        done = (run(start) for start in starts)
-    for bi, ki, (u, r, dense, kp) in done:
+    for bi, ki, (u, r, dense, kp) in map_pieces(run, range(0, len(pairs), per), workers):
         offs[bi, ki] = u
         if kept is not None:
             kept[bi, ki] = kp

@@ -26,6 +26,7 @@ import torch
 import torch.nn.functional as F
 
 from srtorch.core.checks import BurstError, check_choice, check_finite, check_shape, check_tensor
+from srtorch.core.threads import one_thread_per_operation, resolve_workers
 from srtorch.features.detect import detect_keypoints, to_gray
 from srtorch.registration.ncc import NCCMatches, apply_homography, ncc_match
 from srtorch.registration.ransac import ransac_homography
@@ -802,10 +803,7 @@ def register_burst(
 
 def _pair_workers(frames: torch.Tensor, workers: int | None, chain: bool, refine: bool, pairs: int) -> int:
     """How many frame pairs :func:`register_burst` registers at once (1: one after the other)."""
-    if workers is None:
-        workers = torch.get_num_threads() if frames.device.type == "cpu" else 1
-    if not (isinstance(workers, int) and not isinstance(workers, bool) and workers >= 1):
-        raise ValueError(f"workers must be an integer >= 1 or None, got {workers!r}")
+    workers = resolve_workers(workers, frames.device)
     if chain or not refine:  # chained pairs depend on their neighbours' results; no dense stage to share
         return 1
     return min(workers, pairs)
@@ -850,18 +848,13 @@ def _register_pairs_concurrently(
                 cache = caches[tuple(clip)] = prime_reference_cache(kw["rc"], levels, tuple(clip), {})
         return _dense_stage(**{**kw, "clip": clip, "reference_cache": cache})
 
-    threads = torch.get_num_threads()
-    torch.set_num_threads(1)
-    try:
-        with ThreadPoolExecutor(max_workers=workers) as pool:
-            jobs: dict = {}
-            for i in idx:
-                args = sig.bind(frames[reference : reference + 1], frames[i : i + 1],
-                                keypoints_ref=kps[reference], keypoints_src=kps[i], generator=generator,
-                                **opts)  # fmt: skip
-                args.apply_defaults()
-                res, kw = _pair_parts(**args.arguments)
-                jobs[i] = res if kw is None else pool.submit(dense, kw)
-            return {i: j if isinstance(j, PairRegistration) else j.result() for i, j in jobs.items()}
-    finally:
-        torch.set_num_threads(threads)
+    with one_thread_per_operation(), ThreadPoolExecutor(max_workers=workers) as pool:
+        jobs: dict = {}
+        for i in idx:
+            args = sig.bind(frames[reference : reference + 1], frames[i : i + 1],
+                            keypoints_ref=kps[reference], keypoints_src=kps[i], generator=generator,
+                            **opts)  # fmt: skip
+            args.apply_defaults()
+            res, kw = _pair_parts(**args.arguments)
+            jobs[i] = res if kw is None else pool.submit(dense, kw)
+        return {i: j if isinstance(j, PairRegistration) else j.result() for i, j in jobs.items()}

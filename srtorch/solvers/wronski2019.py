@@ -75,6 +75,7 @@ import torch.nn.functional as F_
 
 from srtorch.core.checks import BurstError, ShapeError, check_finite, check_shape
 from srtorch.core.geometry import homography_flow, pixel_grid_to_normalized, sample_bilinear
+from srtorch.core.threads import map_pieces, resolve_workers
 
 __all__ = [
     "BAND_PIXELS_CPU",
@@ -697,7 +698,7 @@ def merge_Wronski2019(
             fill_w: Any = eps
         else:  # weight eps where every other frame is rejected (or unseen), ~0 where all agree
             fill_w = (1 - acc / (n - 1)).clamp(0, 1).mul(eps).clamp_min(1e-6)  # (P,)
-            num = num.addcmul_(band_fill, fill_w) if inplace else num + band_fill * fill_w
+            num.addcmul_(band_fill, fill_w)
             den = den.add_(fill_w)
         if inplace:
             image[:, r0 : r0 + hb] = num.div_(den).view(Cout, hb, Wo)
@@ -707,24 +708,9 @@ def merge_Wronski2019(
             out_w.append((den - fill_w).view(Cw, hb, Wo))
 
     starts = list(range(0, Ho, rows))
-    if workers is None:
-        workers = torch.get_num_threads() if dev.type == "cpu" and inplace else 1
-    if not (isinstance(workers, int) and not isinstance(workers, bool) and workers >= 1):
-        raise ValueError(f"workers must be an integer >= 1 or None, got {workers!r}")
-    workers = min(workers, len(starts)) if inplace else 1
-    if workers > 1:  # bands concurrently, one thread each and per operation (no per-op thread barriers)
-        from concurrent.futures import ThreadPoolExecutor
-
-        threads = torch.get_num_threads()
-        torch.set_num_threads(1)
-        try:
-            with ThreadPoolExecutor(max_workers=workers) as pool:
-                list(pool.map(band, starts))
-        finally:
-            torch.set_num_threads(threads)
-    else:
-        for r0 in starts:
-            band(r0)
+    workers = min(resolve_workers(workers, dev), len(starts)) if inplace else 1  # autograd: one by one
+    for _ in map_pieces(band, starts, workers):  # bands concurrently: no per-operation thread barriers
+        pass
     if not inplace:
         image, weight = torch.cat(out_img, 1), torch.cat(out_w, 1)
     return HandheldResult(

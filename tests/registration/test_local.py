@@ -30,6 +30,19 @@ def _shifted(x, d):
     return warp_homography(x, H[None])[:, 0]
 
 
+def _moving_object_pair(rng):
+    """A reference and a frame where a 64x80 textured object (rows 32-95, columns 40-119) moves by
+    ``d = (4, -3)`` px over a still textured background: ``(ref, frame, d)``, each ``(1, 1, 128, 160)``."""
+    bg = _texture(rng, 128, 160)
+    obj = _texture(rng, 128, 160, sigma=1.0)
+    mask = torch.zeros(1, 1, 128, 160)
+    mask[..., 32:96, 40:120] = 1
+    ref = bg * (1 - mask) + obj * mask
+    d = (4.0, -3.0)  # the object moves, the background does not
+    moved_obj, moved_mask = _shifted(obj, d), _shifted(mask, d)
+    return ref, bg * (1 - moved_mask) + moved_obj * moved_mask, d
+
+
 def _crop(x):
     return x[..., M:-M, M:-M]
 
@@ -77,14 +90,7 @@ class TestAlignLocal:
         assert float((al.flow_src_ref - true).norm(dim=1)[:, 16:-16, 16:-16].max()) < 0.15
 
     def test_moving_object_found(self, rng):
-        bg = _texture(rng, 128, 160)
-        obj = _texture(rng, 128, 160, sigma=1.0)
-        mask = torch.zeros(1, 1, 128, 160)
-        mask[..., 32:96, 40:120] = 1
-        ref = bg * (1 - mask) + obj * mask
-        d = (4.0, -3.0)  # the object moves, the background does not
-        moved_obj, moved_mask = _shifted(obj, d), _shifted(mask, d)
-        frame = bg * (1 - moved_mask) + moved_obj * moved_mask
+        ref, frame, d = _moving_object_pair(rng)
         al = align_local(torch.cat([ref, frame]), 0)
         fl = al.flow_src_ref[1]
         inner = fl[:, 52:76, 60:100]  # more than a tile away from the motion boundary
@@ -265,14 +271,7 @@ class TestFallback:
         assert int(anyd.tile_local.sum()) > int(al.tile_local.sum())
 
     def test_moving_object_kept(self, rng):
-        bg = _texture(rng, 128, 160)
-        obj = _texture(rng, 128, 160, sigma=1.0)
-        mask = torch.zeros(1, 1, 128, 160)
-        mask[..., 32:96, 40:120] = 1
-        ref = bg * (1 - mask) + obj * mask
-        d = (4.0, -3.0)
-        moved_obj, moved_mask = _shifted(obj, d), _shifted(mask, d)
-        frame = bg * (1 - moved_mask) + moved_obj * moved_mask
+        ref, frame, d = _moving_object_pair(rng)
         plain = align_local(torch.cat([ref, frame]), 0)
         al = align_local(torch.cat([ref, frame]), 0, fallback=0.5)
         fl = al.flow_src_ref[1]
