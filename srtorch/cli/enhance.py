@@ -31,7 +31,8 @@ PSF: without ``--psf-sigma`` (``auto``) the Gaussian PSF width is chosen per bur
 leave-one-frame-out prediction (:func:`srtorch.pipelines.calibrate.calibrate_burst`: on a few
 textured crops, every candidate σ reconstructs from the other frames and predicts a held-out one);
 the JSON report gives the σ used (``psf_sigma_lr``) and the prediction-error curve
-(``calibration``). A single frame and raw bursts use :data:`FALLBACK_PSF_SIGMA`.
+(``calibration``); raw bursts (DSR / OSR) are calibrated on their demosaicked frames. A single
+frame uses :data:`FALLBACK_PSF_SIGMA`.
 
 Photometry: without any flag (``--photometric auto``) the frames are checked for
 exposure differences (EXIF exposure times, else intensity ratios on the registered
@@ -146,7 +147,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         default="auto",
         metavar="SIGMA|auto",
         help="Gaussian PSF sigma in LR pixels, 0 = no optical blur (default auto: chosen per burst by "
-        f"leave-one-frame-out prediction; one frame or raw bursts: {FALLBACK_PSF_SIGMA:g})",
+        f"leave-one-frame-out prediction, raw bursts too; one frame: {FALLBACK_PSF_SIGMA:g})",
     )
     parser.add_argument("--iterations", type=int, default=None, help="iterations (default: the method's)")
     parser.add_argument(

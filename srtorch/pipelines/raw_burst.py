@@ -604,11 +604,43 @@ def _reconstruction_stage(mode, z, Hu, F, pattern, ref, meta, wb, demosaic_metho
             opts["noise_sigma"] = _profile_sigma(z[ref, 0], pattern, wb, prof)
         cam = demosaic_multiframe(z[None], Hu[None], pattern, ref=ref, **opts)[0]
         return cam, sr_info
+    calibration = None
+    if isinstance(psf, str):
+        psf, calibration = _raw_psf(psf, z, Hu, F, pattern, ref, demosaic_method, demosaic_options)
     fn = dsr if mode == "dsr" else osr
     extra = {"demosaic_options": demosaic_options} if mode == "dsr" else {}
     res = fn(z[None], Hu, F, pattern, demosaic_method=demosaic_method, method=method, psf=psf, reference=ref,
              **extra, **sr_options)  # fmt: skip
-    return res.x[0], res.to_dict()
+    info = {**res.to_dict(), "psf_sigma": psf if psf is None else float(psf)}
+    if calibration is not None:
+        info["calibration"] = calibration
+    return res.x[0], info
+
+
+def _raw_psf(psf, z, Hu, F, pattern, ref, demosaic_method, demosaic_options) -> tuple[Any, dict[str, Any]]:
+    """``psf="auto"`` of DSR / OSR: ``(σ in mosaic pixels or None for no blur, calibration report)``.
+
+    The PSF belongs to the camera, so it is chosen as for RGB bursts: every used frame demosaicked
+    (the single-frame method DSR uses), then :func:`srtorch.pipelines.burst_sr.calibrate_psf`
+    (leave-one-frame-out prediction with the default solver). Bursts too small to hold a frame out
+    (:func:`srtorch.pipelines.stages.calibration_skip_reason`) get
+    :data:`~srtorch.pipelines.settings.FALLBACK_PSF_SIGMA`, with the reason in the report.
+    """
+    from srtorch.demosaic import DEFAULT_METHOD as DM
+    from srtorch.demosaic import demosaic
+    from srtorch.pipelines.burst_sr import calibrate_psf
+    from srtorch.pipelines.settings import FALLBACK_PSF_SIGMA
+    from srtorch.pipelines.stages import calibration_skip_reason
+
+    if psf != "auto":
+        raise ValueError(f"psf must be a number, None or 'auto', got {psf!r}")
+    t0 = time.perf_counter()
+    rgb = demosaic(z, pattern, method=demosaic_method or DM, **(demosaic_options or {}))
+    skipped = calibration_skip_reason(rgb)
+    if skipped is not None:
+        return FALLBACK_PSF_SIGMA, {"psf": FALLBACK_PSF_SIGMA, "skipped": skipped}
+    cal, _ = calibrate_psf(rgb, Hu, F, reference=ref)
+    return cal.psf, {**cal.to_dict(), "seconds": time.perf_counter() - t0}
 
 
 def _raw_mode(scale: int, mode: str, method: str | None) -> tuple[int, str, str | None]:
@@ -646,7 +678,7 @@ def process_raw_burst(
     demosaic_method: str | None = None,
     demosaic_options: dict[str, Any] | None = None,
     method: str | None = None,
-    psf: Any = 1.0,
+    psf: Any = "auto",
     registration_options: dict[str, Any] | None = None,
     registration_image: str = "green",
     generator: torch.Generator | None = None,
@@ -693,9 +725,10 @@ def process_raw_burst(
             white level is above what the sensor reaches); ``0`` keeps the file's level.
         demosaic_method, demosaic_options: single-frame method (DSR, OSR's initial estimate,
             ``single``) and options (``multiframe``: options of ``demosaic_multiframe``).
-        method, psf, **sr_options: SR solver, PSF (Gaussian σ in mosaic pixels) and solver
-            options (``max_iter``, ``lam``...); used by DSR/OSR only, ignored by the
-            demosaicking modes.
+        method, psf, **sr_options: SR solver, PSF (Gaussian σ in mosaic pixels; ``"auto"``: chosen
+            per burst by leave-one-frame-out prediction on the demosaicked frames, as for RGB bursts,
+            reported under ``sr_info["calibration"]``; ``None``: no blur) and solver options
+            (``max_iter``, ``lam``...); used by DSR/OSR only, ignored by the demosaicking modes.
         registration_options: options of :func:`srtorch.registration.register_burst`.
         registration_image: ``"green"`` (full-resolution bilinear green plane; default:
             about 4x more accurate than the half-resolution image on held-out synthetic

@@ -269,7 +269,7 @@ def _raw(burst, st: JobSettings, homographies, generator):
         white_balance=st.white_balance,
         demosaic_method=st.demosaic_method,
         method=st.method,
-        psf=st.psf(fallback=True),
+        psf=st.psf(),
         generator=generator,
         **st.solver_options(),
     )

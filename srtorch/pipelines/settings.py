@@ -113,7 +113,7 @@ class JobSettings:
         weights: certainty weights ``hat``, ``unit``, ``debevec``.
         robust: down-weight regions that disagree with the model (moving objects).
         psf_sigma: Gaussian PSF σ in LR pixels (``0``: no optical blur) or ``"auto"`` (calibrated per
-            burst; :data:`FALLBACK_PSF_SIGMA` for one frame and raw bursts).
+            burst, raw DSR / OSR too; :data:`FALLBACK_PSF_SIGMA` for one frame).
         max_iter, interpolation, tile: solver options (``None``: the method's defaults).
         bits: bits of integer outputs (:data:`DEFAULT_BITS`; JPEG is 8).
         seed: seed of the registration's RANSAC (:data:`DEFAULT_SEED`).
@@ -245,11 +245,10 @@ class JobSettings:
             return RAW_SOLVER
         return HDR_SOLVER if self.hdr else DEFAULT_SOLVER
 
-    def psf(self, *, fallback: bool = False) -> float | str | None:
-        """The pipelines' ``psf`` argument: ``"auto"`` (or :data:`FALLBACK_PSF_SIGMA` with
-        ``fallback``), ``None`` for 0, else σ."""
+    def psf(self) -> float | str | None:
+        """The pipelines' ``psf`` argument: ``"auto"``, ``None`` for 0, else σ."""
         if self.psf_sigma == "auto":
-            return FALLBACK_PSF_SIGMA if fallback else "auto"
+            return "auto"
         return float(self.psf_sigma) if self.psf_sigma > 0 else None
 
     def solver_options(self) -> dict[str, Any]:

@@ -326,3 +326,31 @@ def test_multiframe_takes_its_noise_sigma_from_the_noise_profile(monkeypatch):
     process_raw_burst(z, 1, cfa="RGGB", metadata={**meta, "noise_profile": prof}, homographies=H,
                       mode="multiframe", demosaic_options=opts)  # fmt: skip
     assert seen[-1]["noise_sigma"] == 0.02  # a given sigma wins
+
+
+def test_dsr_psf_auto_is_calibrated_on_the_burst_and_reported():
+    g = torch.Generator().manual_seed(7)
+    sb = synthesize_burst(
+        _scene(g, 144, cells=36), 6, 2, psf=0.5, cfa="RGGB", noise_sigma=0.005, bits=None, max_shift=2.0,
+        max_rotation_deg=0.5, max_scale=0.0, max_perspective=0.0, margin=4, generator=g,
+    )  # fmt: skip
+    z, H = sb.frames[0], sb.H_ref_src[0]
+    none = {"white_balance": "none", "color_matrix": "none", "max_iter": 5}
+    auto = process_raw_burst(z, 2, cfa="RGGB", homographies=H, mode="dsr", **none)
+    cal = auto.sr_info["calibration"]
+    assert set(cal) >= {"psf_sigma", "sigma_curve", "heldout"} and cal["seconds"] > 0
+    # the report's σ is the one the solve used (demosaicking adds a little blur to the generator's 0.5)
+    assert 0.3 <= cal["psf_sigma"] <= 1.0 and auto.sr_info["psf_sigma"] == pytest.approx(cal["psf_sigma"])
+    fixed = process_raw_burst(z, 2, cfa="RGGB", homographies=H, mode="dsr", psf=1.0, **none)
+    assert "calibration" not in fixed.sr_info and fixed.sr_info["psf_sigma"] == 1.0
+    gt = sb.hr[0]
+
+    def psnr(x):
+        return float(-10 * torch.log10(((x.clamp(0, 1) - gt)[:, 8:-8, 8:-8] ** 2).mean()))
+
+    assert psnr(auto.camera_rgb) > psnr(fixed.camera_rgb)
+    # two frames: nothing left to hold out, the fallback σ with the reason
+    two = process_raw_burst(z[:2], 2, cfa="RGGB", homographies=H[:2], mode="dsr", **none)
+    assert two.sr_info["calibration"]["skipped"] and two.sr_info["calibration"]["psf"] == 1.0
+    with pytest.raises(ValueError, match="psf"):
+        process_raw_burst(z, 2, cfa="RGGB", homographies=H, mode="dsr", psf="wide", **none)

@@ -64,7 +64,7 @@ class TestJobSettings:
         assert JobSettings(hdr=True).solver() == burst_sr.HDR_SOLVER == "sd"
         assert s.solver(raw=True) == enhance.RAW_DEFAULT_METHOD
         assert burst_sr.FALLBACK_PSF_SIGMA == enhance.FALLBACK_PSF_SIGMA == FALLBACK_PSF_SIGMA
-        assert s.psf() == "auto" and s.psf(fallback=True) == FALLBACK_PSF_SIGMA
+        assert s.psf() == "auto"
         assert JobSettings(psf_sigma=0).psf() is None and s.bits == DEFAULT_BITS == 16
 
     def test_unknown_key_is_actionable(self):
