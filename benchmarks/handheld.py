@@ -18,7 +18,8 @@ layer (the layers as the reference sees them); ``shift_add`` warps by the far la
 ``--paths`` adds ``enhance_burst(path=...)`` peers (forced paths, e.g. ``map_local``;
 ``map_local@fallback=0.3`` runs it with those ``MAP_LOCAL_OPTIONS``), ``--candidates`` the path
 choice among other candidates (``auto_candidates``; an ``@`` suffix on the last one sets
-``MAP_LOCAL_OPTIONS`` the same way), ``--paths-only`` skips the default itself.
+``MAP_LOCAL_OPTIONS`` the same way), ``--paths-only`` skips the default itself; ``--variants NAME=JSON``
+adds the default with other ``enhance_burst`` options (peer ``var_NAME``, e.g. ``calibration_options``).
 
 Compared in one process, PSNR against the ground truth (border of 4F HR px cropped; inside
 the object's disc on every frame's position for ``--moving``):
@@ -258,6 +259,7 @@ def run_quality(a) -> dict:
                     score("default", res.image.permute(1, 2, 0).numpy())
                     if res.path_choice is not None:
                         row["default_path"] = res.path_choice["path"]
+                    row["default_psf"] = res.psf_sigma
                 if a.map_peer:  # the session-5 default (path="map") in the same process
                     t0 = time.process_time()
                     res = enhance_burst(ft, F, homographies=H_est, path="map")
@@ -272,6 +274,15 @@ def run_quality(a) -> dict:
                     row["cpu_auto_candidates"] = time.process_time() - t0
                     score("auto_candidates", res.image.permute(1, 2, 0).numpy())
                     row["auto_candidates_path"] = res.path_choice["path"]
+                for spec in a.variants:  # the default with other enhance_burst options (under study)
+                    vname, _, vjson = spec.partition("=")
+                    t0 = time.process_time()
+                    res = enhance_burst(ft, F, homographies=H_est, **json.loads(vjson))
+                    row[f"cpu_var_{vname}"] = time.process_time() - t0
+                    score(f"var_{vname}", res.image.permute(1, 2, 0).numpy())
+                    if res.path_choice is not None:
+                        row[f"var_{vname}_path"] = res.path_choice["path"]
+                    row[f"var_{vname}_psf"] = res.psf_sigma
                 for pth in a.paths:  # forced paths of the pipeline, e.g. map_local, map_local@fallback=0.3
                     name, ov = split_path_variant(pth)
                     t0 = time.process_time()
@@ -369,6 +380,9 @@ def main() -> None:
     ap.add_argument("--paths", nargs="*", default=[], help="forced enhance_burst paths to add as peers")
     ap.add_argument("--candidates", nargs="*", default=[],
                     help="also path='auto' among these candidates (peer 'auto_candidates')")  # fmt: skip
+    ap.add_argument("--variants", nargs="*", default=[],
+                    help="NAME=JSON: also enhance_burst(**JSON) (peer 'var_NAME'), e.g. "
+                         "'mc={\"calibration_options\": {\"motion_crops\": true}}'")  # fmt: skip
     ap.add_argument("--no-default", action="store_true", help="skip the (slow) pipeline peers")
     ap.add_argument(
         "--paths-only",
