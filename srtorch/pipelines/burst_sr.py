@@ -348,6 +348,8 @@ def calibrate_psf(
     mapped = frames if model is None else model.apply(frames)
     W = data_weights(frames, weights, model)
     lam_num, _ = resolve_lam("auto" if lam is None else lam, frames[reference])
+    if opts.pop("motion_crops", False):  # crops where the homographies explain the burst
+        opts["crop_weight"] = motion_explained_map(mapped, H_ref_src, reference, W)
     scale_l = float(opts.pop("lam_scale"))
     if not (math.isfinite(scale_l) and scale_l > 0):
         raise ValueError(f"lam_scale must be a positive number, got {scale_l}")
@@ -362,6 +364,41 @@ def calibrate_psf(
         cal.lam = cal.lam / scale_l
         return cal, cal.lam
     return cal, lam
+
+
+def explained_map(
+    weights: torch.Tensor, H_ref_src: torch.Tensor, reference: int = 0, *, reduce: str = "min"
+) -> torch.Tensor:
+    """How well the homographies explain the burst at each reference pixel, ``(h, w)`` in [0, 1].
+
+    ``weights`` ``(N, 1, h, w)`` are per-frame agreement weights on each frame's own grid (e.g.
+    :func:`srtorch.pipelines.robust.reference_difference_weights`: 0 where the frame disagrees with the
+    reference warped into it, an independently moving object); each is sampled at the reference pixels
+    (through ``H_ref_src⁻¹``) and the non-reference frames that see the pixel are reduced (``"min"``,
+    the default: explained only where every frame agrees, as an object that moves little in some frames
+    still disagrees in the others; or ``"mean"``); 1 where no frame sees it.
+
+    Example:
+        >>> w = torch.ones(3, 1, 8, 8); w[1:, :, 2:4, 2:4] = 0  # frames 1, 2 disagree on a square
+        >>> m = explained_map(w, torch.eye(3).repeat(3, 1, 1))
+        >>> float(m[3, 3]), float(m[6, 6])
+        (0.0, 1.0)
+    """
+    from srtorch.operators.functional.warp import warp_homography
+
+    N, _, h, w = weights.shape
+    others = [i for i in range(N) if i != reference]
+    if not others:
+        return torch.ones(h, w, dtype=weights.dtype, device=weights.device)
+    Hinv = torch.linalg.inv(H_ref_src[others].to(torch.float64)).to(weights.dtype)
+    x = torch.cat([weights[others, :1], torch.ones_like(weights[others, :1])], 1)  # (n, 2, h, w)
+    out = torch.cat([warp_homography(x[i : i + 1], Hinv[i : i + 1]) for i in range(len(others))], 1)[0]
+    check_choice(reduce, ("min", "mean"), "reduce")
+    seen = out[:, 1] > 0.999
+    if reduce == "min":
+        return torch.where(seen, out[:, 0], torch.ones_like(out[:, 0])).amin(0).clamp(0, 1)
+    num, cnt = (out[:, 0] * seen).sum(0), seen.sum(0).to(out.dtype)
+    return torch.where(cnt > 0.5, num / cnt.clamp(min=1e-6), torch.ones_like(num)).clamp(0, 1)
 
 
 def single_frame_sr(
@@ -904,7 +941,7 @@ def _intensity_branch(
             out.psf_sigma = _psf_sigma_of(j.psf)
             return out
     t2 = time.perf_counter()
-    if stage is not None and stage.path == "map_local":  # the default solver through the local flow
+    if stage is not None and stage.path in ("map_local", "map_edge_local"):  # the solver through the flow
         ex = _map_local(stage, reg.fv, reg.Hv, reg.F, reg.ref, j.pm, j.weights, j.psf, j.method, sr_options)
     else:
         ex = intensity_domain_sr(
@@ -984,13 +1021,32 @@ def _path_stage(fv, Hv, F, ref, pm, weights, psf, method, sr_options, robust, ro
     # candidates counts frames that contribute as fully as the reference, and a dark frame's lower
     # weight is no missing support (with the noise weights the blend let the merge in where every
     # frame saw the scene: one benchmark burst switched to map_blend and lost 0.9 dB, session 8)
+    from srtorch.pipelines.choose import DEFAULT_CHOICE_OPTIONS
+
     W = certainty_weights(fv, weights)
     conf = W.mean(1, keepdim=True) if pm.model != "none" else None
+    mapped = pm.apply(fv)
+    explained = None
+    if path == "auto" and (path_options or {}).get("motion_crop", DEFAULT_CHOICE_OPTIONS["motion_crop"]):
+        explained = motion_explained_map(mapped, Hv, ref, W)
     return path_stage(
-        pm.apply(fv), Hv.to(fv.dtype), F, ref, path=path, psf=psf, weights=W, confidence=conf,
+        mapped, Hv.to(fv.dtype), F, ref, path=path, psf=psf, weights=W, confidence=conf,
         sr_options=opts, robust=robust and fv.shape[0] > 1, robust_options=robust_options,
-        options=path_options, timings=timings, skip_reason=skip_reason,
+        options=path_options, timings=timings, skip_reason=skip_reason, explained=explained,
     )  # fmt: skip
+
+
+def motion_explained_map(
+    mapped: torch.Tensor, H_ref_src: torch.Tensor, reference: int, certainty: torch.Tensor | None = None
+) -> torch.Tensor:
+    """:func:`explained_map` of the robust stage's first outlier map
+    (:func:`srtorch.pipelines.robust.reference_difference_weights`) of mapped frames ``(N, C, h, w)``."""
+    from srtorch.pipelines.robust import reference_difference_weights
+
+    H = H_ref_src.to(mapped.dtype)
+    c = None if certainty is None else certainty[None]
+    rw = reference_difference_weights(mapped[None], H[None], reference=reference, certainty=c)[0]
+    return explained_map(rw, H, reference)
 
 
 #: ``exposure_path`` of :func:`enhance_burst`

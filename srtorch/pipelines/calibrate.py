@@ -62,6 +62,7 @@ __all__ = [
     "Calibration",
     "calibrate_burst",
     "choose_crops",
+    "choose_motion_crop",
     "crop_burst",
 ]
 
@@ -153,7 +154,7 @@ class Calibration:
 
 
 def choose_crops(
-    reference: torch.Tensor, crop: int, n_crops: int, *, margin: int = 8
+    reference: torch.Tensor, crop: int, n_crops: int, *, margin: int = 8, weight: torch.Tensor | None = None
 ) -> list[tuple[int, int]]:
     """Top-left corners ``(y, x)`` of ``n_crops`` textured ``crop × crop`` windows spread over a frame.
 
@@ -167,6 +168,9 @@ def choose_crops(
         crop: window side (LR pixels).
         n_crops: how many windows (at most; cells without a window are skipped).
         margin: pixels kept free at the frame border where the frame is large enough.
+        weight: optional ``(h, w)`` per-pixel factor of the gradient energy in [0, 1] (e.g. how well the
+            homographies explain the burst there: :func:`srtorch.pipelines.burst_sr.explained_map`), so
+            that the windows go where the texture is *and* the weight is high.
 
     Example:
         >>> z = torch.zeros(1, 64, 96)
@@ -184,6 +188,9 @@ def choose_crops(
     e = torch.zeros_like(g)
     e[:, :-1] += (g[:, 1:] - g[:, :-1]).square()
     e[:-1, :] += (g[1:, :] - g[:-1, :]).square()
+    if weight is not None:
+        check_shape(weight, "h w", name="weight", h=h, w=w)
+        e = e * weight.to(e)
     stride = max(1, crop // 4)
     my = min(margin, (h - crop) // 2)
     mx = min(margin, (w - crop) // 2)
@@ -215,6 +222,59 @@ def choose_crops(
             k = int(torch.where(cell, energy, torch.full_like(energy, -1.0)).argmax())
             out.append((ys[k // len(xs)], xs[k % len(xs)]))
     return out
+
+
+def choose_motion_crop(
+    reference: torch.Tensor, crop: int, explained: torch.Tensor, *, margin: int = 8, min_share: float = 0.1
+) -> tuple[int, int] | None:
+    """The textured ``crop × crop`` window the homographies explain worst, or ``None`` where none is.
+
+    Windows as :func:`choose_crops` places them (stride ``crop // 4``, ``margin`` inside the frame); each
+    scored by the gradient energy of the reference's channel mean times ``1 − explained`` (the texture
+    the homographies do not explain: an independently moving object, parallax); the best one is kept if
+    at least ``min_share`` of its pixels have ``explained < 0.5``.
+
+    Args:
+        reference: ``(C, h, w)`` frame.
+        crop: window side (LR pixels).
+        explained: ``(h, w)`` in [0, 1] (:func:`srtorch.pipelines.burst_sr.explained_map`).
+        margin, min_share: see above.
+
+    Example:
+        >>> g = torch.Generator().manual_seed(0)
+        >>> ref = torch.rand(1, 64, 64, generator=g)
+        >>> m = torch.ones(64, 64); m[40:56, 8:24] = 0
+        >>> choose_motion_crop(ref, 16, m, margin=4), choose_motion_crop(ref, 16, torch.ones(64, 64))
+        ((40, 8), None)
+    """
+    check_shape(reference, "C h w", name="reference")
+    h, w = reference.shape[-2:]
+    check_shape(explained, "h w", name="explained", h=h, w=w)
+    if crop >= h or crop >= w:
+        return None
+    g = reference.mean(0)
+    e = torch.zeros_like(g)
+    e[:, :-1] += (g[:, 1:] - g[:, :-1]).square()
+    e[:-1, :] += (g[1:, :] - g[:-1, :]).square()
+    m = explained.to(e).clamp(0, 1)
+    stride = max(1, crop // 4)
+    my = min(margin, (h - crop) // 2)
+    mx = min(margin, (w - crop) // 2)
+    ty = torch.tensor(list(range(my, h - crop - my + 1, stride)))
+    tx = torch.tensor(list(range(mx, w - crop - mx + 1, stride)))
+
+    def window_sums(a: torch.Tensor) -> torch.Tensor:
+        cs = torch.cumsum(torch.cumsum(torch.nn.functional.pad(a, (1, 0, 1, 0)).double(), 0), 1)
+        return (cs[ty[:, None] + crop, tx[None] + crop] - cs[ty[:, None], tx[None] + crop]
+                - cs[ty[:, None] + crop, tx[None]] + cs[ty[:, None], tx[None]])  # fmt: skip
+
+    energy = window_sums(e * (1 - m))
+    share = window_sums((m < 0.5).to(e)) / (crop * crop)
+    energy = torch.where(share >= min_share, energy, torch.full_like(energy, -1.0))
+    k = int(energy.argmax())
+    if not float(energy.flatten()[k]) > 0:
+        return None
+    return int(ty[k // len(tx)]), int(tx[k % len(tx)])
 
 
 def crop_burst(
@@ -378,6 +438,7 @@ def calibrate_burst(
     crop: int = DEFAULT_CROP,
     n_crops: int = DEFAULT_N_CROPS,
     n_heldout: int = DEFAULT_HELDOUT,
+    crop_weight: torch.Tensor | None = None,
     method: str = "cg",
     **sr_options: Any,
 ) -> Calibration:
@@ -410,6 +471,8 @@ def calibrate_burst(
             its neighbours.
         crop, n_crops: side and number of the crops (:func:`choose_crops`); ``crop`` is clipped to the frame.
         n_heldout: frames held out in turn (spread over the burst, at most ``N − 1``).
+        crop_weight: optional ``(h, w)`` weight of the crop placement on the reference grid
+            (:func:`choose_crops` ``weight``), e.g. low where the homographies do not explain the burst.
         method: solver (:data:`srtorch.solvers.SOLVERS`); ``"cg"`` returns its prediction for free.
         **sr_options: solver options (``lam`` must be a number here, ``max_iter``, ``prior``...).
 
@@ -467,7 +530,7 @@ def calibrate_burst(
         if isinstance(v, bool) or not isinstance(v, int) or v < lo:
             raise ValueError(f"{name} must be an integer >= {lo}, got {v!r}")
     c = min(crop, h, w)
-    corners = choose_crops(frames[reference], c, n_crops)
+    corners = choose_crops(frames[reference], c, n_crops, weight=crop_weight)
     others = [i for i in range(N) if i != reference]
     k = min(n_heldout, len(others))
     pick = torch.linspace(0, len(others) - 1, k).round().long().tolist()

@@ -88,7 +88,7 @@ __all__ = [
 #: every path :func:`choose_path` can compare
 PATHS: tuple[str, ...] = (
     "map", "handheld", "map_from_handheld", "map_blend",
-    "handheld_local", "map_from_handheld_local", "map_blend_local", "map_local", "map_edge",
+    "handheld_local", "map_from_handheld_local", "map_blend_local", "map_local", "map_edge", "map_edge_local",
 )  # fmt: skip
 #: the candidates tried by default. Chosen on the tuning set (Kodak-24 photos 1-4, moving-object bursts
 #: of ``benchmarks/handheld.py``'s generator, x2, and MDSP alpaca / text; ``benchmarks/choose_paths.py``,
@@ -170,7 +170,7 @@ MAP_EDGE_OPTIONS: dict[str, Any] = {"edge": 2.0, "reweight": 1}
 #: ``map_edge`` among :data:`DEFAULT_CANDIDATES`, once the IMF noise weights (helper expo) had removed most
 #: of the exposure-diverse σ over-estimate (see :data:`DEFAULT_CANDIDATES`)
 DEFAULT_CHOICE_OPTIONS: dict[str, Any] = {"crop": 64, "n_crops": 4, "n_heldout": 3, "margin": 0.0,
-                                          "score": "frame_db"}  # fmt: skip
+                                          "score": "frame_db", "motion_crop": False}  # fmt: skip
 #: ``score`` of :func:`choose_path`
 SCORES: tuple[str, ...] = ("frame_db", "pooled")
 
@@ -255,6 +255,8 @@ def choose_path(
     n_heldout: int = DEFAULT_CHOICE_OPTIONS["n_heldout"],
     margin: float = DEFAULT_CHOICE_OPTIONS["margin"],
     score: str = DEFAULT_CHOICE_OPTIONS["score"],
+    explained: torch.Tensor | None = None,
+    motion_crop: bool = DEFAULT_CHOICE_OPTIONS["motion_crop"],
 ) -> PathChoice:
     """Choose among reconstruction paths of a burst by leave-one-frame-out prediction.
 
@@ -286,6 +288,11 @@ def choose_path(
             (default) one ``σ_p`` per candidate, the MSE of every masked pixel of every item together;
             ``"frame_db"`` each item at its own best ``σ_p``, the mean of the items' PSNR (``errors``: the
             geometric mean of their MSE).
+        explained: ``(h, w)`` how well the homographies explain the burst on the reference grid
+            (:func:`srtorch.pipelines.burst_sr.explained_map`), or ``None``.
+        motion_crop: with ``explained``: one more crop, the textured window the homographies explain
+            worst (:func:`srtorch.pipelines.calibrate.choose_motion_crop`; none where every window is
+            explained), so that a moving object the texture-placed crops miss is seen by the criterion.
 
     Returns:
         :class:`PathChoice`.
@@ -305,7 +312,7 @@ def choose_path(
         (True, True)
     """
     from srtorch.operators import burst_operator, check_factor
-    from srtorch.pipelines.calibrate import check_heldout_burst, choose_crops, crop_burst
+    from srtorch.pipelines.calibrate import check_heldout_burst, choose_crops, choose_motion_crop, crop_burst
     from srtorch.solvers.frontdoor import _psf_kernel, _psf_margin, coverage_mask
 
     t0 = time.perf_counter()
@@ -339,13 +346,17 @@ def choose_path(
     for k_ in ("track", "tile", "tile_callback", "x0"):  # the crops' solves: no tiling, no progress
         opts.pop(k_, None)
     dt, dev = frames.dtype, frames.device
-    if "map_edge" in cands and opts.get("prior") not in ("gmrf", "laplacian"):
-        cands.remove("map_edge")  # nothing to make edge-preserving
+    if opts.get("prior") not in ("gmrf", "laplacian"):  # nothing to make edge-preserving
+        cands = [p for p in cands if p not in ("map_edge", "map_edge_local")]
     opts_edge = {**opts, **MAP_EDGE_OPTIONS}
 
     # crops and held-out frames, as the calibration's
     c = min(crop, h, w)
     corners = choose_crops(frames[ref], c, n_crops)
+    if motion_crop and explained is not None:
+        extra = choose_motion_crop(frames[ref], c, explained)
+        if extra is not None and extra not in corners:
+            corners.append(extra)
     others = [i for i in range(N) if i != ref]
     k = min(n_heldout, len(others))
     pick = torch.linspace(0, len(others) - 1, k).round().long().tolist()
@@ -430,13 +441,13 @@ def choose_path(
         return f * X["map"] + (1 - f) * merged
 
     X: dict[str, torch.Tensor] = {}
+    al_ml = None  # map_local's own (fall-back) alignment of the crops, shared with map_edge_local
     for p in cands:
         tp = time.perf_counter()
         if p in ("map", "map_edge"):
             X[p] = X[p] if p in X else solve_map(None, p)
         elif p == "map_local":
             fl_ml, conf_ml = flow_ref_src, conf_al
-            al_ml = None
             if MAP_LOCAL_OPTIONS.get("fallback") is not None:  # map_local's own flow (the yardstick's stays)
                 al_ml = align_local(y, ref, H_ref_src=Hc.to(dt), **_map_local_align_options())
                 fl_ml, conf_ml = al_ml.flow_ref_src(), al_ml.confidence_map()
@@ -444,6 +455,18 @@ def choose_path(
                 X[p] = X["map"] if "map" in X else solve_map(None, "map")
             else:
                 X[p] = solve_map_flow(yb, fl_ml[kk].to(dt), Wb * conf_ml[kk].to(dt), F, sigma, ref, opts,
+                                      H_ref_src=Hb, **_map_local_solve_options()).x  # fmt: skip
+        elif p == "map_edge_local":  # map_local's flow and weights, map_edge's prior
+            if al_ml is None and MAP_LOCAL_OPTIONS.get("fallback") is not None:
+                al_ml = align_local(y, ref, H_ref_src=Hc.to(dt), **_map_local_align_options())
+            if al_ml is None:
+                fl_e, conf_e = flow_ref_src, conf_al
+            else:
+                fl_e, conf_e = al_ml.flow_ref_src(), al_ml.confidence_map()
+            if al_ml is not None and _no_local_motion(al_ml):  # the pipeline would run map_edge
+                X[p] = X["map_edge"] if "map_edge" in X else solve_map(None, "map_edge")
+            else:
+                X[p] = solve_map_flow(yb, fl_e[kk].to(dt), Wb * conf_e[kk].to(dt), F, sigma, ref, opts_edge,
                                       H_ref_src=Hb, **_map_local_solve_options()).x  # fmt: skip
         elif p in ("handheld", "handheld_local"):
             X[p] = X[p] if p in X else merge(flow_src_ref if p == "handheld_local" else None)
@@ -644,6 +667,8 @@ def support_fraction(
     return f.clamp(0, 1)
 
 
+#: the paths whose final solve runs through the local flow (:func:`solve_path`)
+FLOW_SOLVE_PATHS: tuple[str, ...] = ("map_local", "map_edge_local")
 #: ``path`` of :func:`srtorch.pipelines.burst_sr.enhance_burst`: ``"auto"`` chooses by
 #: :func:`choose_path`, the others force one path
 PATH_CHOICES: tuple[str, ...] = ("auto", *PATHS)
@@ -692,6 +717,7 @@ def path_stage(
     options: dict[str, Any] | None,
     timings: dict[str, float],
     skip_reason: str | None = None,
+    explained: torch.Tensor | None = None,
 ) -> PathStage:
     """The path stage of :func:`~srtorch.pipelines.burst_sr.enhance_burst` (mapped, used frames).
 
@@ -706,11 +732,12 @@ def path_stage(
     """
     check_choice(path, PATH_CHOICES, "path")
     opts = dict(options or {})
-    valid = {"candidates", "margin", "crop", "n_crops", "n_heldout", "score", "handheld_options"}
+    valid = {"candidates", "margin", "crop", "n_crops", "n_heldout", "score", "handheld_options",
+             "motion_crop"}  # fmt: skip
     bad = sorted(set(opts) - valid)
     if bad:
         raise TypeError(f"unknown path option(s) {bad}; valid: candidates, margin, crop, n_crops, n_heldout, "
-                        "score, handheld_options")  # fmt: skip
+                        "score, handheld_options, motion_crop")  # fmt: skip
     sigma = 0.0 if psf is None else (float(psf) if isinstance(psf, (int, float)) else None)
     if path == "map":
         return PathStage("map")
@@ -728,7 +755,8 @@ def path_stage(
         tc = time.perf_counter()
         ch = choose_path(
             frames, H_ref_src, scale, reference=reference, weights=weights, confidence=confidence,
-            psf=sigma, sr_options=sr_options, robust=robust, robust_options=robust_options, **opts,
+            psf=sigma, sr_options=sr_options, robust=robust, robust_options=robust_options,
+            explained=explained, **opts,
         )  # fmt: skip
         timings["path_choice"] = time.perf_counter() - tc
         chosen = ch.path
@@ -737,21 +765,24 @@ def path_stage(
     st = PathStage(chosen, choice=ch)
     if chosen == "map":
         return st
-    if chosen == "map_edge":
+    if chosen in ("map_edge", "map_edge_local"):
         st.sr_options = dict(MAP_EDGE_OPTIONS)
-        return st
+        if chosen == "map_edge":
+            return st
     tp = time.perf_counter()
     if chosen.endswith("_local"):
         from srtorch.registration.local import align_local
 
-        ml = _map_local_align_options() if chosen == "map_local" else {}
+        flow_solve = chosen in FLOW_SOLVE_PATHS
+        ml = _map_local_align_options() if flow_solve else {}
         st.alignment = align_local(frames, reference, H_ref_src=H_ref_src.to(frames.dtype), **ml)
         st.flow = st.alignment.flow_src_ref
-        if chosen == "map_local" and _no_local_motion(st.alignment):  # the homographies' model: map's path
+        if flow_solve and _no_local_motion(st.alignment):  # the homographies' model: the rigid path
             timings["path_prepare"] = time.perf_counter() - tp
-            why = "every tile fell back to the homography: the map path (same motion, its robust stage) ran"
-            return PathStage("map", choice=ch, note=f"map_local: {why}")
-    if chosen.startswith("map_") and chosen != "map_local":
+            rigid = chosen.removesuffix("_local")
+            why = f"every tile fell back to the homography: the {rigid} path (same motion, robust stage) ran"
+            return PathStage(rigid, choice=ch, note=f"{chosen}: {why}", sr_options=dict(st.sr_options))
+    if chosen.startswith("map_") and chosen not in FLOW_SOLVE_PATHS:
         from srtorch.solvers.wronski2019 import merge_Wronski2019
 
         motion = {"flow": st.flow} if st.flow is not None else {"H_ref_src": H_ref_src.to(frames.dtype)}
