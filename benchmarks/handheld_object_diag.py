@@ -158,10 +158,11 @@ def main() -> None:
                     d_lr = cv2.resize(disc, (wl, hl), interpolation=cv2.INTER_AREA) > 0.5
                     row[f"{tag}{name}_rw_bg"] = round(float(rw[:, bg_lr].mean()), 3)
                     row[f"{tag}{name}_rw_obj"] = round(float(rw[:, d_lr].mean()), 3)
-                if path == "auto" and "psnr" in pc:
+                if path == "auto" and "psnr_db" in pc:
                     row[f"{tag}{name}_choice"] = {
-                        "psnr": {k: round(v, 2) for k, v in pc["psnr"].items()}, "motion": pc.get("motion"),
-                        "crops_yx": pc.get("crops_yx"), "crop": pc.get("crop"), "reason": pc.get("reason"),
+                        "psnr": {k: round(v, 2) for k, v in pc["psnr_db"].items()},
+                        "motion": pc.get("motion"), "crops_yx": pc.get("crops_yx"), "crop": pc.get("crop"),
+                        "reason": pc.get("reason"),
                     }  # fmt: skip
         rows.append(row)
         short = {k: (round(v, 2) if isinstance(v, float) else v) for k, v in row.items()}

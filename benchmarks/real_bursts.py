@@ -230,14 +230,30 @@ def noise_weights(spec: str | None):
 
 
 def method_options(method: str) -> dict:
-    """``opts:key=value,...`` (values JSON: numbers, ``null``) -> ``enhance_burst`` keyword options.
+    """``opts:key=value,...`` (values JSON: numbers, ``null``, objects) -> ``enhance_burst`` keyword options.
+
+    The pairs are split at the commas outside JSON brackets and strings.
 
     Example:
         >>> method_options("opts:edge=2,reweight=1")
         {'edge': 2, 'reweight': 1}
+        >>> method_options('opts:path_options={"candidates":["map","map_edge"]},lam=0.01')
+        {'path_options': {'candidates': ['map', 'map_edge']}, 'lam': 0.01}
     """
     out = {}
-    for kv in method[len("opts:") :].split(","):
+    text, parts, depth, quoted, start = method[len("opts:") :], [], 0, False, 0
+    for i, ch in enumerate(text):
+        if ch == '"' and (i == 0 or text[i - 1] != "\\"):
+            quoted = not quoted
+        elif not quoted and ch in "[{":
+            depth += 1
+        elif not quoted and ch in "]}":
+            depth -= 1
+        elif not quoted and depth == 0 and ch == ",":
+            parts.append(text[start:i])
+            start = i + 1
+    parts.append(text[start:])
+    for kv in parts:
         k, _, v = kv.partition("=")
         out[k.strip()] = json.loads(v)
     return out
