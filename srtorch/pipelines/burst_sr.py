@@ -533,10 +533,10 @@ def enhance_burst(
             :data:`~srtorch.pipelines.choose.DEFAULT_CANDIDATES`: ``"map"`` (the default solver),
             ``"handheld"`` (the kernel-regression merge), ``"map_blend"`` (the solver's estimate, the
             merge where the robust weights left only the reference) and their local-alignment
-            versions ``"handheld_local"`` / ``"map_blend_local"`` / ``"map_local"``, and ``"map_edge"`` (with
-            the edge-preserving prior, ``choose.MAP_EDGE_OPTIONS``); or one of ``PATHS`` forced. The path and
-            the candidates' errors are in :attr:`EnhanceResult.path_choice`. Ignored with a ``method``.
-        path_options: options of ``path="auto"`` (``candidates``, ``margin``, ``crop``,
+            versions ``"handheld_local"`` / ``"map_blend_local"`` / ``"map_local"``, ``"map_edge"`` /
+            ``"map_edge_local"`` (edge prior, ``choose.MAP_EDGE_OPTIONS``); or one of ``PATHS`` forced; the
+            path and the candidates' errors: :attr:`EnhanceResult.path_choice`. Ignored with a ``method``.
+        path_options: options of ``path="auto"`` (``candidates``, ``margin``, ``crop``, ``motion_crop``,
             ``n_crops``, ``n_heldout``, ``score``, ``handheld_options``).
         callback: per-iteration solver callback ``(k, x, info)``.
         generator: randomness of the registration (RANSAC).

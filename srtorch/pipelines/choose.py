@@ -38,7 +38,14 @@ data weighted by the alignment's tile confidence and re-weighted on its residual
 :func:`solve_map_flow`, :data:`MAP_LOCAL_OPTIONS`); ``"map_edge"`` (the default solver with the
 edge-preserving prior, :data:`MAP_EDGE_OPTIONS`: the GMRF's differences under a Charbonnier penalty,
 :func:`srtorch.solvers.cg.sr_cg` ``edge=`` / ``reweight=``; solved on the crops as ``"map"`` is, with those
-options, and so is the final solve when it is chosen; the PSF calibration stays quadratic).
+options, and so is the final solve when it is chosen; the PSF calibration stays quadratic);
+``"map_edge_local"`` (that prior through ``map_local``'s fall-back flow and weights; ``"map_edge"`` where no
+tile keeps a local offset).
+
+Crops: the calibration's texture-placed windows (:func:`srtorch.pipelines.calibrate.choose_crops`) and, with
+``motion_crop`` (the default) and an ``explained`` map, one more where the homographies explain the burst
+worst (:func:`srtorch.pipelines.calibrate.choose_motion_crop`): a moving object the texture-placed crops miss
+would leave the flow-aware candidates dropped and the object to the rigid paths.
 
 Why a blend: where the robust weights reject every frame but the reference (a moving object), the
 MAP estimate is a single-frame deconvolution under a prior weighted for ``N`` frames, below bicubic
@@ -124,8 +131,14 @@ PATHS: tuple[str, ...] = (
 #: disk −0.31, text −0.21, eia_lr ±0; ``--synthetic`` equal exposure +2.44 → +2.73 dB over bicubic,
 #: exposure-diverse +1.66 → +1.63 (302008, the noisiest, −1.25; 8 of 12 gain or tie); CBSD68 moving
 #: +0.08 / +0.01 (whole / object), parallax ±0 (``benchmarks/results/choose.md``, session 8, lead).
+#: ``map_edge_local`` is in since session 9 (helper object), with the choice's motion crop
+#: (:data:`DEFAULT_CHOICE_OPTIONS` ``motion_crop``) and the calibration's ``motion_crops``: CBSD68
+#: moving-object bursts (x2, 8 photos) whole / object over bicubic +1.35 / +0.44 -> +2.39 / +1.43 dB, no
+#: burst below bicubic inside the object (was 101085 −1.56); ``real_bursts --quick`` x2 identical on every
+#: burst (the same crops, σ and paths on all 18 runs; ``benchmarks/results/handheld.md``, session 9).
 DEFAULT_CANDIDATES: tuple[str, ...] = (
     "map", "handheld", "map_blend", "handheld_local", "map_blend_local", "map_local", "map_edge",
+    "map_edge_local",
 )  # fmt: skip
 #: options of the ``map_local`` path (:func:`solve_map_flow` through the local flow): ``robust_rounds``
 #: re-weighting rounds on the flow's residuals, ``robust_options`` their ramp
@@ -169,8 +182,13 @@ MAP_EDGE_OPTIONS: dict[str, Any] = {"edge": 2.0, "reweight": 1}
 #: 0.13 dB (``benchmarks/results/choose.md``, session 8). It is the default since session 8 (lead), with
 #: ``map_edge`` among :data:`DEFAULT_CANDIDATES`, once the IMF noise weights (helper expo) had removed most
 #: of the exposure-diverse σ over-estimate (see :data:`DEFAULT_CANDIDATES`)
+#: ``motion_crop`` (session 9, helper object): one more crop, the textured window the homographies explain
+#: worst (:func:`srtorch.pipelines.calibrate.choose_motion_crop`), where at least 10 % of its pixels
+#: disagree: the texture-placed crops can miss a moving object (CBSD68 101085, Kodak kodim04), and then the
+#: flow-aware candidates are dropped and the object is lost (−1.56 dB on 101085); none is added on any real
+#: burst of ``real_bursts --quick``
 DEFAULT_CHOICE_OPTIONS: dict[str, Any] = {"crop": 64, "n_crops": 4, "n_heldout": 3, "margin": 0.0,
-                                          "score": "frame_db", "motion_crop": False}  # fmt: skip
+                                          "score": "frame_db", "motion_crop": True}  # fmt: skip
 #: ``score`` of :func:`choose_path`
 SCORES: tuple[str, ...] = ("frame_db", "pooled")
 

@@ -116,8 +116,16 @@ AUTO_LAM: dict[str, float] = {"lam0": 0.01, "sigma0": 0.016, "lo": 0.001, "hi": 
 #: gained 0.08 dB there for ~70 % more calibration time); ``sigma_factor=0.9``: the chosen σ is
 #: scaled by 0.9, because a σ too wide costs more than one too narrow (0.3-0.8 dB against 0-0.2 per
 #: 0.1 LR px; chosen on cbsd68 photos 0-7, confirmed on photos 8-13 +2.63 -> +2.92 dB and on Kodak
-#: +2.37 -> +2.50, session 6, ``benchmarks/results/independent.md``)
-DEFAULT_CALIBRATION_OPTIONS: dict[str, Any] = {"lam_factors": None, "lam_scale": 0.1, "sigma_factor": 0.9}
+#: +2.37 -> +2.50, session 6, ``benchmarks/results/independent.md``);
+#: ``motion_crops=True`` (session 9, helper object): the crops' texture energy is weighted by how well the
+#: homographies explain the burst there (:func:`srtorch.pipelines.burst_sr.motion_explained_map`: every
+#: frame agrees with the reference warped into it), so that a textured, independently moving object does
+#: not draw the crops and widen σ (a blurrier prediction lowers the error of what no σ predicts): on the
+#: CBSD68 moving-object bursts σ 1.08 -> 0.59 and 0.76 -> 0.48 (their static twins 0.49, 0.45; true 0.5),
+#: and the crops and σ unchanged on every real burst of ``real_bursts --quick`` and on the static twins
+#: (``benchmarks/results/handheld.md``, session 9)
+DEFAULT_CALIBRATION_OPTIONS: dict[str, Any] = {"lam_factors": None, "lam_scale": 0.1, "sigma_factor": 0.9,
+                                               "motion_crops": True}  # fmt: skip
 #: the options ``calibration_options`` may set
 CALIBRATION_KEYS = ("sigmas", "lam_factors", "lam_grid", "lam_keep", "lam_scale", "sigma_factor", "refine",
                     "crop", "n_crops", "n_heldout", "motion_crops")  # fmt: skip

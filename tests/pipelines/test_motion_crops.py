@@ -1,7 +1,7 @@
 """Crops that see (or avoid) an independently moving object (issue 15, session 9): the PSF calibration's
-crops placed where the homographies explain the burst (``calibration_options={"motion_crops": True}``),
-the path choice's extra crop where they explain it worst (``path_options={"motion_crop": True}``), and
-the ``map_edge_local`` path (the edge-preserving prior through the local flow)."""
+crops placed where the homographies explain the burst (``calibration_options`` ``motion_crops``), the
+path choice's extra crop where they explain it worst (``path_options`` ``motion_crop``), and the
+``map_edge_local`` path (the edge-preserving prior through the local flow); all three in the defaults."""
 
 from __future__ import annotations
 
@@ -100,8 +100,9 @@ class TestCalibrationCrops:
 
     def test_motion_crops_calibrate_on_the_background(self):
         frames, H = _object_burst()
-        a, _ = calibrate_psf(frames, H, 2, crop=24, n_crops=2, sigmas=(0.0, 0.3, 0.6, 0.9))
-        b, _ = calibrate_psf(frames, H, 2, crop=24, n_crops=2, sigmas=(0.0, 0.3, 0.6, 0.9), motion_crops=True)
+        kw = {"crop": 24, "n_crops": 2, "sigmas": (0.0, 0.3, 0.6, 0.9)}
+        a, _ = calibrate_psf(frames, H, 2, motion_crops=False, **kw)
+        b, _ = calibrate_psf(frames, H, 2, **kw)  # the default
         assert b.crops != a.crops
         assert all(_overlap(c, 24, (4, 28, 4, 28)) < 0.2 for c in b.crops)
         # no optical blur in this burst: the object's motion pulls the plain calibration wide
@@ -109,7 +110,7 @@ class TestCalibrationCrops:
 
     def test_static_burst_unchanged(self):
         frames, H = _static()
-        a, _ = calibrate_psf(frames, H, 2, crop=32, n_crops=2, sigmas=(0.2, 0.5, 0.8))
+        a, _ = calibrate_psf(frames, H, 2, crop=32, n_crops=2, sigmas=(0.2, 0.5, 0.8), motion_crops=False)
         b, _ = calibrate_psf(frames, H, 2, crop=32, n_crops=2, sigmas=(0.2, 0.5, 0.8), motion_crops=True)
         assert a.crops == b.crops and a.psf_sigma == b.psf_sigma and a.sigma_errors == b.sigma_errors
 
@@ -135,8 +136,8 @@ class TestChoiceMotionCrop:
         a = choose_path(frames, H, 2, **kw)  # on the object (the texture)
         m = torch.ones(64, 64)
         m[36:60, 36:60] = 0  # say the homographies do not explain the lower right
-        b = choose_path(frames, H, 2, explained=m, motion_crop=True, **kw)
-        c = choose_path(frames, H, 2, explained=m, **kw)  # motion_crop off: the map is not used
+        b = choose_path(frames, H, 2, explained=m, **kw)  # motion_crop: the default
+        c = choose_path(frames, H, 2, explained=m, motion_crop=False, **kw)  # the map is not used
         assert len(b.crops) == len(a.crops) + 1 and b.crops[:-1] == a.crops and c.crops == a.crops
         assert _overlap(b.crops[-1], 24, (36, 60, 36, 60)) > 0.5 and c.errors == a.errors
         m2 = motion_explained_map(frames, H, 0)  # the object's window is one of the texture crops already
@@ -168,6 +169,13 @@ class TestMapEdgeLocal:
         el = enhance_burst(frames, 2, homographies=H, path="map_edge_local", psf=0.5)
         assert el.path_choice["path"] == "map_edge" and "map_edge_local" in el.path_choice["note"]
         torch.testing.assert_close(el.image, e.image)
+
+    def test_in_the_defaults(self):
+        from srtorch.pipelines.choose import DEFAULT_CHOICE_OPTIONS
+        from srtorch.pipelines.stages import DEFAULT_CALIBRATION_OPTIONS
+
+        assert "map_edge_local" in DEFAULT_CANDIDATES and DEFAULT_CHOICE_OPTIONS["motion_crop"] is True
+        assert DEFAULT_CALIBRATION_OPTIONS["motion_crops"] is True
 
     def test_candidate(self):
         frames, H = _object_burst()
