@@ -93,9 +93,14 @@ def test_solve_and_calibration_use_them(diverse):
     assert torch.equal(out.weights, data_weights(z, "hat", pm))
     small = {"crop": 32, "n_crops": 2, "sigmas": (0.4, 0.8)}
     cal, _ = calibrate_psf(z, H, 2, model=pm, **small)
-    opts = {k: v for k, v in DEFAULT_CALIBRATION_OPTIONS.items() if k != "lam_scale"}
+    opts = {k: v for k, v in DEFAULT_CALIBRATION_OPTIONS.items() if k not in ("lam_scale", "motion_crops")}
     lam = resolve_lam("auto", z[0])[0] * DEFAULT_CALIBRATION_OPTIONS["lam_scale"]
-    ref = calibrate_burst(pm.apply(z), H, 2, weights=data_weights(z, "hat", pm), method="cg",
+    W = data_weights(z, "hat", pm)
+    if DEFAULT_CALIBRATION_OPTIONS.get("motion_crops"):  # the crops calibrate_psf places
+        from srtorch.pipelines.burst_sr import motion_explained_map
+
+        opts["crop_weight"] = motion_explained_map(pm.apply(z), H, 0, W)
+    ref = calibrate_burst(pm.apply(z), H, 2, weights=W, method="cg",
                           **{**opts, **small}, **{**DEFAULT_SOLVER_OPTIONS, "lam": lam})  # fmt: skip
     assert cal.sigma_errors == ref.sigma_errors
 
