@@ -725,10 +725,9 @@ def process_raw_burst(
             white level is above what the sensor reaches); ``0`` keeps the file's level.
         demosaic_method, demosaic_options: single-frame method (DSR, OSR's initial estimate,
             ``single``) and options (``multiframe``: options of ``demosaic_multiframe``).
-        method, psf, **sr_options: SR solver, PSF (Gaussian σ in mosaic pixels; ``"auto"``: chosen
-            per burst by leave-one-frame-out prediction on the demosaicked frames, as for RGB bursts,
-            reported under ``sr_info["calibration"]``; ``None``: no blur) and solver options
-            (``max_iter``, ``lam``...); used by DSR/OSR only, ignored by the demosaicking modes.
+        method, psf, **sr_options: SR solver, PSF (Gaussian σ in mosaic pixels; ``"auto"``: chosen per
+            burst on the demosaicked frames as for RGB bursts, ``sr_info["calibration"]``; ``None``: no
+            blur) and solver options (``max_iter``, ``lam``...); DSR/OSR only, not the demosaicking modes.
         registration_options: options of :func:`srtorch.registration.register_burst`.
         registration_image: ``"green"`` (full-resolution bilinear green plane; default:
             about 4x more accurate than the half-resolution image on held-out synthetic
