@@ -117,7 +117,8 @@ DEFAULT_FILL_WEIGHT_RAW = 0.0
 #: session 8): each band's few dozen per-pixel temporaries (1 MiB each) stay in the cache
 BAND_PIXELS_CPU = 1 << 18
 #: robustness parameters (the paper's t, s1, s2, M_th)
-DEFAULT_ROBUSTNESS: dict[str, float] = {"t": 0.3, "s": 2.0, "s_motion": 1.0, "m_th": 0.8}
+DEFAULT_ROBUSTNESS: dict[str, float] = {"t": 0.3, "s": 2.0, "s_motion": 1.0, "m_th": 0.8, "opening": 1.0,
+                                        "min_window": 5.0, "density": 0.0, "density_window": 7.0}
 
 
 # ----------------------------------------------------------------------------- helpers
@@ -279,6 +280,10 @@ def robustness_Wronski2019(
     s: float = DEFAULT_ROBUSTNESS["s"],
     s_motion: float = DEFAULT_ROBUSTNESS["s_motion"],
     m_th: float = DEFAULT_ROBUSTNESS["m_th"],
+    opening: float = DEFAULT_ROBUSTNESS["opening"],
+    min_window: float = DEFAULT_ROBUSTNESS["min_window"],
+    density: float = DEFAULT_ROBUSTNESS["density"],
+    density_window: float = DEFAULT_ROBUSTNESS["density_window"],
 ) -> torch.Tensor:
     """Robustness ``R_k`` ``(N, 1, h, w)`` of aligned frames against the reference (Wronski 2019 §5.2).
 
@@ -303,12 +308,14 @@ def robustness_Wronski2019(
     alpha, beta = noise_var
     mu_r, var_r = _box_stats(reference[None])
     sn2 = (alpha.to(reference) * mu_r.clamp_min(0) + beta.to(reference)).clamp_min(1e-12)
-    return _robustness(mu_r, torch.maximum(var_r, sn2), warped, flow, t=t, s=s, s_motion=s_motion, m_th=m_th)
+    return _robustness(mu_r, torch.maximum(var_r, sn2), warped, flow, t=t, s=s, s_motion=s_motion, m_th=m_th,
+                       opening=opening, min_window=min_window, density=density, density_window=density_window)
 
 
 def _robustness(
     mu_r: torch.Tensor, s2: torch.Tensor, warped: torch.Tensor, flow: torch.Tensor | None,
-    *, t: float, s: float, s_motion: float, m_th: float,
+    *, t: float, s: float, s_motion: float, m_th: float, opening: float = 1.0, min_window: float = 5.0,
+    density: float = 0.0, density_window: float = 7.0,
 ) -> torch.Tensor:  # fmt: skip
     """:func:`robustness_Wronski2019` from the reference's 3x3 means ``mu_r`` and ``σ'²`` ``(1, C, h, w)``."""
     d = _box_mean3(warped).sub_(mu_r)
@@ -320,7 +327,14 @@ def _robustness(
         R = (scale * torch.exp(-E) - t).clamp(0, 1)
     else:
         R = (s * torch.exp(-E) - t).clamp(0, 1)
-    return _rank_filter(R, 5, torch.minimum)  # 5x5 minimum filter
+    if density > 0:  # keep only the rejections of dense (blob-like) neighbourhoods
+        rej = 1 - R
+        win = int(density_window)
+        rho = F_.avg_pool2d(rej, win, 1, win // 2, count_include_pad=False)
+        R = 1 - rej * (rho >= density)
+    if int(opening) > 1:  # opening of the rejections: drops those thinner than opening x opening
+        R = _rank_filter(R, int(opening), torch.maximum)
+    return _rank_filter(R, int(min_window), torch.minimum)  # min_window x min_window minimum filter
 
 
 def _box_mean3(x: torch.Tensor) -> torch.Tensor:
