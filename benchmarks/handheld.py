@@ -240,6 +240,7 @@ def run_quality(a) -> dict:
             t0 = time.process_time()
             hh = merge_Wronski2019(ft, F, H_ref_src=H_est, kernel=kernel, robustness=rob)
             row["cpu_handheld"] = time.process_time() - t0
+            row["handheld_calibration_max"] = max(hh.calibration)  # the noise-floor calibration (1: none)
             score("handheld", hh.image.permute(1, 2, 0).numpy())
             hht = merge_Wronski2019(ft, F, H_ref_src=t_true, kernel=kernel, robustness=rob)
             score("handheld_trueH", hht.image.permute(1, 2, 0).numpy())

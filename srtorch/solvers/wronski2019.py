@@ -34,13 +34,25 @@ The robustness (§5.2), per LR pixel of the reference and per channel, from the 
 means ``μ_r``, ``μ_k`` and the variance ``σ_r²`` of the reference and of frame ``k``
 warped onto it, and the noise variance ``σ_n²(μ_r) = α μ_r + β``:
 
-``d = μ_k − μ_r``,  ``σ'² = max(σ_r², σ_n²)``,
-``R = clamp(s exp(−mean_c d²/σ'²) − t, 0, 1)``, then a 5×5 minimum filter,
+``d = μ_k − μ_r``,  ``σ'² = max(σ_r², σ_n²)``,  ``E = mean_c d²/σ'² / c_k``,
+``R = clamp(s exp(−E) − t, 0, 1)``, then a 5×5 minimum filter,
 
 with ``s = s_motion`` where the motion field varies by more than ``m_th`` LR pixels over
 3×3 pixels (a local-motion prior). The reference has ``R = 1``. The noise model is given
 (``noise_profile=(α, β)``: a DNG ``NoiseProfile`` on the normalised scale) or estimated
 from the reference (Immerkær's σ per channel, ``α = 0``, ``β = σ²``).
+
+``c_k ≥ 1`` calibrates that model on the burst (``calibrate``; not in the paper): on the
+reference's flat pixels (``σ_r² ≤ σ_n²`` in every channel) an aligned static frame differs
+from the reference by noise alone, and if the noise is white with the modelled variance,
+``d / σ_n`` has a variance of at most :data:`FLAT_DIFF_VAR` = 2/9 there (each 3×3 mean has
+``≤ σ_n²/9``). ``c_k`` = the robust variance of ``d / σ_n`` on those pixels (``(1.4826 MAD)²``,
+mean over channels) over 2/9, floored at 1: the statistic is only ever widened, an offset of
+the whole frame does not count (the MAD is about the median), and a moving object counts only
+if it covers most of the flat pixels. A one-pixel noise estimate misses spatially correlated
+noise (JPEG, a phone's own denoising), which 3×3 means do not average down: on the HDR+
+phone burst ``c_k`` = 1.7-1.9; on white noise ``c_k`` ≈ 1 (exactly 1 on the synthetic benchmark
+bursts, whose interpolated frames have less than the bound).
 
 Two pitfalls of the IPOL code (issue 15) are avoided by construction: every frame,
 the reference included, places its samples through the same map (the reference's
@@ -67,7 +79,7 @@ Convention:
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any
 
 import torch
@@ -79,11 +91,13 @@ from srtorch.core.threads import map_pieces, resolve_workers
 
 __all__ = [
     "BAND_PIXELS_CPU",
+    "CALIBRATION_MIN_PIXELS",
     "DEFAULT_KERNEL",
     "DEFAULT_FILL_WEIGHT",
     "DEFAULT_FILL_WEIGHT_RAW",
     "DEFAULT_KERNEL_RAW",
     "DEFAULT_ROBUSTNESS",
+    "FLAT_DIFF_VAR",
     "HandheldMerge",
     "HandheldResult",
     "flow_from_homographies",
@@ -116,9 +130,15 @@ DEFAULT_FILL_WEIGHT_RAW = 0.0
 #: 2.8-3.1 s with 2^21-pixel bands (2^17 about the same, 2^14 2.6-2.8 s; benchmarks/results/handheld.md,
 #: session 8): each band's few dozen per-pixel temporaries (1 MiB each) stay in the cache
 BAND_PIXELS_CPU = 1 << 18
-#: robustness parameters (the paper's t, s1, s2, M_th)
-DEFAULT_ROBUSTNESS: dict[str, float] = {"t": 0.3, "s": 2.0, "s_motion": 1.0, "m_th": 0.8, "opening": 1.0,
-                                        "min_window": 5.0, "density": 0.0, "density_window": 7.0}
+#: robustness parameters
+#: (the paper's t, s1, s2, M_th) and ``calibrate`` (1: the noise floor calibrated on the burst's flat
+#: pixels, :data:`FLAT_DIFF_VAR`; 0: the model as given)
+DEFAULT_ROBUSTNESS: dict[str, float] = {"t": 0.3, "s": 2.0, "s_motion": 1.0, "m_th": 0.8, "calibrate": 1.0}
+#: variance of ``d / σ_n`` on flat pixels when two aligned frames differ by white noise of the modelled
+#: variance ``σ_n²`` (at most: ``d`` is the difference of two 3x3 means, each of variance ``≤ σ_n²/9``)
+FLAT_DIFF_VAR = 2 / 9
+#: fewest flat reference pixels the calibration uses (fewer: no calibration)
+CALIBRATION_MIN_PIXELS = 64
 
 
 # ----------------------------------------------------------------------------- helpers
@@ -280,10 +300,7 @@ def robustness_Wronski2019(
     s: float = DEFAULT_ROBUSTNESS["s"],
     s_motion: float = DEFAULT_ROBUSTNESS["s_motion"],
     m_th: float = DEFAULT_ROBUSTNESS["m_th"],
-    opening: float = DEFAULT_ROBUSTNESS["opening"],
-    min_window: float = DEFAULT_ROBUSTNESS["min_window"],
-    density: float = DEFAULT_ROBUSTNESS["density"],
-    density_window: float = DEFAULT_ROBUSTNESS["density_window"],
+    calibrate: float = DEFAULT_ROBUSTNESS["calibrate"],
 ) -> torch.Tensor:
     """Robustness ``R_k`` ``(N, 1, h, w)`` of aligned frames against the reference (Wronski 2019 §5.2).
 
@@ -293,6 +310,7 @@ def robustness_Wronski2019(
         noise_var: ``(α, β)``, each broadcastable to ``(C, 1, 1)``: ``σ_n² = α μ + β``.
         flow: ``(N, 2, h, w)`` motion (for the local-motion prior) or ``None``.
         t, s, s_motion, m_th: the paper's threshold, scales and motion threshold.
+        calibrate: calibrate the noise floor on the flat pixels (module docstring; 0: off).
 
     Returns:
         ``(N, 1, h, w)`` in ``[0, 1]``.
@@ -308,18 +326,31 @@ def robustness_Wronski2019(
     alpha, beta = noise_var
     mu_r, var_r = _box_stats(reference[None])
     sn2 = (alpha.to(reference) * mu_r.clamp_min(0) + beta.to(reference)).clamp_min(1e-12)
-    return _robustness(mu_r, torch.maximum(var_r, sn2), warped, flow, t=t, s=s, s_motion=s_motion, m_th=m_th,
-                       opening=opening, min_window=min_window, density=density, density_window=density_window)
+    flat = (var_r <= sn2).all(1, keepdim=True)
+    s2 = torch.maximum(var_r, sn2)
+    return torch.cat([_robustness(mu_r, s2, warped[k : k + 1], None if flow is None else flow[k : k + 1],
+                                  t=t, s=s, s_motion=s_motion, m_th=m_th, calibrate=calibrate, flat=flat)[0]
+                      for k in range(warped.shape[0])])  # fmt: skip
 
 
 def _robustness(
     mu_r: torch.Tensor, s2: torch.Tensor, warped: torch.Tensor, flow: torch.Tensor | None,
-    *, t: float, s: float, s_motion: float, m_th: float, opening: float = 1.0, min_window: float = 5.0,
-    density: float = 0.0, density_window: float = 7.0,
-) -> torch.Tensor:  # fmt: skip
-    """:func:`robustness_Wronski2019` from the reference's 3x3 means ``mu_r`` and ``σ'²`` ``(1, C, h, w)``."""
+    *, t: float, s: float, s_motion: float, m_th: float, calibrate: float = 0.0,
+    flat: torch.Tensor | None = None,
+) -> tuple[torch.Tensor, float]:  # fmt: skip
+    """:func:`robustness_Wronski2019` of one frame ``warped`` ``(1, C, h, w)`` from the reference's 3x3 means
+    ``mu_r`` and ``σ'²`` ``(1, C, h, w)``; ``flat`` ``(1, 1, h, w)``: the reference pixels whose 3x3 variance
+    is below the noise floor in every channel (the calibration's). Returns ``R`` and the calibration ``c``."""
     d = _box_mean3(warped).sub_(mu_r)
     E = (d * d / s2).mean(1, keepdim=True)
+    c = 1.0
+    if calibrate and flat is not None:  # the floor from the frame's own differences where only noise differs
+        z = (d.detach() / s2.sqrt())[:, :, flat[0, 0]]  # (1, C, n_flat): d / σ_n on the flat pixels
+        if z.shape[-1] >= CALIBRATION_MIN_PIXELS:
+            mad = (z - z.median(-1, keepdim=True).values).abs().median(-1).values
+            c = max(1.0, float((1.4826 * mad).square().mean()) / FLAT_DIFF_VAR)
+            if c > 1:
+                E = E / c
     if flow is not None and s_motion != s:
         spread = _rank_filter(flow, 3, torch.maximum) - _rank_filter(flow, 3, torch.minimum)
         spread = spread.amax(1, keepdim=True)
@@ -327,14 +358,7 @@ def _robustness(
         R = (scale * torch.exp(-E) - t).clamp(0, 1)
     else:
         R = (s * torch.exp(-E) - t).clamp(0, 1)
-    if density > 0:  # keep only the rejections of dense (blob-like) neighbourhoods
-        rej = 1 - R
-        win = int(density_window)
-        rho = F_.avg_pool2d(rej, win, 1, win // 2, count_include_pad=False)
-        R = 1 - rej * (rho >= density)
-    if int(opening) > 1:  # opening of the rejections: drops those thinner than opening x opening
-        R = _rank_filter(R, int(opening), torch.maximum)
-    return _rank_filter(R, int(min_window), torch.minimum)  # min_window x min_window minimum filter
+    return _rank_filter(R, 5, torch.minimum), c  # 5x5 minimum filter
 
 
 def _box_mean3(x: torch.Tensor) -> torch.Tensor:
@@ -389,6 +413,8 @@ class HandheldResult:
             (LR pixels; Bayer blocks for mosaics).
         noise: ``(α, β)`` of the noise model used, per channel.
         noise_source: ``"profile"`` or ``"estimated"``.
+        calibration: per frame, the factor ``c ≥ 1`` by which the robustness statistic was divided
+            (the noise floor calibrated on the flat pixels; 1 for the reference and where uncalibrated).
     """
 
     image: torch.Tensor
@@ -396,6 +422,7 @@ class HandheldResult:
     robustness: torch.Tensor
     noise: tuple[list[float], list[float]]
     noise_source: str
+    calibration: list[float] = field(default_factory=list)
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-ready summary (no tensors)."""
@@ -404,6 +431,7 @@ class HandheldResult:
             "noise_beta": self.noise[1],
             "noise_source": self.noise_source,
             "robustness_mean": [float(v) for v in self.robustness.mean((1, 2, 3))],
+            "noise_calibration": [round(float(v), 4) for v in self.calibration],
         }
 
 
@@ -582,9 +610,12 @@ def merge_Wronski2019(
         xs = torch.arange(ws, dtype=dt, device=dev) / to_s - off_s / to_s
         YY, XX = torch.meshgrid(ys, xs, indexing="ij")
         R = torch.ones(n, 1, hs, ws, dtype=dt, device=dev)
+        calib = [1.0] * n
         mu_r, var_r = _box_stats(ref_s[None])  # the reference's statistics, once for every frame
-        s2 = torch.maximum(var_r, (alpha.to(ref_s) * mu_r.clamp_min(0) + beta.to(ref_s)).clamp_min(1e-12))
-        del var_r
+        floor = (alpha.to(ref_s) * mu_r.clamp_min(0) + beta.to(ref_s)).clamp_min(1e-12)
+        flat = (var_r <= floor).all(1, keepdim=True)  # where only noise differs between aligned frames
+        s2 = torch.maximum(var_r, floor)
+        del var_r, floor
         for k in range(n):  # one frame at a time (memory: a few frames' worth of temporaries)
             if k == reference:
                 continue
@@ -594,9 +625,12 @@ def merge_Wronski2019(
             py = (YY + fs[:, 1]) * to_s + off_s
             warped = _sample(stats[k : k + 1], px, py)
             # the local-motion prior needs a local motion field: a homography's is smooth by construction
-            R[k] = _robustness(mu_r, s2, warped, None if H_ref_src is not None else fs * to_s, **rp)[0]
+            local = None if H_ref_src is not None else fs * to_s
+            Rk, calib[k] = _robustness(mu_r, s2, warped, local, flat=flat, **rp)
+            R[k] = Rk[0]
     else:
         R = torch.ones(n, 1, hs, ws, dtype=dt, device=dev)
+        calib = [1.0] * n
     wmap = R  # per-frame weight map on the stats grid
     if confidence is not None:
         cs = confidence if not raw else F_.avg_pool2d(confidence, 2)
@@ -733,6 +767,7 @@ def merge_Wronski2019(
         robustness=R,
         noise=([float(v) for v in alpha.flatten()], [float(v) for v in beta.flatten()]),
         noise_source=nsrc,
+        calibration=calib,
     )
 
 

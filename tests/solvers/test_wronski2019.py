@@ -99,6 +99,69 @@ class TestRobustness:
         assert float(R[1, 0, 15, 15]) == 1.0  # far from it
 
 
+def _correlated_noise(n, c, h, w, sigma, g):
+    """``(n, c, h, w)`` white noise box-blurred over 3x3 (spatially correlated, as a JPEG's or a phone
+    ISP's), per-pixel standard deviation ``sigma``."""
+    z = torch.randn(n, c, h + 2, w + 2, generator=g) * (3 * sigma)
+    return F.avg_pool2d(z, 3, 1)
+
+
+class TestRobustnessCalibration:
+    """The noise floor calibrated on the flat pixels (``calibrate``): correlated noise, which 3x3 means do
+    not average down, is not taken for motion; a moving block or a shifted frame still is."""
+
+    sigma = 0.01
+
+    def _noise(self):
+        return (torch.zeros(1), torch.full((1,), self.sigma**2))
+
+    def test_correlated_noise_accepted_only_calibrated(self):
+        g = torch.Generator().manual_seed(0)
+        frames = 0.5 + _correlated_noise(6, 3, 48, 48, self.sigma, g)
+        off = robustness_Wronski2019(frames[0], frames, self._noise(), calibrate=0)
+        on = robustness_Wronski2019(frames[0], frames, self._noise())
+        assert float(off[1:].mean()) < 0.15  # the one-pixel noise model reads the correlation as motion
+        # calibrated: accepted as much as white noise of the model's variance is without calibration
+        white = 0.5 + self.sigma * torch.randn(6, 3, 48, 48, generator=g)
+        ref_level = float(robustness_Wronski2019(white[0], white, self._noise(), calibrate=0)[1:].mean())
+        assert float(on[1:].mean()) > max(ref_level - 0.05, 0.7)
+
+    def test_moving_block_still_rejected(self):
+        g = torch.Generator().manual_seed(1)
+        frames = 0.5 + _correlated_noise(3, 3, 48, 48, self.sigma, g)
+        frames[1, :, 10:22, 10:22] += 0.1  # an object of 10 noise sigmas in frame 1 only
+        R = robustness_Wronski2019(frames[0], frames, self._noise())
+        assert float(R[1, 0, 12:20, 12:20].max()) == 0.0
+        assert float(R[1, 0, 30:, 30:].mean()) > 0.8 and float(R[2].mean()) > 0.7
+
+    def test_offset_frame_still_rejected(self):
+        g = torch.Generator().manual_seed(2)
+        frames = 0.5 + _correlated_noise(2, 3, 32, 32, self.sigma, g)
+        frames[1] += 0.05  # the whole frame brighter: not noise (the MAD is about the median)
+        assert float(robustness_Wronski2019(frames[0], frames, self._noise())[1].mean()) < 0.05
+
+    def test_white_noise_unchanged(self):
+        g = torch.Generator().manual_seed(3)
+        frames = _texture(24, 32, g)[None].repeat(5, 1, 1, 1) + 0.01 * torch.randn(5, 3, 24, 32, generator=g)
+        H = _eye(5)
+        on = merge_Wronski2019(frames, 2, H_ref_src=H)
+        off = merge_Wronski2019(frames, 2, H_ref_src=H, robustness={"calibrate": 0})
+        assert on.calibration == [1.0] * 5
+        assert torch.equal(on.image, off.image) and torch.equal(on.robustness, off.robustness)
+
+    def test_merge_reports_calibration(self):
+        g = torch.Generator().manual_seed(4)
+        frames = 0.5 + _correlated_noise(4, 1, 40, 40, self.sigma, g)
+        out = merge_Wronski2019(frames, 2, H_ref_src=_eye(4), noise_profile=(0.0, self.sigma**2))
+        c = out.calibration
+        assert c[0] == 1.0 and all(v > 2 for v in c[1:])
+        assert out.to_dict()["noise_calibration"][1] == round(c[1], 4)
+        off = merge_Wronski2019(frames, 2, H_ref_src=_eye(4), noise_profile=(0.0, self.sigma**2),
+                                robustness={"calibrate": 0})  # fmt: skip
+        assert off.calibration == [1.0] * 4
+        assert float(out.robustness[1:].mean()) > float(off.robustness[1:].mean()) + 0.3
+
+
 class TestMerge:
     def test_smoke_shapes_real_scale(self):
         g = torch.Generator().manual_seed(0)
@@ -106,7 +169,13 @@ class TestMerge:
         out = merge_Wronski2019(frames, 1.5, H_ref_src=_eye(2))
         assert out.image.shape == (3, 18, 27) and out.weight.shape == (3, 18, 27)
         assert out.robustness.shape == (2, 1, 12, 18)
-        assert set(out.to_dict()) == {"noise_alpha", "noise_beta", "noise_source", "robustness_mean"}
+        assert set(out.to_dict()) == {
+            "noise_alpha",
+            "noise_beta",
+            "noise_source",
+            "robustness_mean",
+            "noise_calibration",
+        }
 
     def test_constant_exact(self):
         frames = torch.full((4, 3, 10, 12), 0.3)
