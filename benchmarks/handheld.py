@@ -297,6 +297,7 @@ def _raw_methods(ft, H, F, gt, B, kernel, rob, a) -> dict:
     t0 = time.process_time()
     hh = merge_Wronski2019(ft, F, H_ref_src=H, cfa="RGGB", kernel=kernel, robustness=rob)
     out["cpu_handheld"] = time.process_time() - t0
+    out["handheld_calibration_max"] = max(hh.calibration)
     out["handheld"] = psnr(hh.image.permute(1, 2, 0).numpy(), gt, B)
     for mode in ("dsr", "osr") if not a.no_default else ():
         t0 = time.process_time()
