@@ -46,10 +46,11 @@ from the reference (Immerkær's σ per channel, ``α = 0``, ``β = σ²``).
 reference's flat pixels (``σ_r² ≤ σ_n²`` in every channel) an aligned static frame differs
 from the reference by noise alone, and if the noise is white with the modelled variance,
 ``d / σ_n`` has a variance of at most :data:`FLAT_DIFF_VAR` = 2/9 there (each 3×3 mean has
-``≤ σ_n²/9``). ``c_k`` = the robust variance of ``d / σ_n`` on those pixels (``(1.4826 MAD)²``,
-mean over channels) over 2/9, floored at 1: the statistic is only ever widened, an offset of
-the whole frame does not count (the MAD is about the median), and a moving object counts only
-if it covers most of the flat pixels. A one-pixel noise estimate misses spatially correlated
+``≤ σ_n²/9``). ``c_k`` = the robust variance of ``z = d / σ_n`` on those pixels (``(q / 0.3186)²``,
+``q`` the lower quartile of ``|z − median z|``, 0.3186 σ for a Gaussian; mean over channels) over
+2/9, floored at 1: the statistic is only ever widened, an offset of the whole frame does not
+count (``|z|`` is about the median), and a moving object or layer barely counts until it covers
+three quarters of the flat pixels. A one-pixel noise estimate misses spatially correlated
 noise (JPEG, a phone's own denoising), which 3×3 means do not average down: on the HDR+
 phone burst ``c_k`` = 1.7-1.9; on white noise ``c_k`` ≈ 1 (exactly 1 on the synthetic benchmark
 bursts, whose interpolated frames have less than the bound).
@@ -347,8 +348,8 @@ def _robustness(
     if calibrate and flat is not None:  # the floor from the frame's own differences where only noise differs
         z = (d.detach() / s2.sqrt())[:, :, flat[0, 0]]  # (1, C, n_flat): d / σ_n on the flat pixels
         if z.shape[-1] >= CALIBRATION_MIN_PIXELS:
-            mad = (z - z.median(-1, keepdim=True).values).abs().median(-1).values
-            c = max(1.0, float((1.4826 * mad).square().mean()) / FLAT_DIFF_VAR)
+            q = torch.quantile((z - z.median(-1, keepdim=True).values).abs(), 0.25, dim=-1)
+            c = max(1.0, float((q / 0.3186).square().mean()) / FLAT_DIFF_VAR)  # lower quartile of |N(0, 1)|
             if c > 1:
                 E = E / c
     if flow is not None and s_motion != s:

@@ -137,7 +137,7 @@ class TestRobustnessCalibration:
     def test_offset_frame_still_rejected(self):
         g = torch.Generator().manual_seed(2)
         frames = 0.5 + _correlated_noise(2, 3, 32, 32, self.sigma, g)
-        frames[1] += 0.05  # the whole frame brighter: not noise (the MAD is about the median)
+        frames[1] += 0.05  # the whole frame brighter: not noise (|z| is about its median)
         assert float(robustness_Wronski2019(frames[0], frames, self._noise())[1].mean()) < 0.05
 
     def test_white_noise_unchanged(self):
