@@ -42,18 +42,19 @@ with ``s = s_motion`` where the motion field varies by more than ``m_th`` LR pix
 (``noise_profile=(α, β)``: a DNG ``NoiseProfile`` on the normalised scale) or estimated
 from the reference (Immerkær's σ per channel, ``α = 0``, ``β = σ²``).
 
-``c_k ≥ 1`` calibrates that model on the burst (``calibrate``; not in the paper): on the
-reference's flat pixels (``σ_r² ≤ σ_n²`` in every channel) an aligned static frame differs
-from the reference by noise alone, and if the noise is white with the modelled variance,
-``d / σ_n`` has a variance of at most :data:`FLAT_DIFF_VAR` = 2/9 there (each 3×3 mean has
-``≤ σ_n²/9``). ``c_k`` = the robust variance of ``z = d / σ_n`` on those pixels (``(q / 0.3186)²``,
+``c_k ≥ 1`` calibrates that model on the burst (``calibrate``; not in the paper). Where both
+the reference and the aligned frame are flat (3×3 variance ``≤ σ_n²`` in every channel), a
+static scene differs between them by noise alone, and if the noise is white with the modelled
+variance, ``z = d / σ_n`` has a variance of at most :data:`FLAT_DIFF_VAR` = 2/9 there (each 3×3
+mean has ``≤ σ_n²/9``). ``c_k`` = the robust variance of ``z`` on those pixels (``(q / 0.3186)²``,
 ``q`` the lower quartile of ``|z − median z|``, 0.3186 σ for a Gaussian; mean over channels) over
 2/9, floored at 1: the statistic is only ever widened, an offset of the whole frame does not
-count (``|z|`` is about the median), and a moving object or layer barely counts until it covers
-three quarters of the flat pixels. A one-pixel noise estimate misses spatially correlated
-noise (JPEG, a phone's own denoising), which 3×3 means do not average down: on the HDR+
-phone burst ``c_k`` = 1.7-1.9; on white noise ``c_k`` ≈ 1 (exactly 1 on the synthetic benchmark
-bursts, whose interpolated frames have less than the bound).
+count (``|z|`` is about the median), and a moving object barely counts until it covers three
+quarters of those pixels (motion that brings texture onto a flat pixel leaves them). A
+one-pixel noise estimate misses spatially correlated noise (JPEG, a phone's own denoising),
+which 3×3 means do not average down: on the HDR+ phone burst ``c_k`` = 1.7-1.9; on white
+noise ``c_k`` ≈ 1 (1 on the synthetic benchmark bursts, whose interpolated frames have less
+than the bound, but for 2 of 8 parallax bursts: 1.1 and 2.0).
 
 Two pitfalls of the IPOL code (issue 15) are avoided by construction: every frame,
 the reference included, places its samples through the same map (the reference's
@@ -346,7 +347,10 @@ def _robustness(
     E = (d * d / s2).mean(1, keepdim=True)
     c = 1.0
     if calibrate and flat is not None:  # the floor from the frame's own differences where only noise differs
-        z = (d.detach() / s2.sqrt())[:, :, flat[0, 0]]  # (1, C, n_flat): d / σ_n on the flat pixels
+        w = warped.detach()
+        mu_k = _box_mean3(w)
+        both = flat & (_box_mean3(w * w).sub_(mu_k * mu_k) <= s2).all(1, keepdim=True)  # flat in frame k too
+        z = (d.detach() / s2.sqrt())[:, :, both[0, 0]]  # (1, C, n): d / σ_n where both frames are flat
         if z.shape[-1] >= CALIBRATION_MIN_PIXELS:
             q = torch.quantile((z - z.median(-1, keepdim=True).values).abs(), 0.25, dim=-1)
             c = max(1.0, float((q / 0.3186).square().mean()) / FLAT_DIFF_VAR)  # lower quartile of |N(0, 1)|
