@@ -93,6 +93,7 @@ from srtorch.core.threads import map_pieces, resolve_workers
 
 __all__ = [
     "BAND_PIXELS_CPU",
+    "CALIBRATION_MAX_PIXELS",
     "CALIBRATION_MIN_PIXELS",
     "DEFAULT_KERNEL",
     "DEFAULT_FILL_WEIGHT",
@@ -141,6 +142,9 @@ DEFAULT_ROBUSTNESS: dict[str, float] = {"t": 0.3, "s": 2.0, "s_motion": 1.0, "m_
 FLAT_DIFF_VAR = 2 / 9
 #: fewest flat reference pixels the calibration uses (fewer: no calibration)
 CALIBRATION_MIN_PIXELS = 64
+#: above about twice this many flat pixels the calibration uses a regular subsample of them (its quantiles
+#: sort them: a 1 MP frame's would cost ~0.1 s per frame)
+CALIBRATION_MAX_PIXELS = 1 << 16
 
 
 # ----------------------------------------------------------------------------- helpers
@@ -350,7 +354,9 @@ def _robustness(
         w = warped.detach()
         mu_k = _box_mean3(w)
         both = flat & (_box_mean3(w * w).sub_(mu_k * mu_k) <= s2).all(1, keepdim=True)  # flat in frame k too
-        z = (d.detach() / s2.sqrt())[:, :, both[0, 0]]  # (1, C, n): d / σ_n where both frames are flat
+        sel = both.flatten().nonzero().squeeze(1)
+        sel = sel[:: max(1, sel.numel() // CALIBRATION_MAX_PIXELS)]  # a regular subsample of large frames
+        z = d.detach().flatten(2)[:, :, sel] / s2.flatten(2)[:, :, sel].sqrt()  # (1, C, n): d / σ_n there
         if z.shape[-1] >= CALIBRATION_MIN_PIXELS:
             q = torch.quantile((z - z.median(-1, keepdim=True).values).abs(), 0.25, dim=-1)
             c = max(1.0, float((q / 0.3186).square().mean()) / FLAT_DIFF_VAR)  # lower quartile of |N(0, 1)|
