@@ -210,11 +210,15 @@ ABLATION_PATTERNS = (
     "edge<e>[_rw<k>][_lamx<f>][_lo<l>][_it<n>]",
     "full_edge<e>[_rw<k>]",
     "noisew_<off|cap<m>|floor<f>>[_atsigma]",
+    "cal_<ls<f>|sf<f>|nocap|lsn<s>>[_...]",
+    "<ablation>@<path>",
 )
 #: (session 8) ``noisew_off``: the whole default pipeline with ``MAPPED_NOISE_WEIGHTS = None`` (certainty
 #: only: the default before session 8); ``noisew_cap<m>`` / ``noisew_floor<f>``: the IMF noise weights
 #: capped at ``m`` / with the slope floored at ``f`` instead of the default's; ``..._atsigma``: the same at
-#: the σ and homographies the default found (the final solve's weights alone)
+#: the σ and homographies the default found (the final solve's weights alone). (session 9) ``NAME@PATH``:
+#: ablation ``NAME`` of :func:`_ablation_kwargs` with the reconstruction path forced (``enhance_burst``
+#: ``path=PATH``, e.g. ``base@map``, ``true_sigma@map_edge``, ``lam_x2@map_edge``)
 #: ``cal_<name>`` ablations: the default pipeline (σ calibrated) with these calibration options
 CAL_VARIANTS: dict[str, dict] = {
     "joint3": {"lam_grid": (1 / 3, 1.0, 3.0), "lam_scale": 1.0},
@@ -225,6 +229,27 @@ CAL_VARIANTS: dict[str, dict] = {
     "joint4_sigma": {"lam_grid": (0.25, 0.5, 1.0, 2.0), "lam_scale": 1.0, "lam_keep": True},
     "joint3_sigma": {"lam_grid": (0.1, 0.3, 1.0), "lam_scale": 1.0, "lam_keep": True},
 }
+
+
+def _cal_options(spec: str) -> dict:
+    """``cal_<spec>``: a :data:`CAL_VARIANTS` entry, or (session 9) ``_``-joined parts ``ls<f>``
+    (``lam_scale``), ``sf<f>`` (``sigma_factor``), ``nocap`` (``lam_cap=False``: the calibration's weight
+    follows the noise variance past the final law's cap)."""
+    if spec in CAL_VARIANTS:
+        return CAL_VARIANTS[spec]
+    out: dict = {}
+    for q in spec.split("_"):
+        if q.startswith("lsn"):
+            out["lam_noise_ref"] = float(q[3:])
+        elif q.startswith("ls"):
+            out["lam_scale"] = float(q[2:])
+        elif q.startswith("sf"):
+            out["sigma_factor"] = float(q[2:])
+        elif q == "nocap":
+            out["lam_cap"] = False
+        else:
+            raise ValueError(f"unknown calibration ablation part {q!r} in cal_{spec}")
+    return out
 
 
 def _ablation_kwargs(name: str, sigma_hat, sigma_true: float, lam: float, H_true, H_est, gains=None) -> dict:
@@ -243,7 +268,7 @@ def _ablation_kwargs(name: str, sigma_hat, sigma_true: float, lam: float, H_true
             kw["homographies"] = H_true
         return kw
     if name.startswith("cal_"):
-        return {"homographies": H_est, "calibration_options": CAL_VARIANTS[name[4:]]}
+        return {"homographies": H_est, "calibration_options": _cal_options(name[4:])}
     if name == "base":  # the default SR stage alone, at the default's σ and H (CPU reference)
         return kw
     if name == "quad":  # the quadratic GMRF (the default before session 7), at the default's σ and H
@@ -362,6 +387,12 @@ def _irradiance_oracle(frames, H, F: int, gains, sigma: float, lam_intensity: fl
     return img[0] if img.dim() == 4 else img
 
 
+def _path_of(res) -> str | None:
+    """The reconstruction path an ``enhance_burst`` result took (``None``: no path stage)."""
+    pc = getattr(res, "path_choice", None)
+    return None if not pc else pc.get("path")
+
+
 def ablate(args) -> dict:
     """Where the dB are: the default pipeline, then one change at a time (``--ablate NAME,...``), on the
     same bursts as :func:`synthetic`; PSNR gains over bicubic, process CPU seconds of each run."""
@@ -388,7 +419,7 @@ def ablate(args) -> dict:
                      "gains": gains,
                      "sigma_auto": res.psf_sigma, "lam_auto": res.lam, "noise_sigma_est": res.noise_sigma,
                      "default": {"gain_db": psnr(_to_np(res.image), gt) - bic,
-                                 "cpu_s": time.process_time() - c0}}  # fmt: skip
+                                 "cpu_s": time.process_time() - c0, "path": _path_of(res)}}  # fmt: skip
         for name in args.ablate:
             if name == "irr_true_crf":  # the irradiance path told everything: response, gains, σ, H
                 c1 = time.process_time()
@@ -411,11 +442,14 @@ def ablate(args) -> dict:
                 row[name] = {"gain_db": psnr(_to_np(r2.image), gt) - bic, "cpu_s": time.process_time() - c1,
                              "psf_sigma": r2.psf_sigma, "lam": r2.lam}  # fmt: skip
                 continue
-            kw = _ablation_kwargs(name, res.psf_sigma, sigma, res.lam, H, res.H_ref_src, gains)
+            base, _, forced = name.partition("@")  # NAME@PATH: the same ablation on a forced path
+            kw = _ablation_kwargs(base, res.psf_sigma, sigma, res.lam, H, res.H_ref_src, gains)
+            if forced:
+                kw["path"] = forced
             c1 = time.process_time()
             r2 = enhance_burst(frames, args.scale, **kw)
             row[name] = {"gain_db": psnr(_to_np(r2.image), gt) - bic, "cpu_s": time.process_time() - c1,
-                         "psf_sigma": r2.psf_sigma, "lam": r2.lam}  # fmt: skip
+                         "psf_sigma": r2.psf_sigma, "lam": r2.lam, "path": _path_of(r2)}  # fmt: skip
         rows.append(row)
         print(
             f"{p.name} s{sigma:.3f}->{res.psf_sigma:.3f} n{noise:.4f} lam {res.lam:.2e} "

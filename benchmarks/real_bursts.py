@@ -230,14 +230,27 @@ def noise_weights(spec: str | None):
 
 
 def method_options(method: str) -> dict:
-    """``opts:key=value,...`` (values JSON: numbers, ``null``) -> ``enhance_burst`` keyword options.
+    """``opts:key=value,...`` (values JSON: numbers, ``null``, objects) -> ``enhance_burst`` keyword options.
+
+    Commas inside a JSON object or list do not split the options.
 
     Example:
         >>> method_options("opts:edge=2,reweight=1")
         {'edge': 2, 'reweight': 1}
+        >>> method_options('opts:calibration_options={"lam_cap":false,"lam_noise_ref":0.01},edge=2')
+        {'calibration_options': {'lam_cap': False, 'lam_noise_ref': 0.01}, 'edge': 2}
     """
+    parts, depth, cur = [], 0, ""
+    for ch in method[len("opts:") :]:
+        depth += (ch in "{[") - (ch in "}]")
+        if ch == "," and depth == 0:
+            parts.append(cur)
+            cur = ""
+        else:
+            cur += ch
+    parts.append(cur)
     out = {}
-    for kv in method[len("opts:") :].split(","):
+    for kv in parts:
         k, _, v = kv.partition("=")
         out[k.strip()] = json.loads(v)
     return out

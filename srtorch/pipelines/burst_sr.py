@@ -332,6 +332,13 @@ def calibrate_psf(
     :data:`DEFAULT_CALIBRATION_OPTIONS` updated by ``options``. The ``lam`` returned is the calibrated
     weight when ``lam="auto"`` and ``lam_factors`` is set, else ``lam`` unchanged.
 
+    With ``lam="auto"`` two options shape the criterion's prior weight (the final solve keeps the noise
+    law): ``lam_cap=False`` takes the noise law without its upper clip (``AUTO_LAM["hi"]`` bounds the final
+    solve's smoothing; the criterion's weight keeps following the noise variance above it), and
+    ``lam_noise_ref=s`` multiplies ``lam_scale`` by ``σ̂ / s`` (clipped to ``[¼, 4]``; ``σ̂`` the
+    reference's noise estimate): the fraction of the MAP weight the criterion's solves use grows with the
+    noise. The effective fraction is :attr:`Calibration.lam_scale`.
+
     Example:
         >>> g = torch.Generator().manual_seed(0)
         >>> cal, lam = calibrate_psf(torch.rand(3, 1, 24, 24, generator=g), torch.eye(3).repeat(3, 1, 1), 2,
@@ -347,10 +354,20 @@ def calibrate_psf(
     opts = {**DEFAULT_CALIBRATION_OPTIONS, **options}
     mapped = frames if model is None else model.apply(frames)
     W = data_weights(frames, weights, model)
-    lam_num, _ = resolve_lam("auto" if lam is None else lam, frames[reference])
+    lam_cap = opts.pop("lam_cap", True)
+    noise_ref = opts.pop("lam_noise_ref", None)
     scale_l = float(opts.pop("lam_scale"))
     if not (math.isfinite(scale_l) and scale_l > 0):
         raise ValueError(f"lam_scale must be a positive number, got {scale_l}")
+    if lam is None or (isinstance(lam, str) and lam == "auto"):
+        s_hat = estimate_noise_sigma(frames[reference])
+        lam_num = auto_lam(s_hat, hi=None if lam_cap else math.inf)
+        if noise_ref is not None:
+            if not (isinstance(noise_ref, (int, float)) and math.isfinite(noise_ref) and noise_ref > 0):
+                raise ValueError(f"lam_noise_ref must be a positive number or None, got {noise_ref!r}")
+            scale_l = scale_l * min(max(s_hat / float(noise_ref), 0.25), 4.0)
+    else:
+        lam_num, _ = resolve_lam(lam, frames[reference])
     if not isinstance(lam, str):
         opts["lam_factors"] = opts["lam_grid"] = None  # an explicit weight is kept
     solver_opts = {**DEFAULT_SOLVER_OPTIONS, "lam": lam_num * scale_l, "interpolation": interpolation}
@@ -358,6 +375,7 @@ def calibrate_psf(
         mapped, H_ref_src.to(frames.dtype), scale, reference=reference, weights=W,
         method=DEFAULT_SOLVER, **opts, **solver_opts,
     )  # fmt: skip
+    cal.lam_scale = scale_l
     if cal.lam_source == "loo":  # back to the final solve's scale
         cal.lam = cal.lam / scale_l
         return cal, cal.lam

@@ -98,6 +98,8 @@ class Calibration:
         heldout: the frames held out in turn.
         method: the solver, ``options``: its options.
         timings: seconds (``"sigma"``, ``"lam"``, ``"total"``).
+        lam_scale: the fraction of the final solve's prior weight the criterion's solves used (set by
+            the pipeline's :func:`~srtorch.pipelines.burst_sr.calibrate_psf`; ``None`` here).
     """
 
     psf_sigma: float
@@ -118,6 +120,7 @@ class Calibration:
     method: str = "cg"
     options: dict[str, Any] = field(default_factory=dict)
     timings: dict[str, float] = field(default_factory=dict)
+    lam_scale: float | None = None
 
     @property
     def psf(self) -> float | None:
@@ -131,6 +134,7 @@ class Calibration:
             "lam": self.lam,
             "lam_start": self.lam_start,
             "lam_source": self.lam_source,
+            "lam_scale": self.lam_scale,
             "criterion": "leave-one-frame-out prediction MSE",
             "sigma_curve": {"sigma": list(self.sigmas), "mse": list(self.sigma_errors)},
             "lam_curve": {"lam": list(self.lams), "mse": list(self.lam_errors)},

@@ -119,8 +119,9 @@ AUTO_LAM: dict[str, float] = {"lam0": 0.01, "sigma0": 0.016, "lo": 0.001, "hi": 
 #: +2.37 -> +2.50, session 6, ``benchmarks/results/independent.md``)
 DEFAULT_CALIBRATION_OPTIONS: dict[str, Any] = {"lam_factors": None, "lam_scale": 0.1, "sigma_factor": 0.9}
 #: the options ``calibration_options`` may set
-CALIBRATION_KEYS = ("sigmas", "lam_factors", "lam_grid", "lam_keep", "lam_scale", "sigma_factor", "refine",
-                    "crop", "n_crops", "n_heldout")  # fmt: skip
+CALIBRATION_KEYS = ("sigmas", "lam_factors", "lam_grid", "lam_keep", "lam_scale", "lam_cap", "lam_noise_ref",
+                    "sigma_factor",
+                    "refine", "crop", "n_crops", "n_heldout")  # fmt: skip
 #: ``FALLBACK_PSF_SIGMA`` (:mod:`srtorch.pipelines.settings`): the PSF σ (LR pixels) ``psf="auto"``
 #: falls back to where the burst is too small to calibrate on (:func:`calibration_skip_reason`)
 #: ``psf="auto"`` calibrates bursts of at least this many usable frames (one held out, two or more

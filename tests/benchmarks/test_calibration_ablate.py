@@ -66,3 +66,17 @@ def test_noise_weight_ablations_set_and_restore_the_default():
     with pytest.raises(ValueError, match="unknown ablation"), _noise_weights("noisew_x"):
         pass
     assert stages.MAPPED_NOISE_WEIGHTS is default
+
+
+def test_calibration_option_ablations_parse():
+    from benchmarks.calibration import _cal_options
+
+    assert _ablation_kwargs("cal_nocap_lsn0.01_sf0.95", **ARGS) == {
+        "homographies": H_EST,
+        "calibration_options": {"lam_cap": False, "lam_noise_ref": 0.01, "sigma_factor": 0.95},
+    }
+    assert _cal_options("ls0.2") == {"lam_scale": 0.2}
+    assert _cal_options("joint4") is CAL_VARIANTS["joint4"]
+    assert set(_cal_options("nocap_lsn0.01_sf1_ls0.05")) <= set(CALIBRATION_KEYS)
+    with pytest.raises(ValueError, match="unknown calibration ablation part"):
+        _cal_options("ls0.1_zz")

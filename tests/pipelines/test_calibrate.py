@@ -200,6 +200,35 @@ class TestPipelineAuto:
         with pytest.raises(ValueError, match="psf"):
             enhance_burst(frames, 2, homographies=H, psf="guess")
 
+    def test_calibration_weight_follows_the_noise(self):
+        """``lam_cap=False``: the criterion's weight is the noise law past its cap; ``lam_noise_ref``: its
+        fraction of the law grows with the noise estimate (clipped to [1/4, 4] x ``lam_scale``)."""
+        from srtorch.pipelines.burst_sr import AUTO_LAM, auto_lam, calibrate_psf, estimate_noise_sigma
+
+        g = torch.Generator().manual_seed(0)
+        sb = synthesize_burst(textured_scene(g, 1, 96), 4, 2, psf=0.5, noise_sigma=0.03, generator=g)
+        f, H = sb.frames[0], sb.H_ref_src[0]
+        s = estimate_noise_sigma(f[0])
+        law = AUTO_LAM["lam0"] * (s / AUTO_LAM["sigma0"]) ** 2
+        assert law > AUTO_LAM["hi"]  # noisy enough for the cap to act
+        small = {"crop": 32, "n_crops": 1, "sigmas": (0.4, 0.8), "lam_scale": 0.1}
+        capped, lam = calibrate_psf(f, H, 2, lam_cap=True, lam_noise_ref=None, **small)
+        assert capped.options["lam"] == pytest.approx(0.1 * auto_lam(s)) and capped.lam_scale == 0.1
+        assert lam == "auto"  # the final solve keeps the noise law
+        nocap, _ = calibrate_psf(f, H, 2, lam_cap=False, lam_noise_ref=None, **small)
+        assert nocap.options["lam"] == pytest.approx(0.1 * law) and nocap.to_dict()["lam_scale"] == 0.1
+        for ref in (0.01, 0.5 * s, 100.0):
+            c, _ = calibrate_psf(f, H, 2, lam_cap=False, lam_noise_ref=ref, **small)
+            assert c.lam_scale == pytest.approx(0.1 * min(max(s / ref, 0.25), 4.0))
+            assert c.options["lam"] == pytest.approx(c.lam_scale * law)
+        explicit, _ = calibrate_psf(f, H, 2, lam=0.02, lam_cap=False, lam_noise_ref=0.01, **small)
+        assert explicit.options["lam"] == pytest.approx(0.002) and explicit.lam_scale == 0.1
+        for bad in (0, -1.0, float("nan"), "x"):
+            with pytest.raises(ValueError, match="lam_noise_ref"):
+                calibrate_psf(f, H, 2, lam_noise_ref=bad, **small)
+        res = enhance_burst(f, 2, homographies=H, calibration_options={**small, "lam_cap": False})
+        assert res.lam == pytest.approx(auto_lam(s)) and res.calibration["lam_scale"] is not None
+
     def test_single_usable_frame_falls_back(self):
         frames, H, _ = _burst(0.6, size=64, n=3)
         H = H.clone()
