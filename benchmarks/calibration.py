@@ -210,7 +210,7 @@ ABLATION_PATTERNS = (
     "edge<e>[_rw<k>][_lamx<f>][_lo<l>][_it<n>]",
     "full_edge<e>[_rw<k>]",
     "noisew_<off|cap<m>|floor<f>>[_atsigma]",
-    "cal_<ls<f>|sf<f>|nocap|lsn<s>>[_...]",
+    "cal_<ls<f>|sf<f>|nocap|lsn<s>|nc<k>|nh<k>|crop<k>>[_...]",
     "<ablation>@<path>",
 )
 #: (session 8) ``noisew_off``: the whole default pipeline with ``MAPPED_NOISE_WEIGHTS = None`` (certainty
@@ -234,7 +234,8 @@ CAL_VARIANTS: dict[str, dict] = {
 def _cal_options(spec: str) -> dict:
     """``cal_<spec>``: a :data:`CAL_VARIANTS` entry, or (session 9) ``_``-joined parts ``ls<f>``
     (``lam_scale``), ``sf<f>`` (``sigma_factor``), ``nocap`` (``lam_cap=False``: the calibration's weight
-    follows the noise variance past the final law's cap)."""
+    follows the noise variance past the final law's cap), ``lsn<s>`` (``lam_noise_ref``), ``nc<k>`` /
+    ``nh<k>`` / ``crop<k>`` (``n_crops``, ``n_heldout``, ``crop``)."""
     if spec in CAL_VARIANTS:
         return CAL_VARIANTS[spec]
     out: dict = {}
@@ -245,6 +246,12 @@ def _cal_options(spec: str) -> dict:
             out["lam_scale"] = float(q[2:])
         elif q.startswith("sf"):
             out["sigma_factor"] = float(q[2:])
+        elif q.startswith("nc"):
+            out["n_crops"] = int(q[2:])
+        elif q.startswith("nh"):
+            out["n_heldout"] = int(q[2:])
+        elif q.startswith("crop"):
+            out["crop"] = int(q[4:])
         elif q == "nocap":
             out["lam_cap"] = False
         else:

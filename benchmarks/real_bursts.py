@@ -256,7 +256,14 @@ def method_options(method: str) -> dict:
     return out
 
 
+#: ``--synthetic --method oracle:true_sigma``: the default pipeline told the burst's true PSF σ (on the
+#: homographies the default estimated): how much of the gap to the ground truth is the σ calibration
+ORACLE_TRUE_SIGMA = "oracle:true_sigma"
+
+
 def method_label(method: str | None) -> str:
+    if method == ORACLE_TRUE_SIGMA:
+        return "srtorch_oracle_true_sigma"
     if method is not None and method.startswith("opts:"):
         return f"srtorch_{method[len('opts:'):]}"
     if method is not None and method.startswith("path:"):
@@ -723,7 +730,15 @@ def synthetic_mode(a: argparse.Namespace, methods, options) -> dict:
                     case["psnr_db"][method_label(m)] = case["psnr_db"][first[0]]
                     case["srtorch_runs"][method_label(m)] = {"same_as": first[0], "photometric": "none"}
                     continue
-                hr, info = run_srtorch(b.frames, F, m, options)
+                if m == ORACLE_TRUE_SIGMA:  # diagnosis: the default at the true σ, the default's homographies
+                    if first is None:
+                        raise SystemExit(f"--method {ORACLE_TRUE_SIGMA} needs the default run first")
+                    import torch
+
+                    H0 = torch.as_tensor(case["srtorch_runs"][first[0]]["_H"])
+                    hr, info = run_srtorch(b.frames, F, None, {**options, "psf": psf, "homographies": H0})
+                else:
+                    hr, info = run_srtorch(b.frames, F, m, options)
                 if first is None:
                     first = (method_label(m), info.get("photometric"))
                 res = info.pop("_result")
@@ -731,6 +746,7 @@ def synthetic_mode(a: argparse.Namespace, methods, options) -> dict:
                     H_est = [h if np.isfinite(h).all() else None for h in res.H_ref_src.double().numpy()]
                 case["psnr_db"][method_label(m)] = round(gt_psnr(hr, b.gt, border), 3)
                 case["srtorch_runs"][method_label(m)] = info
+                info["_H"] = res.H_ref_src.double().tolist()  # for ORACLE_TRUE_SIGMA (dropped below)
             case["psnr_db"]["bicubic"] = round(gt_psnr(bicubic(b.frames[0], F), b.gt, border), 3)
             ok = [k for k, h in enumerate(H_est) if h is not None]
             sa = shift_add_tonal(
@@ -740,6 +756,8 @@ def synthetic_mode(a: argparse.Namespace, methods, options) -> dict:
             sa_true = shift_add_tonal(b.frames, b.H_ref_src, F, b.frames[0].shape[:2], photometric)
             case["psnr_db"]["shift_add_true_H"] = round(gt_psnr(sa_true, b.gt, border), 3)
             case["registration_err_lr_px"] = round(corner_error(H_est, b.H_ref_src, b.frames[0].shape[:2]), 4)
+            for info in case["srtorch_runs"].values():
+                info.pop("_H", None)
             cases.append(case)
             p = case["psnr_db"]
             print(
@@ -1023,7 +1041,8 @@ def main(argv=None) -> int:
         "choice among those candidates; opts:KEY=JSON,... the default solver with these enhance_burst "
         "options (e.g. opts:edge=2,reweight=1); noisew:off / noisew:cap<m> the default with the IMF noise "
         "weights off / capped (stages.MAPPED_NOISE_WEIGHTS; --synthetic: not rerun where the default "
-        "found no exposure difference, the code path is then the same)"
+        "found no exposure difference, the code path is then the same); --synthetic only: oracle:true_sigma, "
+        "the default told the burst's true PSF sigma (diagnosis)"
     )
     ap.add_argument(
         "--extra-options",
