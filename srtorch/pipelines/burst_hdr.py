@@ -42,6 +42,7 @@ from typing import Any
 import torch
 
 from srtorch.core.checks import BurstError, check_choice, check_shape
+from srtorch.core.memory import with_freed_memory_reuse
 from srtorch.pipelines.settings import DEFAULT_SOLVER, DISSERTATION_SOLVER
 from srtorch.pipelines.stages import _Fields
 
@@ -904,6 +905,7 @@ def _align_bracket(frames, valid, reference, generator):
     return warped.clamp(0, 1), v, report
 
 
+@with_freed_memory_reuse
 def merge_exposure_bracket(
     frames: torch.Tensor,
     exposure_times: Sequence[float] | torch.Tensor | None = None,

@@ -47,6 +47,7 @@ from typing import Any
 import torch
 
 from srtorch.core.checks import BurstError, ShapeError, check_choice, check_finite, check_shape
+from srtorch.core.memory import with_freed_memory_reuse
 from srtorch.pipelines.settings import (
     DEFAULT_SOLVER,
     FALLBACK_PSF_SIGMA,
@@ -418,6 +419,7 @@ def single_frame_sr(
     )  # fmt: skip
 
 
+@with_freed_memory_reuse
 def enhance_burst(
     burst: Any,
     scale: int,

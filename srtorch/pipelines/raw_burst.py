@@ -45,6 +45,7 @@ from typing import Any
 import torch
 
 from srtorch.core.checks import BurstError, ShapeError, check_choice, check_finite, check_shape
+from srtorch.core.memory import with_freed_memory_reuse
 from srtorch.photometric.srgb import srgb_decode, srgb_encode  # re-exported: they live in photometric
 from srtorch.pipelines.settings import RAW_SOLVER
 
@@ -630,6 +631,7 @@ def _raw_mode(scale: int, mode: str, method: str | None) -> tuple[int, str, str 
     return F, mode, method
 
 
+@with_freed_memory_reuse
 def process_raw_burst(
     burst: Any,
     scale: int = 1,
