@@ -177,6 +177,14 @@ def coverage_mask(
     Hb = Hb.to(cdt)
     h, w = lr_size
     Hh, Wh = hr_size
+    out_dtype = H_ref_src.dtype if H_ref_src.is_floating_point() else cdt
+    key = None
+    if Hb.device.type == "cpu":  # a robust solve asks for the same mask once per round
+        key = (tuple(Hb.detach().flatten().tolist()), tuple(Hb.shape), cdt, (h, w), tuple(hr_size),
+               int(scale), float(margin))  # fmt: skip
+        hit = _COVERAGE.get(key)
+        if hit is not None:
+            return hit.to(out_dtype)
     half = (scale - 1) / 2.0  # the footprint reaches (F - 1) / 2 HR pixels either side of its centre
     m = margin + half
     ys = torch.arange(h, dtype=cdt, device=Hb.device)[:, None]
@@ -191,9 +199,17 @@ def coverage_mask(
         u = qx / zs * scale + half
         v = qy / zs * scale + half
         inside[:, :, rows] = ok & (u >= m) & (u <= Wh - 1 - m) & (v >= m) & (v <= Hh - 1 - m)
-    return inside.reshape(*Hb.shape[:2], 1, h, w).to(
-        H_ref_src.dtype if H_ref_src.is_floating_point() else cdt
-    )
+    inside = inside.reshape(*Hb.shape[:2], 1, h, w)
+    if key is not None:
+        if len(_COVERAGE) >= _COVERAGE_SIZE:
+            _COVERAGE.pop(next(iter(_COVERAGE)))
+        _COVERAGE[key] = inside
+    return inside.to(out_dtype)
+
+
+#: the masks of the last few calls on the CPU (boolean, never handed out: every call converts)
+_COVERAGE: dict[tuple, torch.Tensor] = {}
+_COVERAGE_SIZE = 8
 
 
 def _psf_margin(k: torch.Tensor | None) -> float:

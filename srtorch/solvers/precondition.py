@@ -172,10 +172,43 @@ def fourier_preconditioner(
     # PSF's times the footprint's (the kernel the burst operator convolves with)
     psf = sensor_kernel(psf, int(getattr(op, "scale", 1)))
     hr_size = tuple(op.hr_size)
-    spec = psf_power_spectrum(psf, hr_size).to(dtype=kappa.dtype, device=kappa.device)
+    spec = _cached(
+        ("psf", psf, hr_size, kappa.dtype, kappa.device),
+        lambda: psf_power_spectrum(psf, hr_size).to(dtype=kappa.dtype, device=kappa.device),
+    )
     symbol = None
     if prior is not None:
         mu, kernels = prior
-        ps = prior_spectrum(kernels.to(dtype=kappa.dtype, device=kappa.device), hr_size)
+        ps = _cached(
+            ("prior", kernels, hr_size, kappa.dtype, kappa.device),
+            lambda: prior_spectrum(kernels.to(dtype=kappa.dtype, device=kappa.device), hr_size),
+        )
         symbol = mu.to(spec.dtype).view(-1, 1, 1) * ps[None]
     return FourierPreconditioner(spec, kappa, tau=tau, extra=extra, prior=symbol)
+
+
+#: the spectra of the last few (kernel, HR size, dtype) on the CPU: a robust solve builds the same
+#: preconditioner once per re-weighting round, and only ``κ`` (the weights) changes between them
+_SPECTRA: dict[tuple, torch.Tensor] = {}
+_SPECTRA_SIZE = 8
+
+
+def _cached(key: tuple, make: Any) -> torch.Tensor:
+    """``make()``, or the spectrum it made for an equal kernel before (CPU, no autograd; the FFT is
+    deterministic, so the cached spectrum equals a new one bit for bit). Callers never modify it."""
+    kind, k, hr_size, dtype, device = key
+    if k is None:
+        full = (kind, None, None, None, hr_size, dtype, str(device))
+    elif k.device.type != "cpu" or torch.device(device).type != "cpu" or k.requires_grad:
+        return make()
+    else:
+        full = (kind, k.dtype, tuple(k.shape), tuple(k.flatten().tolist()), hr_size, dtype, str(device))
+    out = _SPECTRA.get(full)
+    if out is None:
+        out = make()
+        if out.requires_grad:
+            return out
+        if len(_SPECTRA) >= _SPECTRA_SIZE:
+            _SPECTRA.pop(next(iter(_SPECTRA)))
+        _SPECTRA[full] = out
+    return out

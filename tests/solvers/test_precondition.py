@@ -199,3 +199,28 @@ def test_no_data_at_all_stays_finite():
         op, y, x0, weights=torch.zeros_like(y), lam=0.01, prior="gmrf", precondition="fourier", max_iter=3
     )
     assert torch.isfinite(r.x).all()
+
+
+def test_spectra_cache_equals_a_fresh_build():
+    """The robust stage builds one preconditioner per round: the spectra are cached (CPU), bit for bit."""
+    import srtorch.solvers.precondition as pc
+    from srtorch.operators.priors import gmrf_cliques
+
+    op, _, _, _ = _burst(dtype=torch.float32)
+    kap, mu, kernels = torch.tensor([1.5]), torch.tensor([0.02]), gmrf_cliques()
+    pc._SPECTRA.clear()
+    P1 = fourier_preconditioner(op, kap, tau=0.01, prior=(mu, kernels))
+    n = len(pc._SPECTRA)
+    assert n == 2  # the PSF's and the prior's
+    P2 = fourier_preconditioner(op, 2 * kap, tau=0.01, prior=(mu, kernels))  # only κ differs: a hit
+    assert len(pc._SPECTRA) == n
+    pc._SPECTRA.clear()
+    P3 = fourier_preconditioner(op, 2 * kap, tau=0.01, prior=(mu, kernels))
+    assert torch.equal(P2.inv, P3.inv) and not torch.equal(P1.inv, P2.inv)
+    # another PSF, HR size or dtype is another entry; a kernel that needs its gradient is never cached
+    op64, _, _, _ = _burst(dtype=torch.float64)
+    fourier_preconditioner(op64, kap.double(), tau=0.01)
+    assert len(pc._SPECTRA) == 3
+    k = torch.ones(2, 2, requires_grad=True)
+    out = pc._cached(("psf", k, (8, 8), torch.float32, torch.device("cpu")), lambda: torch.zeros(1))
+    assert len(pc._SPECTRA) == 3 and out.shape == (1,)

@@ -402,6 +402,28 @@ class TestSuperResolve:
         assert m[0, 0].sum() > m[0, 1].sum()
         assert m[0, 1, 0, :, 7:].sum() == 0  # those columns map beyond the reference
 
+    def test_coverage_mask_cache(self):
+        """A robust solve asks for the same mask every round: a cached mask, never the cache's own tensor."""
+        import srtorch.solvers.frontdoor as fd
+
+        H = torch.eye(3, dtype=torch.float64).repeat(3, 1, 1)
+        H[1:, :2, 2] = torch.tensor([[0.4, -1.3], [2.2, 0.7]], dtype=torch.float64)
+        H[2, 2, 0] = 1e-3  # projective
+        fd._COVERAGE.clear()
+        m1 = coverage_mask(H, (12, 14), (24, 28), 2, margin=2.0)
+        m1.zero_()  # the caller's copy
+        m2 = coverage_mask(H, (12, 14), (24, 28), 2, margin=2.0)
+        assert len(fd._COVERAGE) == 1 and m2.dtype == torch.float64 and float(m2.sum()) > 0
+        fd._COVERAGE.clear()
+        assert torch.equal(m2, coverage_mask(H, (12, 14), (24, 28), 2, margin=2.0))
+        for args in (((12, 14), (24, 28), 2, 3.0), ((12, 14), (36, 42), 3, 2.0)):
+            coverage_mask(H, *args)
+        coverage_mask(H.float(), (12, 14), (24, 28), 2, margin=2.0)
+        assert len(fd._COVERAGE) == 4
+        H2 = H.clone()
+        H2[1, 0, 2] += 1.0
+        assert not torch.equal(coverage_mask(H2, (12, 14), (24, 28), 2, 2.0), m2)
+
     def test_scale_one_is_multiframe_deblurring(self, clean_burst):
         x, y, H, F = clean_burst
         yy = torch.nn.functional.avg_pool2d(x, 1)[:, None].repeat(1, 2, 1, 1, 1)
