@@ -516,6 +516,10 @@ def enhance_burst(
     Raises:
         BurstError: fewer than 2 frames, bad reference, or the reference failed.
 
+    The call runs inside :func:`srtorch.core.memory.reuse_freed_memory` (glibc keeps freed CPU memory
+    for the next tensors instead of a page fault per page of every large temporary; the same values,
+    bit for bit; ``SRTORCH_HEAP_REUSE=0`` turns it off).
+
     Example:
         >>> g = torch.Generator().manual_seed(0)
         >>> from srtorch.pipelines.synthetic import synthetic_photometric_burst
