@@ -23,7 +23,10 @@ estimate (with unit weights they wash colours out, Fig. 28). Any solver of
 and estimation -> certainty weights -> robust weights (:mod:`.robust`) -> SR, or
 joint SR + HDR in the irradiance domain (:mod:`.burst_hdr`). Every stage is a
 public function usable on its own; they live in :mod:`.stages` (which both front doors build on)
-and are re-exported here.
+and are re-exported here. :func:`enhance_burst` runs inside
+:func:`srtorch.core.memory.reuse_freed_memory` (glibc keeps freed CPU memory for the next tensors
+instead of a page fault per page of every large temporary; the same values, bit for bit;
+``SRTORCH_HEAP_REUSE=0`` turns it off).
 
 Reference: M. Gevrekci, "Super resolution and dynamic range enhancement of image
 sequences", PhD dissertation, Auburn University, 2009, chapter III-C, Table 3.
@@ -515,10 +518,6 @@ def enhance_burst(
 
     Raises:
         BurstError: fewer than 2 frames, bad reference, or the reference failed.
-
-    The call runs inside :func:`srtorch.core.memory.reuse_freed_memory` (glibc keeps freed CPU memory
-    for the next tensors instead of a page fault per page of every large temporary; the same values,
-    bit for bit; ``SRTORCH_HEAP_REUSE=0`` turns it off).
 
     Example:
         >>> g = torch.Generator().manual_seed(0)
