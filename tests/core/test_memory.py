@@ -14,6 +14,14 @@ from srtorch.core.memory import HEAP_REUSE_ENV, heap_reuse_available, reuse_free
 glibc = pytest.mark.skipif(mem._glibc() is None, reason="the C library is not glibc")
 
 
+def _thp_always() -> bool:
+    try:
+        with open("/sys/kernel/mm/transparent_hugepage/enabled") as f:
+            return "[always]" in f.read()
+    except OSError:
+        return False
+
+
 @pytest.fixture
 def clean_env(monkeypatch):
     for k in (HEAP_REUSE_ENV, "GLIBC_TUNABLES", *mem._USER_MALLOC_ENV):
@@ -35,6 +43,7 @@ def _faults_of_second_fill(nbytes: int) -> int:
 
 
 @glibc
+@pytest.mark.skipif(_thp_always(), reason="transparent huge pages: a fault per 2 MiB, not per page")
 def test_freed_memory_is_reused_inside_the_block(clean_env):
     n = 64 * 2**20  # above glibc's largest mmap threshold (32 MiB): a fresh mmap every time by default
     outside = _faults_of_second_fill(n)
