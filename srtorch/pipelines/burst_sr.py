@@ -23,7 +23,10 @@ estimate (with unit weights they wash colours out, Fig. 28). Any solver of
 and estimation -> certainty weights -> robust weights (:mod:`.robust`) -> SR, or
 joint SR + HDR in the irradiance domain (:mod:`.burst_hdr`). Every stage is a
 public function usable on its own; they live in :mod:`.stages` (which both front doors build on)
-and are re-exported here.
+and are re-exported here. :func:`enhance_burst` runs inside
+:func:`srtorch.core.memory.reuse_freed_memory` (glibc keeps freed CPU memory for the next tensors
+instead of a page fault per page of every large temporary; the same values, bit for bit;
+``SRTORCH_HEAP_REUSE=0`` turns it off).
 
 Reference: M. Gevrekci, "Super resolution and dynamic range enhancement of image
 sequences", PhD dissertation, Auburn University, 2009, chapter III-C, Table 3.
@@ -47,6 +50,7 @@ from typing import Any
 import torch
 
 from srtorch.core.checks import BurstError, ShapeError, check_choice, check_finite, check_shape
+from srtorch.core.memory import with_freed_memory_reuse
 from srtorch.pipelines.settings import (
     DEFAULT_SOLVER,
     FALLBACK_PSF_SIGMA,
@@ -473,6 +477,7 @@ def single_frame_sr(
     )  # fmt: skip
 
 
+@with_freed_memory_reuse
 def enhance_burst(
     burst: Any,
     scale: int,
