@@ -30,12 +30,17 @@ def clean_env(monkeypatch):
 
 
 def _faults_of_second_fill(nbytes: int) -> int:
-    """Minor page faults of filling a fresh ``nbytes`` tensor after one of the same size was freed."""
+    """Minor page faults of filling a fresh ``nbytes / 2`` tensor after one of ``nbytes`` was freed.
+
+    The second block is smaller so that it fits in the freed one whatever lies around it: a block of
+    exactly the freed size may not (``posix_memalign`` asks for the alignment on top, and a small
+    allocation made in between keeps the freed block from merging with the top of the heap).
+    """
     a = torch.empty(nbytes // 4)
     a.fill_(1.0)
     del a
     f0 = resource.getrusage(resource.RUSAGE_SELF).ru_minflt
-    b = torch.empty(nbytes // 4)
+    b = torch.empty(nbytes // 8)
     b.fill_(2.0)
     f = resource.getrusage(resource.RUSAGE_SELF).ru_minflt - f0
     del b
@@ -50,7 +55,7 @@ def test_freed_memory_is_reused_inside_the_block(clean_env):
     with reuse_freed_memory() as on:
         assert on is True
         inside = _faults_of_second_fill(n)
-    assert outside > n // 4096 // 2  # a fault per page (or most of them)
+    assert outside > n // 2 // 4096 // 2  # a fault per page (or most of them): 32 MiB is mmap'ed
     assert inside < outside // 4
     assert mem._depth == 0
 
