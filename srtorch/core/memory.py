@@ -36,7 +36,13 @@ import threading
 from collections.abc import Callable, Iterator
 from typing import Any, TypeVar
 
-__all__ = ["HEAP_REUSE_ENV", "heap_reuse_available", "reuse_freed_memory", "with_freed_memory_reuse"]
+__all__ = [
+    "HEAP_REUSE_ENV",
+    "heap_reuse_available",
+    "release_freed_memory",
+    "reuse_freed_memory",
+    "with_freed_memory_reuse",
+]
 
 #: the environment variable that turns :func:`reuse_freed_memory` off (``0``, ``false``, ``no``, ``off``)
 HEAP_REUSE_ENV = "SRTORCH_HEAP_REUSE"
@@ -127,6 +133,29 @@ def reuse_freed_memory() -> Iterator[bool]:
                 lib.mallopt(_M_MMAP_MAX, _DEFAULT_MMAP_MAX)
                 lib.mallopt(_M_TRIM_THRESHOLD, _DEFAULT_TRIM_THRESHOLD)
                 lib.malloc_trim(0)
+
+
+def release_freed_memory() -> bool:
+    """Inside :func:`reuse_freed_memory`: give the heap's free memory back to the system now.
+
+    The heap keeps every freed block, and a block of the same size does not always fit back into
+    the hole an earlier one left (``posix_memalign`` asks for the alignment on top, and small
+    allocations land in between), so over a long run of independent steps the heap's high-water
+    mark keeps growing: a tiled 12 MP x 8 solve ran out of 24 GiB. Loops whose iterations share no
+    large tensors (the tiles of :func:`srtorch.solvers.tiling.run_tiled`) call this between
+    iterations (``malloc_trim(0)``): fragmentation then stays that of one iteration, and each
+    iteration pays the page faults of its first allocations only. Outside a block (or without
+    glibc) it does nothing. Returns whether it trimmed.
+
+    Example:
+        >>> release_freed_memory()
+        False
+    """
+    lib = _glibc()
+    if lib is None or _depth == 0:
+        return False
+    lib.malloc_trim(0)
+    return True
 
 
 def with_freed_memory_reuse(fn: F) -> F:

@@ -675,11 +675,15 @@ def support_fraction(
     w = weights.mean(2, keepdim=True)
     B, N = w.shape[:2]
     Hs = H_ref_src if H_ref_src.dim() == 4 else H_ref_src[None].expand(B, N, 3, 3)
-    op = burst_operator(Hs.to(w.dtype), scale, _psf_kernel(psf or None, scale, w.dtype, w.device), hr_size)
-    onehot = torch.zeros(1, N, 1, 1, 1, dtype=w.dtype, device=w.device)
-    onehot[0, reference] = 1
-    u_all = op.A_adjoint(w)
-    u_ref = op.A_adjoint(w * onehot)
+    kernel = _psf_kernel(psf or None, scale, w.dtype, w.device)
+    # one frame at a time: the whole burst's adjoint holds N HR-sized frames and sampling grids at once
+    # (about 11 GiB for 8 x 12 MP frames at x2, which ran the 12 MP pipeline out of 24 GiB)
+    u_all = u_ref = None
+    for i in range(N):
+        u_i = burst_operator(Hs[:, i : i + 1].to(w.dtype), scale, kernel, hr_size).A_adjoint(w[:, i : i + 1])
+        u_all = u_i if u_all is None else u_all.add_(u_i)
+        if i == reference:
+            u_ref = u_i.clone()
     n_other = ((w.flatten(2).amax(2) > 0).sum(1) - 1).clamp(min=1).to(w.dtype).view(B, 1, 1, 1)
     f = (u_all - u_ref) / (n_other * u_ref).clamp(min=1e-6)
     return f.clamp(0, 1)

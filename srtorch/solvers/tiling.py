@@ -97,6 +97,7 @@ def run_tiled(
         ``history`` the concatenated per-tile histories (``info["tile_iterations"]``
         lists the iterations of each tile), ``info["tiles"]`` the tile count.
     """
+    from srtorch.core.memory import release_freed_memory
     from srtorch.solvers._loop import SRResult
 
     B, N, C, h, w = burst.shape
@@ -152,6 +153,7 @@ def run_tiled(
                 if b == 0:
                     acc[..., sl[0], sl[1]] += wgt
                 done += 1
+                release_freed_memory()  # the heap's fragmentation stays one tile's (srtorch.core.memory)
                 if tile_callback is not None:
                     tile_callback(done, total)
     x = out / acc.clamp_min(torch.finfo(dt).tiny)

@@ -145,3 +145,35 @@ def test_pipeline_output_identical_with_and_without(clean_env, dtype):
     assert out["1"].dtype == dtype and out["1"].device == frames.device
     assert torch.equal(out["0"], out["1"])
     assert mem._depth == 0
+
+
+@glibc
+def test_release_trims_only_inside_a_block(clean_env, monkeypatch):
+    calls = []
+    lib = mem._glibc()
+
+    class Spy:
+        def mallopt(self, p, v):
+            return lib.mallopt(p, v)
+
+        def malloc_trim(self, pad):
+            calls.append(pad)
+            return lib.malloc_trim(pad)
+
+    monkeypatch.setattr(mem, "_glibc", lambda: Spy())
+    assert mem.release_freed_memory() is False and calls == []
+    with reuse_freed_memory():
+        assert mem.release_freed_memory() is True
+        assert calls == [0]
+    assert calls == [0, 0]  # and the block's own exit
+
+
+@glibc
+def test_tiled_solve_trims_between_tiles(clean_env, monkeypatch):
+    from srtorch.solvers import super_resolve_tiled
+
+    trims = []
+    monkeypatch.setattr(mem, "release_freed_memory", lambda: trims.append(1) or True)
+    burst = torch.full((1, 2, 1, 20, 20), 0.5)
+    res = super_resolve_tiled(burst, torch.eye(3).repeat(2, 1, 1), 2, tile=8, halo=4, method="cg", max_iter=1)
+    assert res.info["tiles"] == len(trims) == 9
