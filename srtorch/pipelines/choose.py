@@ -774,6 +774,7 @@ def path_stage(
             why = "an explicit PSF kernel: the paths are compared with a Gaussian PSF only"
         if why is not None:
             return PathStage("map", skipped=why)
+        note = _untiled_candidates_dropped(opts, frames.shape[-2:], scale, sr_options)
         tc = time.perf_counter()
         ch = choose_path(
             frames, H_ref_src, scale, reference=reference, weights=weights, confidence=confidence,
@@ -783,8 +784,8 @@ def path_stage(
         timings["path_choice"] = time.perf_counter() - tc
         chosen = ch.path
     else:
-        ch, chosen = None, path
-    st = PathStage(chosen, choice=ch)
+        ch, chosen, note = None, path, None
+    st = PathStage(chosen, choice=ch, note=note)
     if chosen == "map":
         return st
     if chosen in ("map_edge", "map_edge_local"):
@@ -850,6 +851,29 @@ def _map_local_align_options() -> dict[str, Any]:
     """The :func:`~srtorch.registration.align_local` keywords of :data:`MAP_LOCAL_OPTIONS`."""
     return {"snap": MAP_LOCAL_OPTIONS.get("snap"), "fallback": MAP_LOCAL_OPTIONS.get("fallback"),
             "fallback_shift": float(MAP_LOCAL_OPTIONS.get("fallback_shift", 0.15))}  # fmt: skip
+
+
+def _untiled_candidates_dropped(
+    opts: dict[str, Any], lr_size: Any, scale: int, sr_options: Any
+) -> str | None:
+    """Drop :data:`FLOW_SOLVE_PATHS` from ``opts["candidates"]`` when the final solve would tile.
+
+    Their solve through the local flow does not tile; on frames that :func:`~srtorch.solvers.super_resolve`
+    tiles (:func:`~srtorch.solvers.frontdoor.resolve_tile`) it would hold the whole burst at the HR size
+    (8 x 12 MP at x2 ran out of 24 GiB). Returns the note for the report, or ``None``.
+    """
+    from srtorch.solvers.frontdoor import resolve_tile
+
+    hr = (int(scale) * int(lr_size[0]), int(scale) * int(lr_size[1]))
+    if resolve_tile((sr_options or {}).get("tile"), hr) == 0:
+        return None
+    cands = list(opts.get("candidates", DEFAULT_CANDIDATES))
+    dropped = [c for c in cands if c in FLOW_SOLVE_PATHS]
+    if not dropped:
+        return None
+    opts["candidates"] = [c for c in cands if c not in FLOW_SOLVE_PATHS]
+    size = f"{hr[1]}x{hr[0]}"
+    return f"{', '.join(dropped)} left out: the solve through the local flow does not tile ({size} output)"
 
 
 def finish_path(

@@ -337,3 +337,18 @@ class TestMapEdge:
         assert res.sr_info["options"]["edge"] == 2.0
         forced = enhance_burst(frames, 2, homographies=H, lam=0.05, path="map_edge")
         torch.testing.assert_close(res.image, forced.image)
+
+
+def test_flow_solve_candidates_left_out_where_the_solve_tiles():
+    from srtorch.pipelines.choose import FLOW_SOLVE_PATHS, _untiled_candidates_dropped
+
+    opts: dict = {}
+    assert _untiled_candidates_dropped(opts, (64, 64), 2, {}) is None and opts == {}  # not tiled
+    note = _untiled_candidates_dropped(opts, (64, 64), 2, {"tile": 32})
+    assert note is not None and "does not tile" in note
+    assert "map" in opts["candidates"] and not set(opts["candidates"]) & set(FLOW_SOLVE_PATHS)
+    # the pipeline: a tiled burst's choice never compares them, and the report says why
+    frames, H = _moving()
+    r = enhance_burst(frames, 2, homographies=H, tile=32)
+    assert not set(r.path_choice["candidates"]) & set(FLOW_SOLVE_PATHS)
+    assert "does not tile" in r.path_choice["note"]
