@@ -157,6 +157,30 @@ class Calibration:
 # ----------------------------------------------------------------------------- crops
 
 
+def _gradient_energy(reference: torch.Tensor) -> torch.Tensor:
+    """``(h, w)`` squared forward differences of the channel mean of ``reference`` ``(C, h, w)``."""
+    g = reference.mean(0)
+    e = torch.zeros_like(g)
+    e[:, :-1] += (g[:, 1:] - g[:, :-1]).square()
+    e[:-1, :] += (g[1:, :] - g[:-1, :]).square()
+    return e
+
+
+def _window_corners(h: int, w: int, crop: int, margin: int) -> tuple[torch.Tensor, torch.Tensor]:
+    """Candidate window corners ``(ty, tx)``: a stride of ``crop // 4``, ``margin`` inside where it fits."""
+    stride = max(1, crop // 4)
+    my = min(margin, (h - crop) // 2)
+    mx = min(margin, (w - crop) // 2)
+    return torch.arange(my, h - crop - my + 1, stride), torch.arange(mx, w - crop - mx + 1, stride)
+
+
+def _window_sums(a: torch.Tensor, ty: torch.Tensor, tx: torch.Tensor, crop: int) -> torch.Tensor:
+    """``(len(ty), len(tx))`` sums of ``a`` ``(h, w)`` over the ``crop × crop`` windows (float64)."""
+    cs = torch.cumsum(torch.cumsum(torch.nn.functional.pad(a, (1, 0, 1, 0)).double(), 0), 1)
+    return (cs[ty[:, None] + crop, tx[None] + crop] - cs[ty[:, None], tx[None] + crop]
+            - cs[ty[:, None] + crop, tx[None]] + cs[ty[:, None], tx[None]])  # fmt: skip
+
+
 def choose_crops(
     reference: torch.Tensor, crop: int, n_crops: int, *, margin: int = 8, weight: torch.Tensor | None = None
 ) -> list[tuple[int, int]]:
@@ -188,27 +212,13 @@ def choose_crops(
     h, w = reference.shape[-2:]
     if crop >= h or crop >= w:
         return [(0, 0)]
-    g = reference.mean(0)
-    e = torch.zeros_like(g)
-    e[:, :-1] += (g[:, 1:] - g[:, :-1]).square()
-    e[:-1, :] += (g[1:, :] - g[:-1, :]).square()
+    e = _gradient_energy(reference)
     if weight is not None:
         check_shape(weight, "h w", name="weight", h=h, w=w)
         e = e * weight.to(e)
-    stride = max(1, crop // 4)
-    my = min(margin, (h - crop) // 2)
-    mx = min(margin, (w - crop) // 2)
-    ys = list(range(my, h - crop - my + 1, stride))
-    xs = list(range(mx, w - crop - mx + 1, stride))
-    cs = torch.cumsum(torch.cumsum(torch.nn.functional.pad(e, (1, 0, 1, 0)).double(), 0), 1)
-    ty = torch.tensor(ys)
-    tx = torch.tensor(xs)
-    energy = (
-        cs[ty[:, None] + crop, tx[None] + crop]
-        - cs[ty[:, None], tx[None] + crop]
-        - cs[ty[:, None] + crop, tx[None]]
-        + cs[ty[:, None], tx[None]]
-    )
+    ty, tx = _window_corners(h, w, crop, margin)
+    ys, xs = ty.tolist(), tx.tolist()
+    energy = _window_sums(e, ty, tx, crop)
     rows = max(1, int(math.floor(math.sqrt(n_crops))))
     cols = math.ceil(n_crops / rows)
     if h > w and rows < cols:
@@ -256,24 +266,11 @@ def choose_motion_crop(
     check_shape(explained, "h w", name="explained", h=h, w=w)
     if crop >= h or crop >= w:
         return None
-    g = reference.mean(0)
-    e = torch.zeros_like(g)
-    e[:, :-1] += (g[:, 1:] - g[:, :-1]).square()
-    e[:-1, :] += (g[1:, :] - g[:-1, :]).square()
+    e = _gradient_energy(reference)
     m = explained.to(e).clamp(0, 1)
-    stride = max(1, crop // 4)
-    my = min(margin, (h - crop) // 2)
-    mx = min(margin, (w - crop) // 2)
-    ty = torch.tensor(list(range(my, h - crop - my + 1, stride)))
-    tx = torch.tensor(list(range(mx, w - crop - mx + 1, stride)))
-
-    def window_sums(a: torch.Tensor) -> torch.Tensor:
-        cs = torch.cumsum(torch.cumsum(torch.nn.functional.pad(a, (1, 0, 1, 0)).double(), 0), 1)
-        return (cs[ty[:, None] + crop, tx[None] + crop] - cs[ty[:, None], tx[None] + crop]
-                - cs[ty[:, None] + crop, tx[None]] + cs[ty[:, None], tx[None]])  # fmt: skip
-
-    energy = window_sums(e * (1 - m))
-    share = window_sums((m < 0.5).to(e)) / (crop * crop)
+    ty, tx = _window_corners(h, w, crop, margin)
+    energy = _window_sums(e * (1 - m), ty, tx, crop)
+    share = _window_sums((m < 0.5).to(e), ty, tx, crop) / (crop * crop)
     energy = torch.where(share >= min_share, energy, torch.full_like(energy, -1.0))
     k = int(energy.argmax())
     if not float(energy.flatten()[k]) > 0:
