@@ -74,8 +74,15 @@ def _S(F: int) -> np.ndarray:
 
 
 def make_burst(img: np.ndarray, F: int, n: int, rng: np.random.Generator, *, psf: float = 0.5,
-               noise: float = 0.01, moving: bool = False, raw: bool = False):  # fmt: skip
-    """(gt (H, W, 3) float, frames list of (h, w, 3) or (h, w) float, H_ref_src list, object masks)."""
+               noise: float = 0.01, moving: bool = False, raw: bool = False,
+               static_twin: bool = False):  # fmt: skip
+    """(gt (H, W, 3) float, frames list of (h, w, 3) or (h, w) float, H_ref_src list, object masks).
+
+    ``static_twin`` (RGB only): a fifth item, the same frames rendered without the moving object (the same
+    hand shake and the same noise draws; ``benchmarks.handheld_object_diag``).
+    """
+    if static_twin and raw:
+        raise ValueError("static_twin is for RGB bursts")
     h, w = img.shape[:2]
     h, w = (h // (2 * F)) * 2 * F, (w // (2 * F)) * 2 * F
     x = img[:h, :w].astype(np.float64) / 255.0
@@ -85,7 +92,7 @@ def make_burst(img: np.ndarray, F: int, n: int, rng: np.random.Generator, *, psf
     cy0, cx0 = h / 2, w / 2
     yy, xx = np.arange(h)[:, None] - cy0, np.arange(w)[None] - cx0
     obj_mask = (yy**2 + xx**2 <= rad**2).astype(np.float64)
-    frames, Hs, masks = [], [], []
+    frames, Hs, masks, static = [], [], [], []
     for k in range(n):
         if k == 0:
             H_lr = np.eye(3)
@@ -99,6 +106,7 @@ def make_burst(img: np.ndarray, F: int, n: int, rng: np.random.Generator, *, psf
         H_hr = S @ H_lr @ np.linalg.inv(S)
         warped = cv2.warpPerspective(x, H_hr, (w, h), flags=cv2.INTER_CUBIC, borderMode=cv2.BORDER_REFLECT)
         m_lr = np.zeros((hl, wl))
+        rigid = warped
         if moving:
             # the object: the disc of the ground truth, moved by its own offset (in frame coordinates)
             ox, oy = (0.0, 0.0) if k == 0 else tuple(rng.uniform(-3, 3, 2) * F)
@@ -116,11 +124,15 @@ def make_burst(img: np.ndarray, F: int, n: int, rng: np.random.Generator, *, psf
             mos[1::2, 0::2] = lr[1::2, 0::2, 1]
             mos[1::2, 1::2] = lr[1::2, 1::2, 2]
             lr = mos
-        lr = lr + rng.normal(0, noise, lr.shape)
-        frames.append(np.clip(np.round(lr * 255), 0, 255) / 255.0)
+        nz = rng.normal(0, noise, lr.shape)
+        frames.append(np.clip(np.round((lr + nz) * 255), 0, 255) / 255.0)
+        if static_twin:
+            b = cv2.GaussianBlur(rigid, (0, 0), psf * F) if psf > 0 else rigid
+            lr_s = cv2.resize(b, (wl, hl), interpolation=cv2.INTER_AREA) + nz
+            static.append(np.clip(np.round(lr_s * 255), 0, 255) / 255.0)
         Hs.append(np.linalg.inv(H_lr))
         masks.append(m_lr)
-    return x, frames, Hs, obj_mask
+    return (x, frames, Hs, obj_mask, static) if static_twin else (x, frames, Hs, obj_mask)
 
 
 def make_parallax_burst(img: np.ndarray, img2: np.ndarray, F: int, n: int, rng: np.random.Generator, *,

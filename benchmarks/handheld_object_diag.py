@@ -27,7 +27,7 @@ import numpy as np
 import torch
 
 from benchmarks.common import data_root, run_metadata, save_json
-from benchmarks.handheld import _S, psnr
+from benchmarks.handheld import make_burst, psnr
 
 THREADS = int(os.environ.get("SRTORCH_BENCH_THREADS", "1"))
 ALL_PATHS = ("map", "handheld", "map_blend", "handheld_local", "map_blend_local", "map_local", "map_edge")
@@ -37,41 +37,11 @@ def make_pair(img: np.ndarray, F: int, n: int, rng: np.random.Generator, *, psf:
               noise: float = 0.01):  # fmt: skip
     """``benchmarks.handheld.make_burst(moving=True)``'s draws, twice rendered: with the object and without.
 
-    Returns ``(gt, frames_moving, frames_static, H_ref_src list, disc mask (H, W))``; the moving frames
-    equal ``make_burst``'s for the same ``rng`` state (the draw order is the same).
+    Returns ``(gt, frames_moving, frames_static, H_ref_src list, disc mask (H, W))``: ``make_burst`` with
+    ``static_twin=True``.
     """
-    h, w = img.shape[:2]
-    h, w = (h // (2 * F)) * 2 * F, (w // (2 * F)) * 2 * F
-    x = img[:h, :w].astype(np.float64) / 255.0
-    hl, wl = h // F, w // F
-    S = _S(F)
-    rad = min(h, w) / 6
-    yy, xx = np.arange(h)[:, None] - h / 2, np.arange(w)[None] - w / 2
-    obj_mask = (yy**2 + xx**2 <= rad**2).astype(np.float64)
-    mov, sta, Hs = [], [], []
-    for k in range(n):
-        if k == 0:
-            H_lr = np.eye(3)
-        else:
-            ang = np.deg2rad(rng.uniform(-1, 1))
-            tx, ty = rng.uniform(-2, 2, 2)
-            c, s = np.cos(ang), np.sin(ang)
-            cx, cy = wl / 2, hl / 2
-            R = np.array([[c, -s, cx - c * cx + s * cy], [s, c, cy - s * cx - c * cy], [0, 0, 1]])
-            H_lr = np.array([[1, 0, tx], [0, 1, ty], [0, 0, 1]]) @ R
-        H_hr = S @ H_lr @ np.linalg.inv(S)
-        warped = cv2.warpPerspective(x, H_hr, (w, h), flags=cv2.INTER_CUBIC, borderMode=cv2.BORDER_REFLECT)
-        ox, oy = (0.0, 0.0) if k == 0 else tuple(rng.uniform(-3, 3, 2) * F)
-        T = np.array([[1, 0, ox], [0, 1, oy], [0, 0, 1]], dtype=np.float64)
-        obj = cv2.warpPerspective(x, T, (w, h), flags=cv2.INTER_CUBIC, borderMode=cv2.BORDER_REFLECT)
-        om = cv2.warpPerspective(obj_mask, T, (w, h), flags=cv2.INTER_LINEAR)[..., None]
-        wm = om * obj + (1 - om) * warped
-        nz = rng.normal(0, noise, (hl, wl, 3))
-        for src, out in ((wm, mov), (warped, sta)):
-            b = cv2.GaussianBlur(src, (0, 0), psf * F) if psf > 0 else src
-            lr = cv2.resize(b, (wl, hl), interpolation=cv2.INTER_AREA) + nz
-            out.append(np.clip(np.round(lr * 255), 0, 255) / 255.0)
-        Hs.append(np.linalg.inv(H_lr))
+    x, mov, Hs, obj_mask, sta = make_burst(img, F, n, rng, psf=psf, noise=noise, moving=True,
+                                           static_twin=True)  # fmt: skip
     return x, mov, sta, Hs, obj_mask
 
 
